@@ -1,0 +1,157 @@
+"""Typed values passed between the handover steps (and kept on the blackboard).
+
+Frames: ``world`` is the robot base frame (z up, x towards the table); ``camera`` is the optical
+frame of the wrist camera (x right, y down, z along the view). Every pose is a 4x4 homogeneous
+matrix named ``T_a_b``: the pose of frame b expressed in frame a.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+# Values of RGBDFrame.part_labels (simulation ground truth only).
+LABEL_BACKGROUND = 0
+LABEL_HUMAN = 1
+LABEL_ROBOT = 2
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """Pinhole intrinsics in pixels for an image of ``width`` x ``height``."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+
+    @property
+    def K(self) -> FloatArray:  # noqa: N802 - the conventional name
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+
+@dataclass
+class RGBDFrame:
+    """One registered RGB-D frame.
+
+    Attributes
+    ----------
+    rgb : (H, W, 3) uint8
+    depth : (H, W) float32, metres along the optical axis; 0 or NaN where invalid.
+    intrinsics : CameraIntrinsics
+    T_world_camera : (4, 4) pose of the camera optical frame in the world frame.
+    stamp : float, seconds on the platform clock.
+    segmentation : (H, W) int32 instance ids, or None (only a simulated detector has it).
+    part_labels : (H, W) uint8 of LABEL_* values, or None (simulation ground truth only).
+    """
+
+    rgb: NDArray[np.uint8]
+    depth: NDArray[np.float32]
+    intrinsics: CameraIntrinsics
+    T_world_camera: FloatArray
+    stamp: float
+    segmentation: NDArray[np.int32] | None = None
+    part_labels: NDArray[np.uint8] | None = None
+
+
+@dataclass
+class ObjectObservation:
+    """The detected object: its mask, box and point cloud.
+
+    ``cloud_world`` is (N, 3) in the world frame; ``pixels`` is (N, 2) integer (row, col) of each
+    point in the frame, so region masks can select points.
+    """
+
+    name: str
+    mask: NDArray[np.bool_]
+    bbox: tuple[int, int, int, int]  # (col0, row0, col1, row1), exclusive max, pixels
+    cloud_world: FloatArray
+    pixels: NDArray[np.int64]
+    support_height: float  # z of the supporting surface under the object, world frame, m
+    frame: RGBDFrame
+
+
+@dataclass(frozen=True)
+class RegionCells:
+    """Grid cells (1-based, row-major from the top-left) named for the person and the robot."""
+
+    human: tuple[int, ...]
+    robot: tuple[int, ...]
+    grounder: str
+
+
+@dataclass
+class Regions:
+    """Region masks in the image and region point clouds in the world frame."""
+
+    cells: RegionCells
+    mask_human: NDArray[np.bool_]
+    mask_robot: NDArray[np.bool_]
+    pc_human: FloatArray  # (N, 3) world frame, m
+    pc_robot: FloatArray  # (M, 3) world frame, m
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """A parallel-jaw grasp.
+
+    ``T_world_grasp``: origin at the point between the finger tips, z the approach direction
+    (gripper towards object), x the closing axis. ``width`` is the object's extent between the
+    fingers, m.
+    """
+
+    T_world_grasp: FloatArray
+    width: float
+    quality: float = 0.0
+
+
+@dataclass
+class GraspRanking:
+    """Robot-region grasps ranked by the paper's score, best first."""
+
+    grasps: list[Grasp]
+    scores: FloatArray
+    n_candidates: int
+    n_human: int
+    n_robot: int
+    fallback: str | None = None  # why the paper's rule could not be applied as written
+
+
+@dataclass(frozen=True)
+class HumanKeypoints:
+    """Right-arm keypoints of the receiving person, world frame, m."""
+
+    shoulder: FloatArray
+    elbow: FloatArray
+    wrist: FloatArray
+    stamp: float
+
+    @property
+    def upper_arm_length(self) -> float:
+        return float(np.linalg.norm(self.elbow - self.shoulder))
+
+    @property
+    def forearm_length(self) -> float:
+        return float(np.linalg.norm(self.wrist - self.elbow))
+
+
+@dataclass
+class HandoverTarget:
+    """Where to offer the object.
+
+    ``hand_point`` is the ergonomic hand position (world, m); ``T_world_tool`` the tool pose that
+    puts the centre of the person's region there; ``posture`` the arm angles (rad).
+    """
+
+    hand_point: FloatArray
+    T_world_tool: FloatArray
+    q_robot: FloatArray
+    posture: tuple[float, float]
+    cost: float
+    details: dict[str, float] = field(default_factory=dict)
