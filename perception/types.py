@@ -48,6 +48,7 @@ class RGBDFrame:
     T_world_camera : (4, 4) pose of the camera optical frame in the world frame.
     stamp : float, seconds on the platform clock.
     segmentation : (H, W) int32 instance ids, or None (only a simulated detector has it).
+    instance_names : instance id -> class name for ``segmentation``, or None.
     part_labels : (H, W) uint8 of LABEL_* values, or None (simulation ground truth only).
     """
 
@@ -57,6 +58,7 @@ class RGBDFrame:
     T_world_camera: FloatArray
     stamp: float
     segmentation: NDArray[np.int32] | None = None
+    instance_names: dict[int, str] | None = None
     part_labels: NDArray[np.uint8] | None = None
 
 
@@ -121,6 +123,8 @@ class GraspRanking:
     n_human: int
     n_robot: int
     fallback: str | None = None  # why the paper's rule could not be applied as written
+    human_indices: tuple[int, ...] = ()  # indices (into the candidate list) of G_human
+    robot_indices: tuple[int, ...] = ()  # indices of the ranked G_robot, best first
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,129 @@
+"""What every handover leaf shares: the blackboard keys, platform access, failure reasons and
+non-blocking work.
+
+Leaves get the platform and the session configuration in ``setup(**kwargs)`` so a tree can be
+built and drawn without a robot. An exception inside a leaf never escapes: it becomes FAILURE
+with its message as the reason on the blackboard.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+from collections.abc import Callable
+from typing import Any
+
+import py_trees
+from py_trees.common import Access, Status
+
+from executive.config import SessionConfig
+from executive.platform import Platform
+
+NAMESPACE = "/handover"
+
+# Blackboard keys (under NAMESPACE) and what each holds.
+KEYS: dict[str, str] = {
+    "object_name": "str: the requested object's class name",
+    "frame": "RGBDFrame: the frame perceive used",
+    "observation": "ObjectObservation: mask, box and world-frame cloud of the object",
+    "prompt": "VisualPrompt: the numbered grid image shown to the grounder",
+    "regions": "Regions: cells, masks and world-frame clouds of both regions",
+    "ranking": "GraspRanking: robot-region grasps, best first",
+    "grasp_cursor": "int: next index into the ranking for plan-grasp",
+    "grasp_plan": "GraspPlan: the chosen grasp and its three trajectories",
+    "grasp_attempts": "list[dict]: every grasp tried, with why it failed",
+    "person": "HumanKeypoints: the latest tracked person",
+    "target": "HandoverTarget: the handover pose",
+    "release": "dict: baseline, peak pull and when the gripper opened",
+    "failure": "str: the reason of the last failing step",
+}
+
+_EXECUTOR = cf.ThreadPoolExecutor(max_workers=2, thread_name_prefix="handover-leaf")
+
+
+class HandoverLeaf(py_trees.behaviour.Behaviour):
+    """Base leaf: blackboard client, platform handle and exception-safe update."""
+
+    reads: tuple[str, ...] = ()
+    writes: tuple[str, ...] = ()
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name)
+        self.bb = self.attach_blackboard_client(name=name, namespace=NAMESPACE)
+        for key in self.reads:
+            self.bb.register_key(key=key, access=Access.READ)
+        for key in (*self.writes, "failure"):
+            self.bb.register_key(key=key, access=Access.WRITE)
+        self._platform: Platform | None = None
+        self._config: SessionConfig | None = None
+
+    def setup(self, **kwargs: Any) -> None:
+        platform = kwargs.get("platform")
+        config = kwargs.get("config")
+        if platform is None or config is None:
+            raise ValueError(f"{self.name}: setup needs platform= and config=")
+        self._platform = platform
+        self._config = config
+
+    @property
+    def platform(self) -> Platform:
+        if self._platform is None:
+            raise RuntimeError(f"{self.name} was ticked before setup()")
+        return self._platform
+
+    @property
+    def config(self) -> SessionConfig:
+        if self._config is None:
+            raise RuntimeError(f"{self.name} was ticked before setup()")
+        return self._config
+
+    def fail(self, reason: str) -> Status:
+        self.feedback_message = reason
+        self.bb.failure = f"{self.name}: {reason}"
+        self.logger.debug(f"{self.name} failed: {reason}")
+        return Status.FAILURE
+
+    def update(self) -> Status:
+        try:
+            return self.step()
+        except Exception as exc:  # a leaf never lets an exception out
+            return self.fail(f"{type(exc).__name__}: {exc}")
+
+    def step(self) -> Status:
+        raise NotImplementedError
+
+
+class AsyncLeaf(HandoverLeaf):
+    """A leaf whose work runs off the tick thread: started in initialise(), polled in update(),
+    abandoned in terminate() (the result of a halted job is discarded)."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name)
+        self._future: cf.Future[Any] | None = None
+
+    def job(self) -> Callable[[], Any]:
+        """Return the work to run; it reads inputs now (on the tick thread)."""
+        raise NotImplementedError
+
+    def done(self, result: Any) -> Status:
+        """Consume the job's result on the tick thread."""
+        raise NotImplementedError
+
+    def initialise(self) -> None:
+        self._future = None
+
+    def step(self) -> Status:
+        if self._future is None:
+            self._future = _EXECUTOR.submit(self.job())
+            self.feedback_message = "working"
+        if not self._future.done():
+            return Status.RUNNING
+        future, self._future = self._future, None
+        exc = future.exception()
+        if exc is not None:
+            return self.fail(f"{type(exc).__name__}: {exc}")
+        return self.done(future.result())
+
+    def terminate(self, new_status: Status) -> None:
+        if self._future is not None:
+            self._future.cancel()
+            self._future = None

@@ -1,0 +1,56 @@
+"""Compute handover pose: the paper's ergonomic hand position, served with the object held."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from py_trees.common import Status
+
+from behaviours.common import AsyncLeaf
+from motion.ik import IKOptions, solve_ik
+from motion.robot import RobotModel
+from perception.handover_pose import compute_handover_target
+from perception.types import FloatArray, HandoverTarget
+
+
+class ComputeHandoverPose(AsyncLeaf):
+    reads = ("person", "regions", "grasp_plan")
+    writes = ("target",)
+
+    def setup(self, **kwargs: Any) -> None:
+        super().setup(**kwargs)
+        self.robot: RobotModel = kwargs["robot"]
+        self.table_top: float = float(kwargs.get("table_top", 0.0))
+
+    def job(self) -> Callable[[], Any]:
+        person = self.bb.person
+        regions = self.bb.regions
+        plan = self.bb.grasp_plan
+        q_seed = plan.q_lift.copy()
+        T_grasp_world = np.linalg.inv(plan.T_world_grasp)
+        c_h = T_grasp_world[:3, :3] @ regions.pc_human.mean(axis=0) + T_grasp_world[:3, 3]
+        c_r = T_grasp_world[:3, :3] @ regions.pc_robot.mean(axis=0) + T_grasp_world[:3, 3]
+        robot = self.robot
+        ik_opts = IKOptions(restarts=2)
+
+        def reach(T: FloatArray) -> FloatArray | None:
+            res = solve_ik(robot, T, q_seed=q_seed, options=ik_opts)
+            return res.q if res.success else None
+
+        def work() -> HandoverTarget:
+            base = robot.fk(q_seed, "base_link")[:3, 3]
+            return compute_handover_target(person, base, c_h, c_r, reach, self.table_top)
+
+        return work
+
+    def done(self, result: Any) -> Status:
+        target: HandoverTarget = result
+        self.bb.target = target
+        t1, t2 = np.degrees(target.posture)
+        self.feedback_message = (
+            f"hand at {np.round(target.hand_point, 3).tolist()}, posture ({t1:.0f}, {t2:.0f}) deg,"
+            f" cost {target.cost:.3f}"
+        )
+        return Status.SUCCESS

@@ -1,0 +1,48 @@
+"""Deliver: carry the held object to the handover pose; stop if the person leaves."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from py_trees.common import Status
+
+from behaviours.common import HandoverLeaf
+from motion.grasp_plan import plan_joint_move
+from motion.robot import RobotModel
+
+LOST_PERSON_TIMEOUT = 1.0  # s without the person before delivery stops
+
+
+class Deliver(HandoverLeaf):
+    reads = ("target",)
+
+    def setup(self, **kwargs: Any) -> None:
+        super().setup(**kwargs)
+        self.robot: RobotModel = kwargs["robot"]
+
+    def initialise(self) -> None:
+        self._started = False
+        self._last_seen = 0.0
+
+    def step(self) -> Status:
+        now = self.platform.now()
+        if not self._started:
+            traj = plan_joint_move(self.robot, self.platform.joint_positions(),
+                                   self.bb.target.q_robot, self.config.tree.speed_scale)
+            self.platform.execute(traj)
+            self._started = True
+            self._last_seen = now
+        if self.platform.people():
+            self._last_seen = now
+        elif now - self._last_seen > LOST_PERSON_TIMEOUT:
+            self.platform.stop()
+            return self.fail("the person left during delivery")
+        if self.platform.trajectory_done():
+            self.feedback_message = "at the handover pose"
+            return Status.SUCCESS
+        self.feedback_message = "moving to the handover pose"
+        return Status.RUNNING
+
+    def terminate(self, new_status: Status) -> None:
+        if new_status == Status.INVALID and self._platform is not None:
+            self.platform.stop()

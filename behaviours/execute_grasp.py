@@ -1,0 +1,69 @@
+"""Execute grasp: open, move to pre-grasp, approach, close, lift; then check the object is held."""
+
+from __future__ import annotations
+
+from py_trees.common import Status
+
+from behaviours.common import HandoverLeaf
+
+_PHASES = ("open", "to_pre", "approach", "close", "lift")
+
+
+class ExecuteGrasp(HandoverLeaf):
+    reads = ("grasp_plan",)
+    writes = ("grasp_attempts",)
+
+    def initialise(self) -> None:
+        self._phase = 0
+        self._started = False
+        self._t0 = 0.0
+
+    def _start(self, phase: str) -> None:
+        plan = self.bb.grasp_plan
+        if phase == "open":
+            self.platform.gripper_open()
+        elif phase == "close":
+            self.platform.gripper_close()
+        else:
+            self.platform.execute(getattr(plan, phase))
+        self._t0 = self.platform.now()
+
+    def _finished(self, phase: str) -> bool:
+        elapsed = self.platform.now() - self._t0
+        if phase in ("open", "close"):
+            return elapsed > 0.3 and not self.platform.gripper_state().moving or elapsed > 2.0
+        return self.platform.trajectory_done()
+
+    def step(self) -> Status:
+        while self._phase < len(_PHASES):
+            phase = _PHASES[self._phase]
+            if not self._started:
+                self._start(phase)
+                self._started = True
+            if not self._finished(phase):
+                self.feedback_message = phase
+                return Status.RUNNING
+            self._phase += 1
+            self._started = False
+        return Status.SUCCESS
+
+    def terminate(self, new_status: Status) -> None:
+        if new_status == Status.INVALID and self._platform is not None:
+            self.platform.stop()
+
+
+class VerifyHeld(HandoverLeaf):
+    """The object is held when the closed fingers stopped apart (not on each other)."""
+
+    writes = ("grasp_attempts",)
+
+    min_width = 0.003  # m: below this the fingers closed on nothing
+
+    def step(self) -> Status:
+        state = self.platform.gripper_state()
+        if state.width < self.min_width:
+            self.platform.gripper_open()
+            self.bb.grasp_attempts.append({"stage": "verify", "reason": "closed on nothing"})
+            return self.fail(f"the fingers closed to {state.width * 1000:.1f} mm: nothing held")
+        self.feedback_message = f"held at {state.width * 1000:.1f} mm"
+        return Status.SUCCESS

@@ -1,0 +1,89 @@
+"""Release on pull: open only when the person pulls on the object.
+
+The wrist reading is compared with a baseline taken once the arm is still, so a biased or
+drifting wrench estimate does not matter. The default threshold, 6 N above the baseline held for
+0.1 s, sits above what is not a pull (sensor noise of a few tenths of a newton in simulation and
+about 1 N on a real wrist estimate, the ~2 N the receiving hand's grasp alone adds, the ~0.7 N of
+residual arm acceleration) and below the 10-15 N a person uses to take an object; published
+handover controllers use 5 to 15 N. The gripper also opens only while the person's wrist is
+next to the object, so a bump with nobody there does not drop it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from py_trees.common import Status
+
+from behaviours.common import HandoverLeaf
+
+
+class ReleaseOnPull(HandoverLeaf):
+    reads = ("target",)
+    writes = ("release",)
+
+    def initialise(self) -> None:
+        self._phase = "settle"
+        self._t0: float | None = None
+        self._still_since: float | None = None
+        self._samples: list[np.ndarray] = []
+        self._baseline = np.zeros(3)
+        self._pull_since: float | None = None
+        self._peak = 0.0
+
+    def step(self) -> Status:
+        cfg = self.config.release
+        now = self.platform.now()
+        if self._t0 is None:
+            self._t0 = now
+        if now - self._t0 > cfg.timeout and self._phase != "opening":
+            self.bb.release = {"opened": False, "peak_pull": self._peak}
+            return self.fail(f"no pull within {cfg.timeout:.0f} s: keeping the object")
+        if self._phase == "settle":
+            if self.platform.arm_still(0.01):
+                self._still_since = now if self._still_since is None else self._still_since
+                if now - self._still_since >= cfg.settle_time:
+                    self._phase = "baseline"
+                    self._samples = []
+                    self._base_t0 = now
+            else:
+                self._still_since = None
+            self.feedback_message = "waiting for the arm to be still"
+            return Status.RUNNING
+        if self._phase == "baseline":
+            self._samples.append(self.platform.wrench().force)
+            if now - self._base_t0 >= cfg.baseline_time and len(self._samples) >= 3:
+                self._baseline = np.mean(self._samples, axis=0)
+                self._phase = "watch"
+            self.feedback_message = "taking the wrench baseline"
+            return Status.RUNNING
+        if self._phase == "watch":
+            pull = float(np.linalg.norm(self.platform.wrench().force - self._baseline))
+            self._peak = max(self._peak, pull)
+            if pull > cfg.threshold and self._person_at_object():
+                self._pull_since = now if self._pull_since is None else self._pull_since
+                if now - self._pull_since >= cfg.hold_time:
+                    self.platform.gripper_open()
+                    self._phase = "opening"
+                    self._open_t0 = now
+            else:
+                self._pull_since = None
+            self.feedback_message = f"pull {pull:.1f} N (threshold {cfg.threshold:.1f} N)"
+            return Status.RUNNING
+        # opening
+        if now - self._open_t0 > 0.3 and not self.platform.gripper_state().moving:
+            self.bb.release = {
+                "opened": True,
+                "baseline": self._baseline.tolist(),
+                "peak_pull": self._peak,
+                "opened_at": self._open_t0,
+            }
+            self.feedback_message = f"released at {self._peak:.1f} N"
+            return Status.SUCCESS
+        return Status.RUNNING
+
+    def _person_at_object(self) -> bool:
+        target = self.bb.target
+        for person in self.platform.people():
+            if np.linalg.norm(person.wrist - target.hand_point) < self.config.release.hand_distance:
+                return True
+        return False

@@ -1,0 +1,42 @@
+"""Select grasp: sample candidates on the object cloud and rank them by the paper's score."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from py_trees.common import Status
+
+from behaviours.common import AsyncLeaf
+from perception.grasp_sampling import SamplerOptions, sample_grasps
+from perception.grasp_selection import rank_grasps
+from perception.types import GraspRanking
+
+
+class SelectGrasp(AsyncLeaf):
+    reads = ("observation", "regions")
+    writes = ("ranking", "grasp_cursor", "grasp_attempts")
+
+    def job(self) -> Callable[[], Any]:
+        obs = self.bb.observation
+        regions = self.bb.regions
+        viewpoint = obs.frame.T_world_camera[:3, 3].copy()
+        options = SamplerOptions(seed=self.config.seed)
+
+        def work() -> GraspRanking:
+            grasps = sample_grasps(obs.cloud_world, viewpoint, obs.support_height, options)
+            return rank_grasps(grasps, regions.pc_human, regions.pc_robot)
+
+        return work
+
+    def done(self, result: Any) -> Status:
+        ranking: GraspRanking = result
+        self.bb.ranking = ranking
+        self.bb.grasp_cursor = 0
+        self.bb.grasp_attempts = []
+        note = f"; {ranking.fallback}" if ranking.fallback else ""
+        self.feedback_message = (
+            f"{ranking.n_candidates} candidates, {ranking.n_human} human, "
+            f"{ranking.n_robot} robot{note}"
+        )
+        return Status.SUCCESS

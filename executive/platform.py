@@ -1,0 +1,103 @@
+"""The platform seam: everything the tree sees of the world.
+
+A platform owns an arm, a gripper, a wrist camera, a wrist wrench sensor, a people tracker and a
+clock. ``PyBulletPlatform`` implements it in simulation; a real-robot platform implements the same
+methods. Fault injection wraps this interface, so behaviours never contain platform-specific code.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from motion.trajectory import JointTrajectory
+from perception.types import FloatArray, HumanKeypoints, RGBDFrame
+
+
+class PlatformError(Exception):
+    """The platform cannot do what was asked (hardware fault, bad command)."""
+
+
+@dataclass(frozen=True)
+class Wrench:
+    """Force (N) and torque (N m) acting on the gripper from the outside, world frame axes."""
+
+    force: FloatArray
+    torque: FloatArray
+    stamp: float
+
+
+@dataclass(frozen=True)
+class GripperState:
+    width: float  # current opening between the finger pads, m
+    closing: bool  # the last command was close
+    moving: bool
+
+
+class Platform(ABC):
+    """Abstract robot platform. All poses and clouds are in the world (robot base) frame."""
+
+    # --- clock -------------------------------------------------------------------------------
+    @abstractmethod
+    def now(self) -> float:
+        """Platform time, s (simulation time in pybullet)."""
+
+    @abstractmethod
+    def step(self, dt: float) -> None:
+        """Advance the platform by ``dt`` seconds (simulation) or wait (hardware)."""
+
+    # --- arm ---------------------------------------------------------------------------------
+    @abstractmethod
+    def joint_positions(self) -> FloatArray:
+        """Measured arm joint angles joint_1..joint_7, rad."""
+
+    @abstractmethod
+    def joint_velocities(self) -> FloatArray:
+        """Measured arm joint velocities, rad/s."""
+
+    @abstractmethod
+    def execute(self, trajectory: JointTrajectory) -> None:
+        """Start following ``trajectory`` (non-blocking). Its first point must be the current
+        configuration (within 0.05 rad), or PlatformError is raised and nothing moves."""
+
+    @abstractmethod
+    def trajectory_done(self) -> bool:
+        """True once the last trajectory's final point has been reached (or none was given)."""
+
+    @abstractmethod
+    def stop(self) -> None:
+        """Stop the arm where it is (hold position)."""
+
+    # --- gripper -----------------------------------------------------------------------------
+    @abstractmethod
+    def gripper_open(self) -> None: ...
+
+    @abstractmethod
+    def gripper_close(self) -> None: ...
+
+    @abstractmethod
+    def gripper_state(self) -> GripperState: ...
+
+    # --- sensors -----------------------------------------------------------------------------
+    @abstractmethod
+    def capture(self) -> RGBDFrame:
+        """One registered RGB-D frame from the wrist camera."""
+
+    @abstractmethod
+    def wrench(self) -> Wrench:
+        """External wrench at the wrist (as a real wrist estimate: may be biased)."""
+
+    @abstractmethod
+    def people(self) -> list[HumanKeypoints]:
+        """Tracked people in view, with their right-arm keypoints."""
+
+    # --- helpers -----------------------------------------------------------------------------
+    def arm_still(self, tol: float = 0.01) -> bool:
+        """True when every joint moves slower than ``tol`` rad/s."""
+        return bool(np.all(np.abs(self.joint_velocities()) < tol))
+
+    def facts(self) -> dict[str, object]:
+        """Ground truth a simulation can report (who holds the object, ...); empty on hardware."""
+        return {}

@@ -1,0 +1,164 @@
+"""One operator request, run to its end: build the platform and tree, tick at a fixed rate on
+the platform clock, and report the outcome."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import py_trees
+from py_trees.common import Status
+
+from behaviours.common import NAMESPACE
+from executive.config import SessionConfig
+from executive.platform import Platform
+from motion.robot import RobotModel
+from trees.handover import STEPS, create_tree
+
+
+@dataclass
+class StepRecord:
+    status: str = "not run"
+    start: float | None = None  # platform time, s
+    end: float | None = None
+    message: str = ""
+
+    @property
+    def duration(self) -> float | None:
+        if self.start is None or self.end is None:
+            return None
+        return self.end - self.start
+
+
+@dataclass
+class SessionResult:
+    outcome: str  # "success" | "safe_abort" | "failure"
+    reason: str
+    steps: dict[str, StepRecord]
+    sim_time: float
+    wall_time: float
+    T_world_grasp: list[list[float]] | None = None
+    handover_pose: dict[str, Any] | None = None
+    person_holds_object: bool | None = None
+    facts: dict[str, Any] = field(default_factory=dict)
+    grasp_attempts: list[dict[str, Any]] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["steps"] = {
+            name: {"status": r.status, "duration_s": r.duration, "start_s": r.start,
+                   "message": r.message}
+            for name, r in self.steps.items()
+        }
+        return out
+
+
+def _blackboard_value(key: str) -> Any:
+    try:
+        return py_trees.blackboard.Blackboard.get(f"{NAMESPACE}/{key}")
+    except KeyError:
+        return None
+
+
+class Session:
+    """Ticks the handover tree on a platform until it ends or ``max_duration`` passes."""
+
+    def __init__(self, config: SessionConfig, platform: Platform, robot: RobotModel,
+                 table_top: float = 0.0) -> None:
+        self.config = config
+        self.platform = platform
+        py_trees.blackboard.Blackboard.clear()
+        self.root = create_tree(config.tree.grasp_attempts)
+        self.tree = py_trees.trees.BehaviourTree(self.root)
+        self.tree.setup(platform=platform, config=config, robot=robot, table_top=table_top)
+        writer = py_trees.blackboard.Client(name="session", namespace=NAMESPACE)
+        writer.register_key("object_name", access=py_trees.common.Access.WRITE)
+        writer.object_name = config.object
+        self.records = {name: StepRecord() for name in STEPS}
+        self._nodes = {n.name: n for n in self.root.iterate() if n.name in STEPS}
+
+    def _record(self, t_before: float, t_after: float) -> None:
+        for name, node in self._nodes.items():
+            rec = self.records[name]
+            if node.status == Status.INVALID:
+                continue
+            if rec.start is None:
+                rec.start = t_before
+            rec.status = node.status.value
+            rec.message = node.feedback_message
+            if node.status in (Status.SUCCESS, Status.FAILURE):
+                rec.end = t_after
+
+    def run(self) -> SessionResult:
+        period = 1.0 / self.config.tree.rate
+        wall0 = time.perf_counter()
+        t_start = self.platform.now()
+        timed_out = False
+        while True:
+            t_before = self.platform.now()
+            self.tree.tick()
+            self.platform.step(period)
+            self._record(t_before, self.platform.now())
+            if self.root.status != Status.RUNNING:
+                break
+            if self.platform.now() - t_start > self.config.tree.max_duration:
+                timed_out = True
+                self.root.stop(Status.INVALID)
+                self.platform.stop()
+                break
+        return self._result(timed_out, time.perf_counter() - wall0,
+                            self.platform.now() - t_start)
+
+    def _result(self, timed_out: bool, wall: float, sim: float) -> SessionResult:
+        facts = self.platform.facts()
+        holds = facts.get("person_holds_object")
+        handover = self.root.children[0]
+        failure = _blackboard_value("failure") or "unknown failure"
+        if timed_out:
+            outcome, reason = "failure", f"no end within {self.config.tree.max_duration:.0f} s"
+        elif handover.status == Status.SUCCESS:
+            if holds is False:
+                outcome, reason = "failure", "released, but the person does not hold the object"
+            else:
+                outcome, reason = "success", "the person took the object"
+        elif self.root.status == Status.SUCCESS:
+            outcome, reason = "safe_abort", failure
+        else:
+            outcome, reason = "failure", f"safe abort failed after: {failure}"
+        plan = _blackboard_value("grasp_plan")
+        target = _blackboard_value("target")
+        pose = None
+        if target is not None:
+            pose = {
+                "hand_point": np.asarray(target.hand_point).tolist(),
+                "T_world_tool": np.asarray(target.T_world_tool).tolist(),
+                "posture_deg": np.degrees(target.posture).tolist(),
+                "cost": target.cost,
+            }
+        return SessionResult(
+            outcome=outcome,
+            reason=reason,
+            steps=self.records,
+            sim_time=sim,
+            wall_time=wall,
+            T_world_grasp=None if plan is None else np.asarray(plan.T_world_grasp).tolist(),
+            handover_pose=pose,
+            person_holds_object=holds if isinstance(holds, bool) else None,
+            facts=facts,
+            grasp_attempts=list(_blackboard_value("grasp_attempts") or []),
+        )
+
+
+def run_simulated(config: SessionConfig) -> SessionResult:
+    """Run one session on a fresh pybullet world."""
+    from executive.sim.platform import TABLE_TOP, PyBulletPlatform
+
+    robot = RobotModel()
+    platform = PyBulletPlatform(config.sim, config.object, config.instance, config.seed,
+                                q_start=robot.observe)
+    try:
+        return Session(config, platform, robot, TABLE_TOP).run()
+    finally:
+        platform.close()

@@ -1,0 +1,280 @@
+"""A scripted receiving person: torso, right arm (shoulder, elbow, wrist, hand) across the table.
+
+The hand is a light rigid body driven by a force-limited constraint, so what it does to the object
+is physical: it grasps by a fixed constraint when it reaches the part a person holds, pulls with a
+bounded force, and lets go when the grip is overloaded. The arm segments are visual only, laid out
+each step by two-link inverse kinematics from the shoulder to the wrist.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from executive.config import PersonConfig
+from perception.types import FloatArray, HumanKeypoints
+
+HAND_LENGTH = 0.08  # wrist to palm centre, m
+HAND_MASS = 0.5  # kg; a lighter hand lets a taken object sag (see the design notes)
+GRASP_RADIUS = 0.015  # the hand closes once the palm is this close to the part, m
+
+
+class PersonState(enum.Enum):
+    ABSENT = "absent"
+    WAITING = "waiting"
+    REACHING = "reaching"
+    HOLDING = "holding"
+    PULLING = "pulling"
+    TAKEN = "taken"
+    GONE = "gone"
+
+
+@dataclass
+class ObjectProbe:
+    """What the person sees of the object: where its handle is, how fast it moves, if lifted."""
+
+    body_id: int
+    grasp_point: Callable[[], FloatArray]  # world position of the part a person holds
+    lifted: Callable[[], bool]
+
+
+def elbow_position(
+    shoulder: FloatArray, wrist: FloatArray, l_u: float, l_f: float
+) -> FloatArray:
+    """Elbow of a two-link arm from shoulder to wrist, bent downwards (the natural pose)."""
+    d_vec = wrist - shoulder
+    d = float(np.linalg.norm(d_vec))
+    d = float(np.clip(d, abs(l_u - l_f) + 1e-6, l_u + l_f - 1e-6))
+    e = d_vec / max(np.linalg.norm(d_vec), 1e-9)
+    down = np.array([0.0, 0.0, -1.0])
+    n = down - e * float(down @ e)
+    if np.linalg.norm(n) < 1e-6:
+        n = np.cross(e, np.array([0.0, 1.0, 0.0]))
+    n /= np.linalg.norm(n)
+    a = np.arccos(np.clip((l_u**2 + d**2 - l_f**2) / (2 * l_u * d), -1.0, 1.0))
+    return shoulder + l_u * (np.cos(a) * e + np.sin(a) * n)
+
+
+class SimulatedPerson:
+    """The person standing across the table, facing the robot (-x), right shoulder on +y."""
+
+    def __init__(self, client: int, config: PersonConfig, table_top: float) -> None:
+        self.client = client
+        self.config = config
+        cfg = config
+        self.shoulder = np.array([cfg.standoff - 0.07, 0.18, table_top + cfg.shoulder_height])
+        self.state = PersonState.ABSENT if cfg.behaviour == "absent" else PersonState.WAITING
+        self._probe: ObjectProbe | None = None
+        self._grip_cid: int | None = None
+        self._still_since: float | None = None
+        self._state_since = 0.0
+        self._pull_dir = np.array([1.0, 0.0, 0.0])
+        self._pull_start = np.zeros(3)
+        self._gone_at: float | None = None
+        self.pulled = False
+        self.ever_held = False
+        self.bodies: list[int] = []
+        if self.state is PersonState.ABSENT:
+            self.hand = -1
+            return
+        torso_c = np.array([cfg.standoff, 0.0, table_top + cfg.shoulder_height - 0.25])
+        torso = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.11, 0.2, 0.33],
+                                       physicsClientId=client)
+        torso_v = p.createVisualShape(p.GEOM_BOX, halfExtents=[0.11, 0.2, 0.33],
+                                      rgbaColor=[0.25, 0.35, 0.6, 1], physicsClientId=client)
+        self.torso = p.createMultiBody(0, torso, torso_v, basePosition=torso_c.tolist(),
+                                       physicsClientId=client)
+        head_v = p.createVisualShape(p.GEOM_SPHERE, radius=0.1, rgbaColor=[0.9, 0.75, 0.6, 1],
+                                     physicsClientId=client)
+        self.head = p.createMultiBody(0, -1, head_v,
+                                      basePosition=(torso_c + [0, 0, 0.45]).tolist(),
+                                      physicsClientId=client)
+        self.rest_hand = self.shoulder + np.array([-0.12, 0.02, -(cfg.upper_arm + cfg.forearm)])
+        hand_c = p.createCollisionShape(p.GEOM_SPHERE, radius=0.035, physicsClientId=client)
+        hand_v = p.createVisualShape(p.GEOM_SPHERE, radius=0.035, rgbaColor=[0.9, 0.75, 0.6, 1],
+                                     physicsClientId=client)
+        self.hand = p.createMultiBody(HAND_MASS, hand_c, hand_v,
+                                      basePosition=self.rest_hand.tolist(),
+                                      physicsClientId=client)
+        # the hand touches nothing: contact with the object is the grasp constraint's job
+        p.setCollisionFilterGroupMask(self.hand, -1, 0, 0, physicsClientId=client)
+        self._drive = p.createConstraint(self.hand, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0],
+                                         [0, 0, 0], self.rest_hand.tolist(),
+                                         physicsClientId=client)
+        p.changeConstraint(self._drive, self.rest_hand.tolist(), maxForce=60.0,
+                           physicsClientId=client)
+        self._target = self.rest_hand.copy()
+        seg_v = [p.createVisualShape(p.GEOM_CAPSULE, radius=0.04 if i == 0 else 0.035,
+                                     length=length, rgbaColor=[0.9, 0.75, 0.6, 1],
+                                     physicsClientId=client)
+                 for i, length in enumerate((cfg.upper_arm, cfg.forearm))]
+        self._segments = [p.createMultiBody(0, -1, v, physicsClientId=client) for v in seg_v]
+        self.bodies = [self.torso, self.head, self.hand, *self._segments]
+        self._update_segments()
+
+    # ------------------------------------------------------------------------------------------
+    def offer(self, probe: ObjectProbe) -> None:
+        """Tell the person which object is being handed over (it watches it from now on)."""
+        self._probe = probe
+
+    @property
+    def present(self) -> bool:
+        return self.state not in (PersonState.ABSENT, PersonState.GONE)
+
+    def hand_position(self) -> FloatArray:
+        pos, _ = p.getBasePositionAndOrientation(self.hand, physicsClientId=self.client)
+        return np.asarray(pos)
+
+    def keypoints(self, stamp: float) -> HumanKeypoints:
+        palm = self.hand_position()
+        wrist = self._wrist(palm)
+        elbow = elbow_position(self.shoulder, wrist, self.config.upper_arm, self.config.forearm)
+        return HumanKeypoints(shoulder=self.shoulder.copy(), elbow=elbow, wrist=wrist, stamp=stamp)
+
+    def holds(self) -> bool:
+        return self._grip_cid is not None
+
+    # ------------------------------------------------------------------------------------------
+    def _wrist(self, palm: FloatArray) -> FloatArray:
+        d = palm - self.shoulder
+        reach = self.config.upper_arm + self.config.forearm
+        dist = float(np.linalg.norm(d))
+        wrist = palm - HAND_LENGTH * d / max(dist, 1e-9)
+        # the arm cannot stretch further than its length: the palm leads by the hand's length
+        if np.linalg.norm(wrist - self.shoulder) > reach:
+            wrist = self.shoulder + reach * (wrist - self.shoulder) / np.linalg.norm(
+                wrist - self.shoulder)
+        return wrist
+
+    def _update_segments(self) -> None:
+        palm = self.hand_position()
+        wrist = self._wrist(palm)
+        elbow = elbow_position(self.shoulder, wrist, self.config.upper_arm, self.config.forearm)
+        for body, a, b in ((self._segments[0], self.shoulder, elbow),
+                           (self._segments[1], elbow, wrist)):
+            mid = (a + b) / 2
+            z = (b - a) / max(np.linalg.norm(b - a), 1e-9)
+            # capsule along local z: rotate z onto the segment
+            axis = np.cross([0.0, 0.0, 1.0], z)
+            s = float(np.linalg.norm(axis))
+            if s < 1e-9:
+                quat = [0.0, 0.0, 0.0, 1.0]
+            else:
+                ang = float(np.arctan2(s, z[2]))
+                axis = axis / s
+                quat = [*(axis * np.sin(ang / 2)), float(np.cos(ang / 2))]
+            p.resetBasePositionAndOrientation(body, mid.tolist(), quat,
+                                              physicsClientId=self.client)
+
+    def _drive_to(self, target: FloatArray, max_force: float) -> None:
+        self._target = target
+        p.changeConstraint(self._drive, target.tolist(), maxForce=max_force,
+                           physicsClientId=self.client)
+
+    def _set_state(self, state: PersonState, now: float) -> None:
+        self.state = state
+        self._state_since = now
+
+    def _close_hand(self) -> None:
+        assert self._probe is not None
+        hp, hq = p.getBasePositionAndOrientation(self.hand, physicsClientId=self.client)
+        op, oq = p.getBasePositionAndOrientation(self._probe.body_id, physicsClientId=self.client)
+        inv_p, inv_q = p.invertTransform(hp, hq)
+        rel_p, rel_q = p.multiplyTransforms(inv_p, inv_q, op, oq)
+        self._grip_cid = p.createConstraint(self.hand, -1, self._probe.body_id, -1, p.JOINT_FIXED,
+                                            [0, 0, 0], rel_p, [0, 0, 0], [0, 0, 0, 1], rel_q,
+                                            physicsClientId=self.client)
+        p.changeConstraint(self._grip_cid, maxForce=self.config.grip_limit * 3,
+                           physicsClientId=self.client)
+        self.ever_held = True
+
+    def _let_go(self) -> None:
+        if self._grip_cid is not None:
+            p.removeConstraint(self._grip_cid, physicsClientId=self.client)
+            self._grip_cid = None
+
+    def _grip_load(self) -> float:
+        if self._grip_cid is None:
+            return 0.0
+        f = p.getConstraintState(self._grip_cid, physicsClientId=self.client)
+        return float(np.linalg.norm(f[:3]))
+
+    def update(self, now: float, dt: float) -> None:
+        """Advance the script by one simulation step of ``dt`` seconds."""
+        if self.hand < 0:
+            return
+        # the hand's weight is the person's business, not the sensor's
+        p.applyExternalForce(self.hand, -1, [0, 0, HAND_MASS * 9.81], self.hand_position().tolist(),
+                             p.WORLD_FRAME, physicsClientId=self.client)
+        cfg = self.config
+        probe = self._probe
+        if self.state is PersonState.WAITING and probe is not None:
+            if cfg.behaviour == "walk_away" and probe.lifted():
+                self._gone_at = self._gone_at or now + cfg.walk_away_after
+                if now >= self._gone_at:
+                    self._walk_away(now)
+                    return
+            gp = probe.grasp_point()
+            v, _ = p.getBaseVelocity(probe.body_id, physicsClientId=self.client)
+            reachable = np.linalg.norm(gp - self.shoulder) < cfg.upper_arm + cfg.forearm + 0.06
+            if probe.lifted() and reachable and np.linalg.norm(v) < 0.02:
+                self._still_since = self._still_since if self._still_since is not None else now
+                if now - self._still_since > 0.3 and cfg.behaviour != "walk_away":
+                    self._set_state(PersonState.REACHING, now)
+            else:
+                self._still_since = None
+        elif self.state is PersonState.REACHING and probe is not None:
+            gp = probe.grasp_point()
+            hand = self.hand_position()
+            err = gp - hand
+            dist = float(np.linalg.norm(err))
+            if dist < GRASP_RADIUS:
+                self._close_hand()
+                self._drive_to(hand, 60.0)
+                self._set_state(PersonState.HOLDING, now)
+            else:
+                # the target leads the hand towards the part at the reaching speed
+                lead = gp - self._target
+                n = float(np.linalg.norm(lead))
+                if n > 1e-9:
+                    self._drive_to(self._target + lead / n * min(n, cfg.reach_speed * dt), 60.0)
+        elif self.state is PersonState.HOLDING:
+            if self._grip_load() > cfg.grip_limit:
+                self._release_and_rest(now)
+            elif cfg.pull_force > 0 and now - self._state_since > 0.3:
+                hand = self.hand_position()
+                d = self.shoulder - hand
+                d[2] = 0.0
+                self._pull_dir = d / max(np.linalg.norm(d), 1e-9)
+                self._drive_to(hand + 0.2 * self._pull_dir, cfg.pull_force)
+                self._pull_start = hand
+                self.pulled = True
+                self._set_state(PersonState.PULLING, now)
+        elif self.state is PersonState.PULLING:
+            if self._grip_load() > cfg.grip_limit:
+                self._release_and_rest(now)
+            elif np.linalg.norm(self.hand_position() - self._pull_start) > 0.08:
+                # the object came free of the gripper: carry it home
+                    self._drive_to(self.rest_hand + np.array([-0.15, 0, 0.25]), 60.0)
+                    self._set_state(PersonState.TAKEN, now)
+        self._update_segments()
+
+    def _release_and_rest(self, now: float) -> None:
+        self._let_go()
+        self._drive_to(self.rest_hand, 60.0)
+        self._set_state(PersonState.WAITING, now)
+        self._probe = None  # it will not try again
+
+    def _walk_away(self, now: float) -> None:
+        self._let_go()
+        for b in self.bodies:
+            pos, q = p.getBasePositionAndOrientation(b, physicsClientId=self.client)
+            p.resetBasePositionAndOrientation(b, [pos[0] + 3.0, pos[1], pos[2]], q,
+                                              physicsClientId=self.client)
+        self.shoulder = self.shoulder + np.array([3.0, 0.0, 0.0])
+        self._drive_to(self.hand_position(), 60.0)
+        self._set_state(PersonState.GONE, now)

@@ -1,0 +1,327 @@
+"""PyBulletPlatform: the platform seam over a simulated Gen3, table, object and person."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+with contextlib.redirect_stdout(io.StringIO()):  # pybullet prints its build time on import
+    import pybullet as p
+
+from executive.config import SimConfig
+from executive.platform import GripperState, Platform, PlatformError, Wrench
+from executive.sim.objects import SpawnedObject, human_region_centroid, make_object, spawn_object
+from executive.sim.person import ObjectProbe, PersonState, SimulatedPerson
+from motion.robot import ARM_JOINTS, FINGER_JOINTS, URDF_PATH
+from motion.trajectory import JointTrajectory
+from perception.types import (
+    LABEL_HUMAN,
+    LABEL_ROBOT,
+    CameraIntrinsics,
+    FloatArray,
+    HumanKeypoints,
+    RGBDFrame,
+)
+
+TABLE_TOP = 0.0  # world z of the table surface, m (the arm is mounted on it)
+FINGER_OPEN = 0.0425  # m per finger
+# D435i-like colour intrinsics at 640x480
+D435I = CameraIntrinsics(fx=615.0, fy=615.0, cx=320.0, cy=240.0, width=640, height=480)
+CAMERA_NEAR, CAMERA_FAR = 0.03, 3.0
+FRICTION = {"lateralFriction": 1.0, "spinningFriction": 0.005, "rollingFriction": 0.0,
+            "frictionAnchor": 1}
+
+
+def _pose_matrix(pos: tuple[float, ...], quat: tuple[float, ...]) -> FloatArray:
+    T = np.eye(4)
+    T[:3, :3] = np.asarray(p.getMatrixFromQuaternion(quat)).reshape(3, 3)
+    T[:3, 3] = pos
+    return T
+
+
+class PyBulletPlatform(Platform):
+    """A simulated handover cell.
+
+    Parameters
+    ----------
+    config : the world's settings (time step, grip force, wrench noise, the person).
+    object_name, instance : which object of the library to place on the table.
+    seed : draws the object's position and yaw and the sensor noise.
+    q_start : initial arm configuration (rad), e.g. the observation pose.
+    """
+
+    def __init__(
+        self,
+        config: SimConfig,
+        object_name: str,
+        instance: int,
+        seed: int,
+        q_start: FloatArray,
+        workdir: Path | None = None,
+    ) -> None:
+        self.config = config
+        self.rng = np.random.default_rng(seed)
+        model = make_object(object_name, instance)  # raises for unknown names before any sim
+        self._tmp = tempfile.TemporaryDirectory(prefix="handover-sim-")
+        self.workdir = workdir or Path(self._tmp.name)
+        mode = p.GUI if config.gui else p.DIRECT
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.client = p.connect(mode)
+        c = self.client
+        p.resetSimulation(physicsClientId=c)
+        p.setGravity(0, 0, -9.81, physicsClientId=c)
+        p.setTimeStep(config.time_step, physicsClientId=c)
+        p.setPhysicsEngineParameter(numSolverIterations=config.solver_iterations,
+                                    physicsClientId=c)
+        self._t = 0.0
+        self._build_table()
+        self._load_robot(q_start)
+        xy = (0.52 + self.rng.uniform(-0.05, 0.05), self.rng.uniform(-0.10, 0.10))
+        yaw = float(self.rng.uniform(-math.pi, math.pi))
+        self.object: SpawnedObject = spawn_object(c, model, xy, yaw, TABLE_TOP, self.workdir)
+        self.object_name = object_name
+        self.person = SimulatedPerson(c, config.person, TABLE_TOP)
+        self.person.offer(ObjectProbe(self.object.body_id, self._human_point, self._lifted))
+        self._bias = np.asarray(config.wrench_bias, dtype=float)
+        self._traj: JointTrajectory | None = None
+        self._traj_t0 = 0.0
+        self._hold_q = np.asarray(q_start, dtype=float).copy()
+        self._gripper_closing = False
+        self.peak_tool_speed = 0.0
+        self.peak_wrench_change = 0.0
+
+    # --- world building ------------------------------------------------------------------------
+    def _build_table(self) -> None:
+        c = self.client
+        half = [0.55, 0.7, 0.02]
+        centre = [0.35, 0.0, TABLE_TOP - half[2]]
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[0.55, 0.42, 0.3, 1],
+                                  physicsClientId=c)
+        self.table = p.createMultiBody(0, col, vis, basePosition=centre, physicsClientId=c)
+        p.changeDynamics(self.table, -1, **FRICTION, physicsClientId=c)
+        floor = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=c)
+        self.floor = p.createMultiBody(0, floor, basePosition=[0, 0, TABLE_TOP - 0.75],
+                                       physicsClientId=c)
+
+    def _load_robot(self, q_start: FloatArray) -> None:
+        c = self.client
+        self.robot = p.loadURDF(str(URDF_PATH), [0, 0, TABLE_TOP], useFixedBase=True,
+                                flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+        joints: dict[str, int] = {}
+        links: dict[str, int] = {}
+        for j in range(p.getNumJoints(self.robot, physicsClientId=c)):
+            info = p.getJointInfo(self.robot, j, physicsClientId=c)
+            joints[info[1].decode()] = j
+            links[info[12].decode()] = j
+        self._arm = [joints[n] for n in ARM_JOINTS]
+        self._fingers = [joints[n] for n in FINGER_JOINTS]
+        self._finger_links = set(self._fingers)
+        self._mount = joints["gripper_mount"]
+        self._camera_link = links["camera_color_frame"]
+        self._tool_link = links["tool_frame"]
+        self._arm_effort = [p.getJointInfo(self.robot, j, physicsClientId=c)[10]
+                            for j in self._arm]
+        for j, q in zip(self._arm, q_start, strict=True):
+            p.resetJointState(self.robot, j, float(q), physicsClientId=c)
+        for j in self._fingers:
+            p.resetJointState(self.robot, j, FINGER_OPEN, physicsClientId=c)
+            p.changeDynamics(self.robot, j, **FRICTION, physicsClientId=c)
+        # one actuated finger and a mirrored follower: two force-limited fingers drift otherwise
+        gear = p.createConstraint(self.robot, self._fingers[0], self.robot, self._fingers[1],
+                                  p.JOINT_GEAR, [1, 0, 0], [0, 0, 0], [0, 0, 0],
+                                  physicsClientId=c)
+        p.changeConstraint(gear, gearRatio=-1, maxForce=200, erp=0.2, physicsClientId=c)
+        p.setJointMotorControl2(self.robot, self._fingers[1], p.VELOCITY_CONTROL, force=0,
+                                physicsClientId=c)
+        p.enableJointForceTorqueSensor(self.robot, self._mount, True, physicsClientId=c)
+        self._command_fingers(FINGER_OPEN)
+        self._command_arm(np.asarray(q_start, float), np.zeros(7))
+
+    # --- ground truth probes for the simulated person --------------------------------------------
+    def _human_point(self) -> FloatArray:
+        return human_region_centroid(self.client, self.object)
+
+    def _lifted(self) -> bool:
+        aabb = p.getAABB(self.object.body_id, -1, physicsClientId=self.client)
+        low = min(aabb[0][2], *(p.getAABB(self.object.body_id, li, physicsClientId=self.client)[0][2]
+                                for li in self.object.link_labels if li >= 0))
+        return bool(low > TABLE_TOP + 0.05)
+
+    # --- clock ---------------------------------------------------------------------------------
+    def now(self) -> float:
+        return self._t
+
+    def step(self, dt: float) -> None:
+        if dt <= 0:
+            raise PlatformError(f"step must be positive, got {dt} s")
+        n = max(1, int(round(dt / self.config.time_step)))
+        for _ in range(n):
+            self._control()
+            self.person.update(self._t, self.config.time_step)
+            p.stepSimulation(physicsClientId=self.client)
+            self._t += self.config.time_step
+        ls = p.getLinkState(self.robot, self._tool_link, computeLinkVelocity=1,
+                            physicsClientId=self.client)
+        self.peak_tool_speed = max(self.peak_tool_speed, float(np.linalg.norm(ls[6])))
+
+    def _control(self) -> None:
+        if self._traj is not None:
+            q, qd = self._traj.sample(self._t - self._traj_t0)
+            if self._t - self._traj_t0 >= self._traj.duration:
+                self._hold_q = q
+                qd = np.zeros(7)
+            self._command_arm(q, qd)
+
+    def _command_arm(self, q: FloatArray, qd: FloatArray) -> None:
+        p.setJointMotorControlArray(self.robot, self._arm, p.POSITION_CONTROL,
+                                    targetPositions=q.tolist(), targetVelocities=qd.tolist(),
+                                    forces=self._arm_effort, positionGains=[0.2] * 7,
+                                    velocityGains=[1.0] * 7, physicsClientId=self.client)
+
+    # --- arm -------------------------------------------------------------------------------------
+    def joint_positions(self) -> FloatArray:
+        st = p.getJointStates(self.robot, self._arm, physicsClientId=self.client)
+        return np.array([s[0] for s in st])
+
+    def joint_velocities(self) -> FloatArray:
+        st = p.getJointStates(self.robot, self._arm, physicsClientId=self.client)
+        return np.array([s[1] for s in st])
+
+    def execute(self, trajectory: JointTrajectory) -> None:
+        q0 = trajectory.positions[0]
+        err = np.abs(q0 - self.joint_positions())
+        if not np.all(np.isfinite(trajectory.positions)):
+            raise PlatformError("trajectory holds NaN or infinite positions")
+        if err.max() > 0.05:
+            raise PlatformError(
+                f"trajectory starts {err.max():.3f} rad from the arm (joint_{int(err.argmax()) + 1})"
+            )
+        self._traj = trajectory
+        self._traj_t0 = self._t
+
+    def trajectory_done(self) -> bool:
+        if self._traj is None:
+            return True
+        if self._t - self._traj_t0 < self._traj.duration:
+            return False
+        err = np.abs(self._traj.positions[-1] - self.joint_positions())
+        return bool(err.max() < 0.02 and self.arm_still(0.05))
+
+    def stop(self) -> None:
+        self._hold_q = self.joint_positions()
+        self._traj = None
+        self._command_arm(self._hold_q, np.zeros(7))
+
+    # --- gripper -------------------------------------------------------------------------------
+    def _command_fingers(self, target: float) -> None:
+        p.setJointMotorControl2(self.robot, self._fingers[0], p.POSITION_CONTROL,
+                                targetPosition=target, force=self.config.grip_force,
+                                maxVelocity=0.08, physicsClientId=self.client)
+
+    def gripper_open(self) -> None:
+        self._gripper_closing = False
+        self._command_fingers(FINGER_OPEN)
+
+    def gripper_close(self) -> None:
+        self._gripper_closing = True
+        self._command_fingers(0.0)
+
+    def gripper_state(self) -> GripperState:
+        st = p.getJointStates(self.robot, self._fingers, physicsClientId=self.client)
+        width = float(sum(s[0] for s in st))
+        moving = any(abs(s[1]) > 2e-3 for s in st)
+        return GripperState(width=width, closing=self._gripper_closing, moving=moving)
+
+    # --- sensors -------------------------------------------------------------------------------
+    def camera_pose(self) -> FloatArray:
+        ls = p.getLinkState(self.robot, self._camera_link, computeForwardKinematics=1,
+                            physicsClientId=self.client)
+        return _pose_matrix(ls[4], ls[5])
+
+    def capture(self) -> RGBDFrame:
+        K = D435I
+        T = self.camera_pose()
+        eye = T[:3, 3]
+        view = p.computeViewMatrix(eye.tolist(), (eye + T[:3, 2]).tolist(), (-T[:3, 1]).tolist(),
+                                   physicsClientId=self.client)
+        fov = math.degrees(2 * math.atan(K.height / (2 * K.fy)))
+        proj = p.computeProjectionMatrixFOV(fov, K.width / K.height, CAMERA_NEAR, CAMERA_FAR,
+                                            physicsClientId=self.client)
+        _, _, rgba, zbuf, seg = p.getCameraImage(
+            K.width, K.height, view, proj, renderer=p.ER_TINY_RENDERER,
+            flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX, physicsClientId=self.client)
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(K.height, K.width, 4)[:, :, :3].copy()
+        zb = np.asarray(zbuf, dtype=np.float64).reshape(K.height, K.width)
+        depth = (CAMERA_FAR * CAMERA_NEAR / (CAMERA_FAR - (CAMERA_FAR - CAMERA_NEAR) * zb))
+        depth = depth.astype(np.float32)
+        depth[zb >= 1.0] = 0.0
+        seg = np.asarray(seg, dtype=np.int64).reshape(K.height, K.width)
+        body = np.where(seg >= 0, seg & ((1 << 24) - 1), -1).astype(np.int32)
+        link = np.where(seg >= 0, (seg >> 24) - 1, -2)
+        labels = np.zeros((K.height, K.width), dtype=np.uint8)
+        on_obj = body == self.object.body_id
+        for li, lab in self.object.link_labels.items():
+            sel = on_obj & (link == li)
+            labels[sel] = LABEL_HUMAN if lab == "human" else LABEL_ROBOT
+        names = {self.object.body_id: self.object_name, self.table: "table"}
+        return RGBDFrame(rgb=rgb, depth=depth, intrinsics=K, T_world_camera=T, stamp=self._t,
+                         segmentation=body, instance_names=names, part_labels=labels)
+
+    def wrench(self) -> Wrench:
+        js = p.getJointState(self.robot, self._mount, physicsClientId=self.client)
+        f_child = -np.asarray(js[2][:3])
+        m_child = -np.asarray(js[2][3:])
+        ls = p.getLinkState(self.robot, self._mount, computeForwardKinematics=1,
+                            physicsClientId=self.client)
+        R = np.asarray(p.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
+        noise = self.rng.normal(0.0, self.config.wrench_noise, 3)
+        return Wrench(force=R @ f_child + self._bias + noise, torque=R @ m_child, stamp=self._t)
+
+    def people(self) -> list[HumanKeypoints]:
+        if not self.person.present:
+            return []
+        return [self.person.keypoints(self._t)]
+
+    # --- ground truth ----------------------------------------------------------------------------
+    def object_in_gripper(self) -> bool:
+        touching = {c[3] for c in p.getContactPoints(self.robot, self.object.body_id,
+                                                    physicsClientId=self.client)}
+        return self._finger_links <= touching
+
+    def object_on_table(self) -> bool:
+        return bool(p.getContactPoints(self.table, self.object.body_id,
+                                       physicsClientId=self.client))
+
+    def facts(self) -> dict[str, object]:
+        holds = self.person.holds()
+        in_gripper = self.object_in_gripper()
+        return {
+            "person_holds_object": bool(holds and not in_gripper),
+            "object_in_gripper": in_gripper,
+            "object_on_table": self.object_on_table(),
+            "person_state": self.person.state.value,
+            "person_pulled": self.person.pulled,
+            "peak_tool_speed": self.peak_tool_speed,
+            "object_position": list(p.getBasePositionAndOrientation(
+                self.object.body_id, physicsClientId=self.client)[0]),
+        }
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            p.disconnect(self.client)
+        self._tmp.cleanup()
+
+    def __enter__(self) -> PyBulletPlatform:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+__all__ = ["PyBulletPlatform", "TABLE_TOP", "D435I", "PersonState"]

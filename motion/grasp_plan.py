@@ -1,0 +1,129 @@
+"""Plan one grasp: pre-grasp, straight approach along the grasp's approach axis, vertical lift."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from motion.exceptions import IKError, PlanningError
+from motion.ik import IKOptions, solve_ik
+from motion.robot import RobotModel
+from motion.trajectory import JointTrajectory, TrajectoryOptions, cartesian_line, time_optimal
+from perception.types import FloatArray
+
+_FLIP_Z = np.diag([-1.0, -1.0, 1.0, 1.0])  # a parallel gripper is symmetric about its approach
+
+
+@dataclass(frozen=True)
+class GraspPlanOptions:
+    """Distances in metres."""
+
+    pre_grasp_distance: float = 0.10
+    lift_height: float = 0.12
+    line_steps: int = 10
+    velocity_scale: float = 0.6
+    approach_velocity_scale: float = 0.25
+
+    def __post_init__(self) -> None:
+        if self.pre_grasp_distance <= 0 or self.lift_height <= 0 or self.line_steps < 1:
+            raise ValueError("pre_grasp_distance and lift_height must be > 0, line_steps >= 1")
+
+
+@dataclass
+class GraspPlan:
+    """``T_world_grasp`` is the tool pose used (possibly the grasp turned about its z)."""
+
+    T_world_grasp: FloatArray
+    q_pre: FloatArray
+    q_grasp: FloatArray
+    q_lift: FloatArray
+    to_pre: JointTrajectory
+    approach: JointTrajectory
+    lift: JointTrajectory
+
+
+def _pre_pose(T_world_grasp: FloatArray, distance: float) -> FloatArray:
+    T = T_world_grasp.copy()
+    T[:3, 3] -= distance * T_world_grasp[:3, 2]
+    return T
+
+
+def _lift_pose(T_world_grasp: FloatArray, height: float) -> FloatArray:
+    T = T_world_grasp.copy()
+    T[2, 3] += height
+    return T
+
+
+def plan_grasp(
+    model: RobotModel,
+    q_start: FloatArray,
+    T_world_grasp: FloatArray,
+    options: GraspPlanOptions | None = None,
+    ik_options: IKOptions | None = None,
+) -> GraspPlan:
+    """Plan the pre-grasp move, the straight approach and the lift for one grasp.
+
+    Tries the grasp and its 180-degree twin about the approach axis and keeps the one whose
+    pre-grasp needs the least joint motion from ``q_start``.
+
+    Raises
+    ------
+    PlanningError
+        When neither variant has IK solutions and continuous straight-line paths.
+    """
+    opts = options or GraspPlanOptions()
+    ik_opts = ik_options or IKOptions()
+    errors: list[str] = []
+    best: GraspPlan | None = None
+    best_cost = np.inf
+    for T in (T_world_grasp, T_world_grasp @ _FLIP_Z):
+        try:
+            plan = _plan_variant(model, q_start, T, opts, ik_opts)
+        except (IKError, PlanningError) as exc:
+            errors.append(str(exc))
+            continue
+        cost = float(np.abs(plan.q_pre - q_start).sum())
+        if cost < best_cost:
+            best, best_cost = plan, cost
+    if best is None:
+        raise PlanningError("no variant of the grasp can be planned: " + "; ".join(errors))
+    return best
+
+
+def _plan_variant(
+    model: RobotModel,
+    q_start: FloatArray,
+    T_grasp: FloatArray,
+    opts: GraspPlanOptions,
+    ik_opts: IKOptions,
+) -> GraspPlan:
+    T_pre = _pre_pose(T_grasp, opts.pre_grasp_distance)
+    pre = solve_ik(model, T_pre, q_seed=q_start, options=ik_opts)
+    if not pre.success:
+        raise IKError(
+            f"pre-grasp unreachable (residual {pre.position_error * 1000:.1f} mm, "
+            f"{pre.rotation_error:.3f} rad)"
+        )
+    approach = cartesian_line(model, pre.q, T_pre, T_grasp, opts.line_steps)
+    lift = cartesian_line(model, approach[-1], T_grasp, _lift_pose(T_grasp, opts.lift_height),
+                          opts.line_steps)
+    fast = TrajectoryOptions(velocity_scale=opts.velocity_scale)
+    slow = TrajectoryOptions(velocity_scale=opts.approach_velocity_scale)
+    return GraspPlan(
+        T_world_grasp=T_grasp,
+        q_pre=pre.q,
+        q_grasp=approach[-1],
+        q_lift=lift[-1],
+        to_pre=time_optimal(np.vstack([q_start, pre.q]), model.v_max, model.a_max, fast),
+        approach=time_optimal(approach, model.v_max, model.a_max, slow),
+        lift=time_optimal(lift, model.v_max, model.a_max, slow),
+    )
+
+
+def plan_joint_move(
+    model: RobotModel, q_start: FloatArray, q_goal: FloatArray, velocity_scale: float = 0.6
+) -> JointTrajectory:
+    """Time-optimal straight joint-space move between two configurations."""
+    return time_optimal(np.vstack([q_start, q_goal]), model.v_max, model.a_max,
+                        TrajectoryOptions(velocity_scale=velocity_scale))

@@ -1,0 +1,266 @@
+"""Damped least-squares inverse kinematics on SE(3) for `RobotModel`.
+
+The error is the SE(3) logarithm of the pose error, expressed in the frame itself; steps are taken
+in the tangent space with `pin.integrate`, so continuous joints wrap as they should. Limited joints
+are clamped after every step, and a null-space term pulls the redundant degree of freedom towards
+`RobotModel.home`. When a start fails, seeded random restarts from in-limit configurations follow.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from motion.exceptions import IKError
+from motion.robot import RobotModel
+
+_ROT_Z_PI = np.diag([-1.0, -1.0, 1.0, 1.0])
+
+
+@dataclass
+class IKOptions:
+    """Options of `solve_ik`.
+
+    Attributes
+    ----------
+    max_iterations
+        Iterations per start (the first start and each restart).
+    damping
+        Levenberg-Marquardt term added to ``J J^T`` (units of the squared error).
+    step
+        Fraction of the damped least-squares step taken each iteration.
+    max_joint_step
+        Largest change of any joint in one iteration [rad]; keeps far-off starts from flailing.
+    tol_position
+        Success threshold on the position error [m].
+    tol_rotation
+        Success threshold on the rotation error (angle of the residual rotation) [rad].
+    restarts
+        Random restarts tried after the first start fails.
+    seed
+        Seed of the random generator used for restarts (deterministic results).
+    posture_weight
+        Gain of the null-space pull towards ``model.home`` (0 disables it).
+    """
+
+    max_iterations: int = 100
+    damping: float = 1e-4
+    step: float = 1.0
+    max_joint_step: float = 0.5
+    tol_position: float = 1e-4
+    tol_rotation: float = 1e-3
+    restarts: int = 20
+    seed: int | None = 0
+    posture_weight: float = 0.05
+
+
+@dataclass
+class IKResult:
+    """Outcome of `solve_ik`.
+
+    Attributes
+    ----------
+    q
+        Best configuration found, shape (7,) [rad]; continuous joints in (-pi, pi].
+    success
+        True when both errors are within the tolerances.
+    position_error
+        Distance between the frame origin and the target [m].
+    rotation_error
+        Angle of the residual rotation [rad].
+    iterations
+        Iterations used over all starts.
+    restarts_used
+        Random restarts used (0 when the first start succeeded).
+    """
+
+    q: np.ndarray
+    success: bool
+    position_error: float
+    rotation_error: float
+    iterations: int
+    restarts_used: int
+
+
+def validate_pose(T: np.ndarray, name: str = "T_world_target") -> np.ndarray:
+    """Return ``T`` as a float (4, 4) array; raise ValueError if it is not a rigid transform."""
+    if isinstance(T, pin.SE3):
+        T = T.homogeneous
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4):
+        raise ValueError(f"{name} must be a 4x4 homogeneous transform, got shape {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise ValueError(f"{name} contains NaN or inf")
+    if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
+        raise ValueError(f"{name} last row must be [0, 0, 0, 1], got {T[3]}")
+    R = T[:3, :3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0.0:
+        raise ValueError(f"{name} rotation is not orthonormal with det +1")
+    return T
+
+
+def _pose_errors(T_world_frame: pin.SE3, T_world_target: pin.SE3) -> tuple[float, float]:
+    dp = float(np.linalg.norm(T_world_frame.translation - T_world_target.translation))
+    dr = float(np.linalg.norm(pin.log3(T_world_frame.rotation.T @ T_world_target.rotation)))
+    return dp, dr
+
+
+def _descend(
+    model: RobotModel,
+    fid: int,
+    target: pin.SE3,
+    qp: np.ndarray,
+    qp_home: np.ndarray,
+    opts: IKOptions,
+) -> tuple[np.ndarray, float, float, int, bool]:
+    """One damped least-squares descent from ``qp`` (Pinocchio layout)."""
+    m, d = model.pin_model, model.pin_data
+    eye6 = np.eye(6)
+    lam = opts.damping * eye6
+    best = (qp.copy(), np.inf, np.inf)
+    best_cost = np.inf
+    it = 0
+    for it in range(1, opts.max_iterations + 1):
+        # computeFrameJacobian leaves data.oMi / data.oMf stale; this sequence refreshes both.
+        pin.computeJointJacobians(m, d, qp)
+        T_world_frame = pin.updateFramePlacement(m, d, fid)
+        J = pin.getFrameJacobian(m, d, fid, pin.LOCAL)
+        dp, dr = _pose_errors(T_world_frame, target)
+        cost = dp + 0.1 * dr
+        if cost < best_cost:
+            best_cost = cost
+            best = (qp.copy(), dp, dr)
+        if dp <= opts.tol_position and dr <= opts.tol_rotation:
+            return qp, dp, dr, it, True
+        T_frame_target = T_world_frame.actInv(target)
+        err = pin.log6(T_frame_target).vector
+        # Chain rule through log6 makes the step exact to first order even far from the target.
+        Jt = pin.Jlog6(T_frame_target) @ J
+        A = Jt @ Jt.T + lam
+        v = Jt.T @ np.linalg.solve(A, err)
+        if opts.posture_weight > 0.0:
+            z = opts.posture_weight * pin.difference(m, qp, qp_home)
+            v += z - Jt.T @ np.linalg.solve(A, Jt @ z)
+        v *= opts.step
+        peak = np.max(np.abs(v))
+        if peak > opts.max_joint_step:
+            v *= opts.max_joint_step / peak
+        qp = np.clip(pin.integrate(m, qp, v), model.pin_lower, model.pin_upper)
+    q_best, dp, dr = best
+    return q_best, dp, dr, it, False
+
+
+def _solve_single(
+    model: RobotModel,
+    T_world_target: np.ndarray,
+    q_seed: np.ndarray,
+    frame: str,
+    opts: IKOptions,
+) -> IKResult:
+    fid = model.frame_id(frame)
+    target = pin.SE3(T_world_target[:3, :3].copy(), T_world_target[:3, 3].copy())
+    qp_home = model.to_pin(model.home)
+    rng = np.random.default_rng(opts.seed)
+    total = 0
+    best: tuple[np.ndarray, float, float] | None = None
+    best_cost = np.inf
+    for attempt in range(opts.restarts + 1):
+        q0 = q_seed if attempt == 0 else model.random_configuration(rng, margin=0.05)
+        qp, dp, dr, its, ok = _descend(model, fid, target, model.to_pin(q0), qp_home, opts)
+        total += its
+        if ok:
+            return IKResult(model.from_pin(qp), True, dp, dr, total, attempt)
+        cost = dp + 0.1 * dr
+        if cost < best_cost:
+            best_cost, best = cost, (qp, dp, dr)
+    assert best is not None
+    qp, dp, dr = best
+    return IKResult(model.from_pin(qp), False, dp, dr, total, opts.restarts)
+
+
+def solve_ik(
+    model: RobotModel,
+    T_world_target: np.ndarray,
+    q_seed: np.ndarray | None = None,
+    frame: str = "tool_frame",
+    options: IKOptions | None = None,
+    symmetric_about_z: bool = False,
+) -> IKResult:
+    """Solve for joint angles that put ``frame`` at ``T_world_target``.
+
+    Parameters
+    ----------
+    model
+        The robot.
+    T_world_target
+        Desired pose of ``frame`` in base_link, shape (4, 4) [m].
+    q_seed
+        Start configuration (7,) [rad]; defaults to ``model.home``.
+    frame
+        Frame to place.
+    options
+        Solver options; defaults to `IKOptions()`.
+    symmetric_about_z
+        Also try the target turned 180 deg about its own z axis (a parallel gripper grasps
+        equally well both ways) and return the better solution: a successful one first, then
+        the one nearer ``q_seed`` in joint space, else the smaller residual.
+
+    Returns
+    -------
+    IKResult
+        ``success`` is False when no start reached the tolerances; nothing is raised then.
+
+    Raises
+    ------
+    ValueError
+        If the target is not a finite rigid transform, the seed is malformed, or the frame is
+        unknown.
+    """
+    opts = options or IKOptions()
+    T = validate_pose(T_world_target)
+    seed = model.home if q_seed is None else np.asarray(q_seed, dtype=float)
+    if seed.shape != (7,) or not np.all(np.isfinite(seed)):
+        raise ValueError(f"q_seed must be 7 finite joint angles, got {seed!r}")
+    model.frame_id(frame)  # unknown frame -> ValueError before any work
+    result = _solve_single(model, T, seed, frame, opts)
+    if not symmetric_about_z:
+        return result
+    flipped = _solve_single(model, T @ _ROT_Z_PI, seed, frame, opts)
+    return _better(model, result, flipped, seed)
+
+
+def _better(model: RobotModel, a: IKResult, b: IKResult, seed: np.ndarray) -> IKResult:
+    if a.success != b.success:
+        return a if a.success else b
+    if a.success:
+        def dist(r: IKResult) -> float:
+            dq = r.q - seed
+            dq[model.continuous] = np.angle(np.exp(1j * dq[model.continuous]))
+            return float(np.linalg.norm(dq))
+
+        return a if dist(a) <= dist(b) else b
+    return a if a.position_error + 0.1 * a.rotation_error <= (
+        b.position_error + 0.1 * b.rotation_error
+    ) else b
+
+
+def solve_ik_or_raise(
+    model: RobotModel,
+    T_world_target: np.ndarray,
+    q_seed: np.ndarray | None = None,
+    frame: str = "tool_frame",
+    options: IKOptions | None = None,
+    symmetric_about_z: bool = False,
+) -> IKResult:
+    """`solve_ik`, raising `IKError` (naming the frame and residuals) when it fails."""
+    result = solve_ik(model, T_world_target, q_seed, frame, options, symmetric_about_z)
+    if not result.success:
+        p = np.asarray(T_world_target, dtype=float)[:3, 3]
+        raise IKError(
+            f"IK failed for frame {frame!r} at position {np.round(p, 4).tolist()} m: "
+            f"residual {result.position_error:.2e} m, {result.rotation_error:.2e} rad after "
+            f"{result.iterations} iterations and {result.restarts_used} restarts"
+        )
+    return result
