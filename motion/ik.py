@@ -117,8 +117,8 @@ def _descend(
 ) -> tuple[np.ndarray, float, float, int, bool]:
     """One damped least-squares descent from ``qp`` (Pinocchio layout)."""
     m, d = model.pin_model, model.pin_data
-    eye6 = np.eye(6)
-    lam = opts.damping * eye6
+    lam = opts.damping * np.eye(6)
+    tiny = 1e-10 * np.eye(6)
     best = (qp.copy(), np.inf, np.inf)
     best_cost = np.inf
     it = 0
@@ -138,11 +138,13 @@ def _descend(
         err = pin.log6(T_frame_target).vector
         # Chain rule through log6 makes the step exact to first order even far from the target.
         Jt = pin.Jlog6(T_frame_target) @ J
-        A = Jt @ Jt.T + lam
-        v = Jt.T @ np.linalg.solve(A, err)
+        JJt = Jt @ Jt.T
+        v = Jt.T @ np.linalg.solve(JJt + lam, err)
         if opts.posture_weight > 0.0:
+            # (Nearly) exact null-space projector: a damped one leaks the posture pull into the
+            # task and stalls the error above the tolerance.
             z = opts.posture_weight * pin.difference(m, qp, qp_home)
-            v += z - Jt.T @ np.linalg.solve(A, Jt @ z)
+            v += z - Jt.T @ np.linalg.solve(JJt + tiny, Jt @ z)
         v *= opts.step
         peak = np.max(np.abs(v))
         if peak > opts.max_joint_step:

@@ -48,11 +48,11 @@ _A_MAX = np.array([1.0, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0])
 # Kinova's "home" posture: elbow bent, wrist pointing down and away from singularities.
 _HOME = np.array([0.0, 0.26, 3.14, -2.27, 0.0, 0.96, 1.57])
 
-# Camera_color_frame 0.48 m above the table at (0.45, 0, 0.48), optical axis through
-# (0.55, 0, 0) (about 12 deg forward of straight down). Computed once with solve_ik from
-# _HOME and checked by tests/test_robot_model.py.
+# camera_color_frame at (0.45, 0, 0.48) m, optical axis through (0.55, 0, 0) (12 deg forward of
+# straight down), image x along -y of base_link. Computed once with solve_ik from _HOME and
+# checked by tests/test_robot_model.py.
 _OBSERVE = np.array(
-    [0.00000000, -0.39283432, 3.14159265, -1.76366474, 0.00000000, -1.41592265, 1.57079633]
+    [0.00276084, 0.13194007, -3.14047840, -1.67145790, -0.00102881, -1.13280101, 1.57498675]
 )
 
 

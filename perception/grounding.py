@@ -53,7 +53,7 @@ class OracleGrounder:
         h_cells = [int(i) + 1 for i in np.argsort(-human, kind="stable")[: self.k] if human[i] > 0]
         # cells pure of the person's part first, then the most robot pixels
         purity = robot / np.maximum(robot + human, 1.0)
-        order = np.lexsort((-robot, -(purity > 0.9)))
+        order = np.lexsort((-robot, ~(purity > 0.9)))
         r_cells = [
             int(i) + 1 for i in order if robot[i] > 0 and int(i) + 1 not in h_cells
         ][: self.k]

@@ -583,7 +583,7 @@ _LIBRARY: dict[str, tuple[_Builder, str, tuple[dict[str, object], ...]]] = {
              m_head=0.040, rgba=_SILICONE_RED),
     )),
     "spoon": (_build_spoon, "handle", (
-        dict(r_bowl=0.020, h_bowl=0.026, m_bowl=0.025, handle=(0.130, 0.014, 0.008),
+        dict(r_bowl=0.020, h_bowl=0.026, m_bowl=0.027, handle=(0.130, 0.014, 0.008),
              m_handle=0.025, rgba=_STEEL),
         dict(r_bowl=0.026, h_bowl=0.028, m_bowl=0.030, handle=(0.250, 0.016, 0.014),
              m_handle=0.050, rgba=_WOOD),
@@ -603,7 +603,7 @@ _LIBRARY: dict[str, tuple[_Builder, str, tuple[dict[str, object], ...]]] = {
              handle_rgba=_WOOD),
     )),
     "toothbrush": (_build_toothbrush, "handle", (
-        dict(handle=(0.115, 0.016, 0.012), m_handle=0.030, neck=(0.040, 0.008, 0.007),
+        dict(handle=(0.115, 0.016, 0.012), m_handle=0.032, neck=(0.040, 0.008, 0.007),
              m_neck=0.005, head=(0.030, 0.013, 0.008), m_head=0.008,
              bristles=(0.028, 0.012, 0.014), m_bristles=0.007, rgba=_BLUE_PLASTIC),
         dict(handle=(0.140, 0.028, 0.028), m_handle=0.100, neck=(0.050, 0.010, 0.010),
@@ -886,10 +886,11 @@ def spawn_object(client: int, model: ObjectModel, position_xy: tuple[float, floa
     path.write_text(object_urdf(model))
 
     start = (float(position_xy[0]), float(position_xy[1]), float(support_z) + SPAWN_CLEARANCE)
+    # Implicit cylinders: the default convex-hull cylinders sink ~1 mm and tilt the object.
+    flags = p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER
     body_id = p.loadURDF(str(path), basePosition=start,
                          baseOrientation=p.getQuaternionFromEuler((0.0, 0.0, float(yaw))),
-                         useFixedBase=False, flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER,
-                         physicsClientId=client)
+                         useFixedBase=False, flags=flags, physicsClientId=client)
     part_names = _link_part_names(client, body_id, model)
     link_labels = {link: model.part(name).label for link, name in part_names.items()}
     for link in _link_ids(client, body_id):

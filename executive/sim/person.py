@@ -49,8 +49,9 @@ def elbow_position(
     d_vec = wrist - shoulder
     d = float(np.linalg.norm(d_vec))
     d = float(np.clip(d, abs(l_u - l_f) + 1e-6, l_u + l_f - 1e-6))
-    e = d_vec / max(np.linalg.norm(d_vec), 1e-9)
     down = np.array([0.0, 0.0, -1.0])
+    norm = float(np.linalg.norm(d_vec))
+    e = d_vec / norm if norm > 1e-9 else np.array([-1.0, 0.0, 0.0])
     n = down - e * float(down @ e)
     if np.linalg.norm(n) < 1e-6:
         n = np.cross(e, np.array([0.0, 1.0, 0.0]))

@@ -1,0 +1,630 @@
+"""6-DoF parallel-jaw grasp candidates on a single-view object point cloud.
+
+Method: antipodal-style sampling with a local collision and closing-region test, in the spirit of
+GPD (ten Pas et al., "Grasp Pose Detection in Point Clouds", IJRR 2017), adapted to one wrist-camera
+view of an object on a table. All inputs and outputs are in the world frame (z up), SI units.
+
+1. The cloud is voxel-downsampled (``voxel``, 3 mm) and a unit normal is estimated at every point
+   by PCA over its KD-tree neighbourhood (``normal_radius``), oriented towards the camera.
+2. Seed points are drawn with a seeded ``numpy.random.Generator``. Per seed the approach
+   directions are the inverted normal, ``n_perturbations`` tilted copies of it (the first tilted
+   towards straight down, the others about a random azimuth) and straight down (-z); only those
+   within ``approach_cone_deg`` of straight down are kept (the arm reaches over a table). Per
+   approach the closing axes are the minor principal axis of the seed's 3 cm neighbourhood
+   projected onto the plane perpendicular to the approach, and that axis rotated about the
+   approach by k * 180 deg / ``n_rotations`` (x and -x are the same grasp).
+3. Each (seed, approach, closing axis) frame is tested against the cloud points transformed into
+   it. The first surface along the approach is the lowest z (nearest the gripper) of the points in
+   the finger-wide strip around the approach line through the seed; the tool point goes
+   ``d = min(depth, local extent along the approach / 2)`` behind it. The closing region is
+   ``|x| <= stroke/2, |y| <= finger_width/2, palm_z <= z <= finger_tip``; its points give the
+   extent ``[xmin, xmax]`` along x; the grasp is re-centred on its middle and
+   ``width = xmax - xmin``.
+   A candidate is rejected when: the region holds fewer than ``min_points`` points; ``width + 2 *
+   clearance > stroke``; a finger box or the palm box (extended ``palm_check_depth`` behind the
+   palm face) has a corner below ``support_z + table_clearance``; a cloud point lies in the palm
+   box; a cloud point lies in a finger box at the opening ``width + 2 * clearance`` (the test also
+   covers the clearance gap, so a surface cut off by the region bound cannot hide in it); or, with
+   ``fill_below``, a finger or the palm box intersects the volume directly below an observed point
+   down to the support plane. A single view cannot see what is behind the visible surfaces; for an
+   object resting on a table, the space under its visible top is solid, and without this test a
+   finger could be placed inside the hidden body of a wide object (e.g. pinching the edge of a
+   slab). It is conservative for overhangs (the space under a handle or a raised plate counts as
+   occupied).
+4. Quality in [0, 1]: antipodality from the ``5`` region points at each x-extreme (mean of their
+   normals' components along the outward closing direction, +x on the right, -x on the left). A
+   side whose extreme normals do not face the finger (alignment < 0.3) is taken as unseen (its
+   bounding surface is on the hidden side of the view) and scores the prior 0.36, so a grasp with
+   one perfect visible side scores 0.6 and a grasp with two perfect sides 1.0. The antipodality is
+   the geometric mean of both side scores, scaled by ``0.6 + 0.2 * point score + 0.2 * centring``
+   (point score: region points / 40, capped at 1; centring: how close the region points' centroid
+   is to the grasp centre along x and y).
+5. Candidates are sorted by quality (stable), near-duplicates (tool point within
+   ``dedup_distance`` and approach and closing axis, sign-free, within ``dedup_angle_deg``) are
+   dropped, and at most ``max_grasps`` are returned.
+
+Every returned ``Grasp.T_world_grasp`` is a proper rotation: x the closing axis, z the approach
+(gripper towards object), y = z x x, origin at the tool point between the finger tips.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from perception.exceptions import NoGraspError
+from perception.gripper import GEN3_GRIPPER, GripperGeometry
+from perception.types import FloatArray, Grasp
+
+MIN_CLOUD_POINTS = 30
+"""Fewest input points ``sample_grasps`` accepts."""
+
+_CLOSING_AXIS_RADIUS = 0.03  # neighbourhood for the closing-axis PCA, m
+_MAX_NORMAL_NEIGHBOURS = 30
+_N_EXTREME = 5  # points per x-extreme used for antipodality
+_SEEN_ALIGNMENT = 0.3  # below this the side's bounding surface is taken as unseen
+_UNSEEN_SIDE = 0.36  # score of an unseen side: one perfect visible side gives 0.6
+_N_REF = 40  # region points for a full point score
+_DUP_APPROACH_DEG = 5.0  # approaches of one seed closer than this are merged
+_CHUNK_ELEMENTS = 2_000_000  # candidates x points evaluated at once (memory bound)
+
+REJECT_REASONS = (
+    "few_points",
+    "too_wide",
+    "table_collision",
+    "palm_collision",
+    "finger_collision",
+    "occupied_below",
+)
+
+
+def _check_int(name: str, value: object, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ValueError(f"SamplerOptions.{name} must be an integer >= {minimum}, got {value!r}")
+
+
+def _check_float(name: str, value: object, low: float, high: float = math.inf,
+                 low_open: bool = False) -> None:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise ValueError(f"SamplerOptions.{name} must be a finite number, got {value!r}")
+    if value < low or value > high or (low_open and value == low):
+        bound = f"({low}, {high}]" if low_open else f"[{low}, {high}]"
+        raise ValueError(f"SamplerOptions.{name} must be in {bound}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class SamplerOptions:
+    """Parameters of :func:`sample_grasps` (lengths in m, angles in degrees).
+
+    Attributes
+    ----------
+    n_seeds : seed points drawn from the downsampled cloud (all points when it has fewer).
+    voxel : voxel edge for downsampling; 0 disables it.
+    normal_radius : neighbourhood radius for the PCA normals.
+    approach_cone_deg : largest angle between an approach and straight down (-z world).
+    n_rotations : closing axes per approach, evenly spaced over 180 deg about it.
+    depth : how far the tool point goes behind the first surface (capped at half the local
+        extent along the approach).
+    clearance : free space per side between the object extent and each open finger.
+    min_points : fewest cloud points in the closing region.
+    table_clearance : lowest allowed height of any finger or palm corner above the support plane.
+    max_grasps : most grasps returned.
+    seed : seed of the random generator (seeds and approach perturbations).
+    gripper : the gripper's geometry.
+    n_perturbations : tilted copies of the inverted normal per seed.
+    perturbation_deg : tilt of those copies.
+    palm_check_depth : length of the palm box behind the palm face checked for points.
+    fill_below : treat the volume below each observed point down to the support as occupied.
+    dedup_distance : tool points closer than this may be duplicates.
+    dedup_angle_deg : approach and closing axes closer than this may be duplicates.
+    """
+
+    n_seeds: int = 400
+    voxel: float = 0.003
+    normal_radius: float = 0.01
+    approach_cone_deg: float = 75.0
+    n_rotations: int = 6
+    depth: float = 0.015
+    clearance: float = 0.008
+    min_points: int = 8
+    table_clearance: float = 0.002
+    max_grasps: int = 300
+    seed: int = 0
+    gripper: GripperGeometry = field(default=GEN3_GRIPPER)
+    n_perturbations: int = 2
+    perturbation_deg: float = 20.0
+    palm_check_depth: float = 0.08
+    fill_below: bool = True
+    dedup_distance: float = 0.005
+    dedup_angle_deg: float = 10.0
+
+    def __post_init__(self) -> None:
+        _check_int("n_seeds", self.n_seeds, 1)
+        _check_float("voxel", self.voxel, 0.0, 0.1)
+        _check_float("normal_radius", self.normal_radius, 0.0, 1.0, low_open=True)
+        _check_float("approach_cone_deg", self.approach_cone_deg, 0.0, 180.0)
+        _check_int("n_rotations", self.n_rotations, 1)
+        _check_float("depth", self.depth, 0.0, 1.0)
+        _check_float("clearance", self.clearance, 0.0, 1.0)
+        _check_int("min_points", self.min_points, 1)
+        _check_float("table_clearance", self.table_clearance, -1.0, 1.0)
+        _check_int("max_grasps", self.max_grasps, 1)
+        _check_int("seed", self.seed, 0)
+        _check_int("n_perturbations", self.n_perturbations, 0)
+        _check_float("perturbation_deg", self.perturbation_deg, 0.0, 90.0)
+        _check_float("palm_check_depth", self.palm_check_depth, 0.0, 1.0)
+        _check_float("dedup_distance", self.dedup_distance, 0.0, 1.0)
+        _check_float("dedup_angle_deg", self.dedup_angle_deg, 0.0, 90.0)
+        if not isinstance(self.fill_below, bool):
+            raise ValueError(f"SamplerOptions.fill_below must be a bool, got {self.fill_below!r}")
+        g = self.gripper
+        if not isinstance(g, GripperGeometry):
+            raise ValueError(f"SamplerOptions.gripper must be a GripperGeometry, got {g!r}")
+        for name in ("stroke", "finger_thickness", "finger_width", "finger_length",
+                     "palm_width", "palm_depth"):
+            v = getattr(g, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"SamplerOptions.gripper.{name} must be > 0, got {v!r}")
+        if not (math.isfinite(g.finger_tip) and 0.0 <= g.finger_tip < g.finger_length):
+            raise ValueError(
+                f"SamplerOptions.gripper.finger_tip must be in [0, finger_length), got "
+                f"{g.finger_tip!r}")
+        if 2.0 * self.clearance >= g.stroke:
+            raise ValueError(
+                f"SamplerOptions.clearance ({self.clearance} m per side) leaves no opening for a "
+                f"stroke of {g.stroke} m")
+
+
+@dataclass
+class SamplingStats:
+    """What :func:`sample_grasps_with_stats` did (counts are of candidates unless named)."""
+
+    n_input_points: int = 0
+    n_points: int = 0  # after voxel downsampling
+    n_seeds: int = 0
+    n_approaches_outside_cone: int = 0
+    n_candidates: int = 0
+    rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REJECT_REASONS, 0))
+    n_valid: int = 0
+    n_duplicates: int = 0
+    n_returned: int = 0
+
+    def summary(self) -> str:
+        rej = ", ".join(f"{k}={v}" for k, v in self.rejected.items())
+        return (f"{self.n_candidates} candidates from {self.n_seeds} seeds on {self.n_points} "
+                f"points ({self.n_approaches_outside_cone} approaches outside the cone); "
+                f"rejected: {rej}; valid {self.n_valid}, duplicates {self.n_duplicates}, "
+                f"returned {self.n_returned}")
+
+
+# ----------------------------------------------------------------------------- input checks
+
+
+def _as_points(value: object, name: str, min_count: int) -> FloatArray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be an (N, 3) array of numbers: {exc}") from exc
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (N, 3), got {arr.shape}")
+    if arr.shape[0] < min_count:
+        raise ValueError(f"{name} needs at least {min_count} points, got {arr.shape[0]}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return arr
+
+
+def _as_vec3(value: object, name: str) -> FloatArray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a 3-vector of numbers: {exc}") from exc
+    if arr.shape != (3,):
+        raise ValueError(f"{name} must have shape (3,), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return arr
+
+
+# ----------------------------------------------------------------------------- geometry helpers
+
+
+def _unit(v: FloatArray) -> FloatArray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n > 0.0, n, 1.0)
+
+
+def _perp_basis(a: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Two unit vectors completing each row of ``a`` (unit, (n, 3)) to an orthonormal basis."""
+    helper = np.where(np.abs(a[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    e1 = _unit(np.cross(a, helper))
+    return e1, np.cross(a, e1)
+
+
+def voxel_downsample(points: FloatArray, voxel: float) -> FloatArray:
+    """Centroid of the points in each occupied voxel of edge ``voxel`` (m); 0 returns a copy."""
+    pts = _as_points(points, "points", 1)
+    if voxel <= 0.0:
+        return pts.copy()
+    ijk = np.floor((pts - pts.min(axis=0)) / voxel).astype(np.int64)
+    dims = ijk.max(axis=0) + 1
+    key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    out = np.empty((counts.size, 3))
+    for k in range(3):
+        out[:, k] = np.bincount(inverse, weights=pts[:, k], minlength=counts.size)
+    return out / counts[:, None]
+
+
+def estimate_normals(points: FloatArray, viewpoint: FloatArray, radius: float,
+                     max_neighbours: int = _MAX_NORMAL_NEIGHBOURS) -> FloatArray:
+    """Unit surface normals by PCA, oriented towards the viewpoint.
+
+    Parameters
+    ----------
+    points : (N, 3) points, m.
+    viewpoint : (3,) position the normals should face (the camera), m, same frame.
+    radius : neighbourhood radius, m; at most ``max_neighbours`` nearest points within it are used.
+    max_neighbours : cap on the neighbourhood size (keeps the cost linear in N).
+
+    Returns
+    -------
+    (N, 3) unit normals with ``n . (viewpoint - p) >= 0``. Where fewer than 3 neighbours exist the
+    normal is the direction to the viewpoint.
+    """
+    pts = _as_points(points, "points", 1)
+    vp = _as_vec3(viewpoint, "viewpoint")
+    if not (math.isfinite(radius) and radius > 0.0):
+        raise ValueError(f"radius must be a positive finite number, got {radius!r}")
+    n = pts.shape[0]
+    k = max(1, min(int(max_neighbours), n))
+    dist, idx = cKDTree(pts).query(pts, k=k, distance_upper_bound=radius)
+    dist = dist.reshape(n, k)
+    idx = idx.reshape(n, k)
+    valid = np.isfinite(dist)
+    padded = np.vstack([pts, np.zeros((1, 3))])  # missing neighbours index row n
+    w = valid.astype(np.float64)[..., None]
+    nb = padded[idx]
+    count = valid.sum(axis=1)
+    mean = (nb * w).sum(axis=1) / np.maximum(count, 1)[:, None]
+    dev = (nb - mean[:, None, :]) * w
+    cov = np.einsum("nki,nkj->nij", dev, dev)
+    normals = np.linalg.eigh(cov)[1][:, :, 0]  # eigenvector of the smallest eigenvalue
+    to_vp = vp - pts
+    few = count < 3
+    normals[few] = to_vp[few]
+    normals = _unit(normals)
+    normals[np.einsum("ij,ij->i", normals, to_vp) < 0.0] *= -1.0
+    return normals
+
+
+# ----------------------------------------------------------------------------- candidates
+
+
+def _approaches(normals: FloatArray, opts: SamplerOptions,
+                rng: np.random.Generator) -> tuple[FloatArray, FloatArray, int]:
+    """Approaches per seed: (S, A, 3) unit vectors, (S, A) keep mask, number outside the cone."""
+    s = normals.shape[0]
+    down = np.array([0.0, 0.0, -1.0])
+    a0 = -normals
+    candidates = [a0]
+    tilt = math.radians(opts.perturbation_deg)
+    e1, e2 = _perp_basis(a0)
+    for j in range(opts.n_perturbations):
+        phi = rng.uniform(0.0, 2.0 * math.pi, s)
+        side = np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2
+        if j == 0:
+            # Tilt towards straight down: brings side-face normals into the cone.
+            towards = down - (a0 @ down)[:, None] * a0
+            ok = np.linalg.norm(towards, axis=1) > 1e-6
+            side[ok] = _unit(towards[ok])
+        candidates.append(math.cos(tilt) * a0 + math.sin(tilt) * side)
+    candidates.append(np.broadcast_to(down, (s, 3)))
+    app = _unit(np.stack(candidates, axis=1))
+    in_cone = app @ down >= math.cos(math.radians(opts.approach_cone_deg)) - 1e-12
+    # Merge near-identical approaches of one seed (e.g. a top-face normal and straight down).
+    dots = np.einsum("sai,sbi->sab", app, app)
+    close = np.triu(dots > math.cos(math.radians(_DUP_APPROACH_DEG)), k=1)
+    dup = np.zeros_like(in_cone)
+    for b in range(1, app.shape[1]):
+        dup[:, b] = np.any(close[:, :b, b] & in_cone[:, :b] & ~dup[:, :b], axis=1)
+    return app, in_cone & ~dup, int((~in_cone).sum())
+
+
+def _local_covariances(points: FloatArray, tree: cKDTree, seeds: FloatArray) -> FloatArray:
+    nbrs = tree.query_ball_point(seeds, r=_CLOSING_AXIS_RADIUS)
+    cov = np.zeros((len(seeds), 3, 3))
+    for i, nb in enumerate(nbrs):
+        if len(nb) >= 2:
+            q = points[nb]
+            q = q - q.mean(axis=0)
+            cov[i] = q.T @ q / len(nb)
+    return cov
+
+
+def _candidate_frames(points: FloatArray, normals: FloatArray, tree: cKDTree, seed_idx: FloatArray,
+                      opts: SamplerOptions, rng: np.random.Generator
+                      ) -> tuple[FloatArray, FloatArray, int]:
+    """Rotations (C, 3, 3) (columns x, y, z) and seed index per candidate; approaches dropped."""
+    app, keep, n_out = _approaches(normals[seed_idx], opts, rng)
+    s_i, a_i = np.nonzero(keep)
+    a = app[s_i, a_i]
+    cov3 = _local_covariances(points, tree, points[seed_idx])[s_i]
+    e1, e2 = _perp_basis(a)
+    basis = np.stack([e1, e2], axis=2)  # (Q, 3, 2)
+    cov2 = np.einsum("qia,qij,qjb->qab", basis, cov3, basis)
+    minor = np.linalg.eigh(cov2)[1][:, :, 0]
+    x0 = _unit(np.einsum("qia,qa->qi", basis, minor))
+    ax0 = np.cross(a, x0)
+    theta = np.arange(opts.n_rotations) * (math.pi / opts.n_rotations)
+    x = (np.cos(theta)[None, :, None] * x0[:, None, :]
+         + np.sin(theta)[None, :, None] * ax0[:, None, :])
+    z = np.broadcast_to(a[:, None, :], x.shape)
+    y = np.cross(z, x)
+    rot = np.stack([x, y, z], axis=-1).reshape(-1, 3, 3)
+    return rot, np.repeat(seed_idx[s_i], opts.n_rotations), n_out
+
+
+# ----------------------------------------------------------------------------- evaluation
+
+
+def _box_min_world_z(row: FloatArray, lo: FloatArray, hi: FloatArray) -> FloatArray:
+    """Lowest world-z offset of boxes [lo, hi] (c, 3) in frames whose world-z row is ``row``."""
+    return np.minimum(row * lo, row * hi).sum(axis=1)
+
+
+def _segments_hit_box(p: FloatArray, u: FloatArray, length: FloatArray, lo: FloatArray,
+                      hi: FloatArray) -> FloatArray:
+    """Whether segments ``p - t u``, t in [0, length], meet boxes [lo, hi]; (c, m) bool.
+
+    ``p`` (c, m, 3) in the box frames, ``u`` (c, 3), ``length`` (m,), ``lo``/``hi`` (c, 3).
+    """
+    us = np.where(np.abs(u) < 1e-12, 1e-12, u)[:, None, :]
+    t1 = (p - lo[:, None, :]) / us
+    t2 = (p - hi[:, None, :]) / us
+    t_in = np.minimum(t1, t2).max(axis=2)
+    t_out = np.maximum(t1, t2).min(axis=2)
+    return np.maximum(t_in, 0.0) <= np.minimum(t_out, length[None, :])
+
+
+def _evaluate(points: FloatArray, normals: FloatArray, origin: FloatArray, rot: FloatArray,
+              support_z: float, opts: SamplerOptions) -> dict[str, FloatArray]:
+    """Test candidates (frames ``rot`` at seed points ``origin``) against all points."""
+    g = opts.gripper
+    c = rot.shape[0]
+    hs = 0.5 * g.stroke
+    hfw = 0.5 * g.finger_width
+    pz, tip = g.palm_z, g.finger_tip
+    r_line = max(opts.voxel, 0.003)
+
+    q = np.einsum("cmk,ckj->cmj", points[None, :, :] - origin[:, None, :], rot)
+    x, y, z = q[..., 0], q[..., 1], q[..., 2]
+    ax, ay = np.abs(x), np.abs(y)
+    strip = ay <= hfw
+    # First surface along the approach: the seed itself is on the line, so this is finite.
+    z_first = np.where(strip & (ax <= r_line), z, np.inf).min(axis=1)
+    col = strip & (ax <= hs) & (z >= z_first[:, None])
+    extent = np.where(col, z, -np.inf).max(axis=1) - z_first
+    z_tool = z_first + np.minimum(opts.depth, 0.5 * extent)
+    zp = z - z_tool[:, None]
+    band = strip & (zp >= pz) & (zp <= tip)
+    region = band & (ax <= hs)
+    n_region = region.sum(axis=1)
+    xmin = np.where(region, x, np.inf).min(axis=1)
+    xmax = np.where(region, x, -np.inf).max(axis=1)
+    has = n_region > 0
+    width = np.where(has, xmax - xmin, 0.0)
+    shift = np.where(has, 0.5 * (xmin + xmax), 0.0)
+    xs = x - shift[:, None]
+    axs = np.abs(xs)
+    half_w = 0.5 * width
+    inner = half_w + opts.clearance  # finger pad at the opening
+    outer = inner + g.finger_thickness
+
+    reason = np.zeros(c, dtype=np.int64)
+
+    def mark(code: int, bad: FloatArray) -> None:
+        reason[(reason == 0) & bad] = code
+
+    mark(1, n_region < opts.min_points)
+    mark(2, width + 2.0 * opts.clearance > g.stroke + 1e-12)
+
+    # Table: lowest corner of the finger boxes and the palm box.
+    row = rot[:, 2, :]  # world z of the frame axes
+    tool_local = np.stack([shift, np.zeros(c), z_tool], axis=1)
+    tool_world = origin + np.einsum("cij,cj->ci", rot, tool_local)
+    ones = np.ones(c)
+    f_lo = np.stack([inner, -hfw * ones, pz * ones], axis=1)
+    f_hi = np.stack([outer, hfw * ones, tip * ones], axis=1)
+    fl_lo = np.stack([-outer, -hfw * ones, pz * ones], axis=1)
+    fl_hi = np.stack([-inner, hfw * ones, tip * ones], axis=1)
+    p_lo = np.tile([-0.5 * g.palm_width, -0.5 * g.palm_depth, pz - opts.palm_check_depth], (c, 1))
+    p_hi = np.tile([0.5 * g.palm_width, 0.5 * g.palm_depth, pz], (c, 1))
+    lowest = tool_world[:, 2] + np.minimum.reduce([
+        _box_min_world_z(row, f_lo, f_hi),
+        _box_min_world_z(row, fl_lo, fl_hi),
+        _box_min_world_z(row, p_lo, p_hi),
+    ])
+    mark(3, lowest < support_z + opts.table_clearance)
+
+    palm = ((ay <= 0.5 * g.palm_depth) & (zp < pz) & (zp >= pz - opts.palm_check_depth)
+            & (axs <= 0.5 * g.palm_width))
+    mark(4, palm.any(axis=1))
+    fingers = band & (axs > half_w[:, None] + 1e-9) & (axs <= outer[:, None])
+    mark(5, fingers.any(axis=1))
+
+    alive = np.nonzero(reason == 0)[0]
+    if opts.fill_below and alive.size:
+        local = np.stack([xs[alive], y[alive], zp[alive]], axis=2)
+        u = row[alive]  # world up in the grasp frames
+        length = np.maximum(points[:, 2] - support_z, 0.0)
+        hit = np.zeros((alive.size, points.shape[0]), dtype=bool)
+        for lo, hi in ((f_lo, f_hi), (fl_lo, fl_hi), (p_lo, p_hi)):
+            hit |= _segments_hit_box(local, u, length, lo[alive], hi[alive])
+        reason[alive[hit.any(axis=1)]] = 6
+        alive = np.nonzero(reason == 0)[0]
+
+    quality = np.zeros(c)
+    if alive.size:
+        quality[alive] = _quality(normals, rot[alive], region[alive], xs[alive], y[alive],
+                                  half_w[alive], hfw, n_region[alive], opts.voxel)
+    return {"reason": reason, "quality": quality, "width": width, "tool": tool_world}
+
+
+def _quality(normals: FloatArray, rot: FloatArray, region: FloatArray, xs: FloatArray,
+             y: FloatArray, half_w: FloatArray, hfw: float, n_region: FloatArray,
+             voxel: float) -> FloatArray:
+    """Antipodality x (0.6 + 0.2 point score + 0.2 centring) for valid candidates."""
+    k = min(_N_EXTREME, region.shape[1])
+    nx_all = np.einsum("mi,ci->cm", normals, rot[:, :, 0])  # normal . closing axis
+    sides = []
+    for sign in (1.0, -1.0):
+        key = np.where(region, sign * xs, -np.inf)
+        idx = np.argpartition(-key, k - 1, axis=1)[:, :k]
+        ok = np.take_along_axis(region, idx, axis=1)
+        align = (sign * np.take_along_axis(nx_all, idx, axis=1) * ok).sum(axis=1)
+        align = align / np.maximum(ok.sum(axis=1), 1)
+        sides.append(np.where(align >= _SEEN_ALIGNMENT, np.clip(align, 0.0, 1.0), _UNSEEN_SIDE))
+    antipodal = np.sqrt(sides[0] * sides[1])
+    point_score = np.minimum(1.0, n_region / _N_REF)
+    cnt = np.maximum(n_region, 1)
+    mx = np.abs((xs * region).sum(axis=1) / cnt)
+    my = np.abs((y * region).sum(axis=1) / cnt)
+    centring = np.clip(1.0 - 0.5 * (mx / np.maximum(half_w, voxel, 1e-3) + my / hfw), 0.0, 1.0)
+    return antipodal * (0.6 + 0.2 * point_score + 0.2 * centring)
+
+
+def _deduplicate(tool: FloatArray, rot: FloatArray, opts: SamplerOptions) -> FloatArray:
+    """Indices (into quality-sorted arrays) kept by greedy duplicate suppression."""
+    n = tool.shape[0]
+    if opts.dedup_distance <= 0.0 or n < 2:
+        return np.arange(min(n, opts.max_grasps))
+    pairs = cKDTree(tool).query_pairs(opts.dedup_distance, output_type="ndarray")
+    cos_a = math.cos(math.radians(opts.dedup_angle_deg))
+    if pairs.size:
+        i, j = pairs[:, 0], pairs[:, 1]
+        same_app = np.einsum("ni,ni->n", rot[i, :, 2], rot[j, :, 2]) >= cos_a
+        same_close = np.abs(np.einsum("ni,ni->n", rot[i, :, 0], rot[j, :, 0])) >= cos_a
+        pairs = pairs[same_app & same_close]
+    lo = np.minimum(pairs[:, 0], pairs[:, 1]) if pairs.size else np.zeros(0, np.int64)
+    hi = np.maximum(pairs[:, 0], pairs[:, 1]) if pairs.size else np.zeros(0, np.int64)
+    order = np.argsort(lo, kind="stable")
+    lo, hi = lo[order], hi[order]
+    starts = np.searchsorted(lo, np.arange(n + 1))
+    suppressed = np.zeros(n, dtype=bool)
+    kept: list[int] = []
+    for a in range(n):
+        if suppressed[a]:
+            continue
+        kept.append(a)
+        if len(kept) == opts.max_grasps:
+            break
+        suppressed[hi[starts[a]:starts[a + 1]]] = True
+    return np.asarray(kept, dtype=np.int64)
+
+
+# ----------------------------------------------------------------------------- public entry
+
+
+def sample_grasps_with_stats(cloud_world: FloatArray, viewpoint_world: FloatArray,
+                             support_z: float, options: SamplerOptions | None = None
+                             ) -> tuple[list[Grasp], SamplingStats]:
+    """:func:`sample_grasps` that also returns what happened to the candidates.
+
+    Raises
+    ------
+    ValueError
+        Bad input (names the argument).
+    NoGraspError
+        Nothing survived; the message gives the rejection counts.
+    """
+    opts = SamplerOptions() if options is None else options
+    if not isinstance(opts, SamplerOptions):
+        raise ValueError(f"options must be a SamplerOptions or None, got {type(opts).__name__}")
+    cloud = _as_points(cloud_world, "cloud_world", MIN_CLOUD_POINTS)
+    viewpoint = _as_vec3(viewpoint_world, "viewpoint_world")
+    if (isinstance(support_z, bool) or not isinstance(support_z, numbers.Real)
+            or not math.isfinite(support_z)):
+        raise ValueError(f"support_z must be a finite number, got {support_z!r}")
+    support_z = float(support_z)
+
+    stats = SamplingStats(n_input_points=cloud.shape[0])
+    points = voxel_downsample(cloud, opts.voxel)
+    stats.n_points = points.shape[0]
+    if points.shape[0] < opts.min_points:
+        raise NoGraspError(
+            f"cloud_world has {points.shape[0]} points after {opts.voxel} m voxel downsampling, "
+            f"fewer than min_points={opts.min_points}")
+    normals = estimate_normals(points, viewpoint, opts.normal_radius)
+    tree = cKDTree(points)
+
+    rng = np.random.default_rng(opts.seed)
+    m = points.shape[0]
+    seed_idx = (np.arange(m) if opts.n_seeds >= m
+                else np.sort(rng.choice(m, size=opts.n_seeds, replace=False)))
+    stats.n_seeds = int(seed_idx.size)
+    rot, cand_seed, stats.n_approaches_outside_cone = _candidate_frames(
+        points, normals, tree, seed_idx, opts, rng)
+    n_cand = rot.shape[0]
+    stats.n_candidates = n_cand
+
+    reason = np.zeros(n_cand, dtype=np.int64)
+    quality = np.zeros(n_cand)
+    width = np.zeros(n_cand)
+    tool = np.zeros((n_cand, 3))
+    chunk = max(1, _CHUNK_ELEMENTS // m)
+    for start in range(0, n_cand, chunk):
+        sl = slice(start, min(start + chunk, n_cand))
+        res = _evaluate(points, normals, points[cand_seed[sl]], rot[sl], support_z, opts)
+        reason[sl], quality[sl], width[sl], tool[sl] = (
+            res["reason"], res["quality"], res["width"], res["tool"])
+
+    for code, name in enumerate(REJECT_REASONS, start=1):
+        stats.rejected[name] = int((reason == code).sum())
+    valid = np.nonzero(reason == 0)[0]
+    stats.n_valid = int(valid.size)
+    if valid.size == 0:
+        raise NoGraspError(f"no grasp candidate survived: {stats.summary()}")
+
+    order = valid[np.argsort(-quality[valid], kind="stable")]
+    keep = order[_deduplicate(tool[order], rot[order], opts)]
+    stats.n_duplicates = int(min(valid.size, n_cand) - keep.size)
+    grasps = []
+    for i in keep:
+        t = np.eye(4)
+        t[:3, :3] = rot[i]
+        t[:3, 3] = tool[i]
+        grasps.append(Grasp(T_world_grasp=t, width=float(width[i]), quality=float(quality[i])))
+    stats.n_returned = len(grasps)
+    return grasps, stats
+
+
+def sample_grasps(cloud_world: FloatArray, viewpoint_world: FloatArray, support_z: float,
+                  options: SamplerOptions | None = None) -> list[Grasp]:
+    """Parallel-jaw grasp candidates on a single-view object cloud, best first.
+
+    Parameters
+    ----------
+    cloud_world : (N, 3) object points in the world frame (z up), m; N >= 30.
+    viewpoint_world : (3,) camera position in the world frame, m (normals face it).
+    support_z : height of the supporting table plane, world frame, m.
+    options : sampler parameters; defaults to ``SamplerOptions()``.
+
+    Returns
+    -------
+    Grasps in the world frame sorted by quality (descending), de-duplicated, at most
+    ``options.max_grasps``. Deterministic for a given ``options.seed``.
+
+    Raises
+    ------
+    ValueError
+        Wrong shape, NaN/inf, fewer than 30 points, bad viewpoint, support_z or options.
+    NoGraspError
+        No candidate survived; the message gives how many were rejected for which reason.
+    """
+    return sample_grasps_with_stats(cloud_world, viewpoint_world, support_z, options)[0]
