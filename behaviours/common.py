@@ -15,8 +15,12 @@ from typing import Any
 import py_trees
 from py_trees.common import Access, Status
 
+import numpy as np
+
 from executive.config import SessionConfig
 from executive.platform import Platform
+from motion.grasp_plan import GraspPlan
+from perception.types import FloatArray, ObjectObservation
 
 NAMESPACE = "/handover"
 
@@ -37,7 +41,28 @@ KEYS: dict[str, str] = {
     "failure": "str: the reason of the last failing step",
 }
 
+def held_points_tool(observation: ObjectObservation, plan: GraspPlan) -> FloatArray:
+    """The object's cloud in the tool frame of the grasp that holds it, m."""
+    T_grasp_world = np.linalg.inv(plan.T_world_grasp)
+    return observation.cloud_world @ T_grasp_world[:3, :3].T + T_grasp_world[:3, 3]
+
+
 _EXECUTOR = cf.ThreadPoolExecutor(max_workers=2, thread_name_prefix="handover-leaf")
+_IN_FLIGHT: set[cf.Future[Any]] = set()
+
+
+def wait_for_jobs(timeout: float) -> bool:
+    """Block until every leaf job in flight is done (or ``timeout`` s pass).
+
+    A simulation calls this between ticks so simulated time stands still while the robot
+    thinks, which makes episodes repeatable whatever the machine's speed. Returns False on
+    timeout.
+    """
+    pending = [f for f in _IN_FLIGHT if not f.done()]
+    if not pending:
+        return True
+    _, not_done = cf.wait(pending, timeout=timeout)
+    return not not_done
 
 
 class HandoverLeaf(py_trees.behaviour.Behaviour):
@@ -114,6 +139,8 @@ class AsyncLeaf(HandoverLeaf):
     def step(self) -> Status:
         if self._future is None:
             self._future = _EXECUTOR.submit(self.job())
+            _IN_FLIGHT.add(self._future)
+            self._future.add_done_callback(_IN_FLIGHT.discard)
             self.feedback_message = "working"
         if not self._future.done():
             return Status.RUNNING
@@ -126,4 +153,5 @@ class AsyncLeaf(HandoverLeaf):
     def terminate(self, new_status: Status) -> None:
         if self._future is not None:
             self._future.cancel()
+            _IN_FLIGHT.discard(self._future)
             self._future = None

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from py_trees.common import Status
 
-from behaviours.common import AsyncLeaf
+from behaviours.common import AsyncLeaf, held_points_tool
 from motion.ik import IKOptions, solve_ik
 from motion.robot import RobotModel
 from perception.handover_pose import compute_handover_target
@@ -16,7 +16,7 @@ from perception.types import FloatArray, HandoverTarget
 
 
 class ComputeHandoverPose(AsyncLeaf):
-    reads = ("person", "regions", "grasp_plan")
+    reads = ("person", "regions", "grasp_plan", "observation")
     writes = ("target",)
 
     def setup(self, **kwargs: Any) -> None:
@@ -32,6 +32,8 @@ class ComputeHandoverPose(AsyncLeaf):
         T_grasp_world = np.linalg.inv(plan.T_world_grasp)
         c_h = T_grasp_world[:3, :3] @ regions.pc_human.mean(axis=0) + T_grasp_world[:3, 3]
         c_r = T_grasp_world[:3, :3] @ regions.pc_robot.mean(axis=0) + T_grasp_world[:3, 3]
+        points = held_points_tool(self.bb.observation, plan)
+        floor = self.bb.observation.support_height
         robot = self.robot
         ik_opts = IKOptions(restarts=2)
 
@@ -41,7 +43,7 @@ class ComputeHandoverPose(AsyncLeaf):
 
         def work() -> HandoverTarget:
             base = robot.fk(q_seed, "base_link")[:3, 3]
-            return compute_handover_target(person, base, c_h, c_r, reach, self.table_top)
+            return compute_handover_target(person, base, c_h, c_r, reach, floor, points)
 
         return work
 

@@ -6,19 +6,21 @@ from typing import Any
 
 from py_trees.common import Status
 
-from behaviours.common import HandoverLeaf
-from motion.grasp_plan import plan_joint_move
+from behaviours.common import HandoverLeaf, held_points_tool
+from motion.grasp_plan import plan_carry
 from motion.robot import RobotModel
 
 LOST_PERSON_TIMEOUT = 1.0  # s without the person before delivery stops
+TABLE_CLEARANCE = 0.02  # m between the held object and the table along the carry path
 
 
 class Deliver(HandoverLeaf):
-    reads = ("target",)
+    reads = ("target", "observation", "grasp_plan")
 
     def setup(self, **kwargs: Any) -> None:
         super().setup(**kwargs)
         self.robot: RobotModel = kwargs["robot"]
+        self.table_top: float = float(kwargs.get("table_top", 0.0))
 
     def initialise(self) -> None:
         self._started = False
@@ -27,8 +29,11 @@ class Deliver(HandoverLeaf):
     def step(self) -> Status:
         now = self.platform.now()
         if not self._started:
-            traj = plan_joint_move(self.robot, self.platform.joint_positions(),
-                                   self.bb.target.q_robot, self.config.tree.speed_scale)
+            traj = plan_carry(self.robot, self.platform.joint_positions(),
+                              self.bb.target.q_robot,
+                              held_points_tool(self.bb.observation, self.bb.grasp_plan),
+                              self.bb.observation.support_height + TABLE_CLEARANCE,
+                              self.config.tree.speed_scale)
             self.platform.execute(traj)
             self._started = True
             self._last_seen = now

@@ -47,7 +47,7 @@ class ReleaseConfig(_Model):
     settle_time: float = Field(0.30, ge=0.0, description="stillness before the baseline, s")
     baseline_time: float = Field(0.15, gt=0.0, description="averaging window, s")
     timeout: float = Field(15.0, gt=0.0, description="wait for a pull at most, s")
-    hand_distance: float = Field(0.20, gt=0.0, description="person's wrist within this, m")
+    hand_distance: float = Field(0.12, gt=0.0, description="person wrist within this, m")
 
 
 class TreeConfig(_Model):

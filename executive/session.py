@@ -11,7 +11,7 @@ import numpy as np
 import py_trees
 from py_trees.common import Status
 
-from behaviours.common import NAMESPACE
+from behaviours.common import NAMESPACE, wait_for_jobs
 from executive.config import SessionConfig
 from executive.platform import Platform
 from motion.robot import RobotModel
@@ -24,6 +24,7 @@ class StepRecord:
     start: float | None = None  # platform time, s
     end: float | None = None
     message: str = ""
+    wall: float = 0.0  # wall-clock time spent ticking and waiting on this step, s
 
     @property
     def duration(self) -> float | None:
@@ -49,7 +50,7 @@ class SessionResult:
         out = asdict(self)
         out["steps"] = {
             name: {"status": r.status, "duration_s": r.duration, "start_s": r.start,
-                   "message": r.message}
+                   "wall_s": r.wall, "message": r.message}
             for name, r in self.steps.items()
         }
         return out
@@ -66,8 +67,9 @@ class Session:
     """Ticks the handover tree on a platform until it ends or ``max_duration`` passes."""
 
     def __init__(self, config: SessionConfig, platform: Platform, robot: RobotModel,
-                 table_top: float = 0.0) -> None:
+                 table_top: float = 0.0, lockstep: bool = True) -> None:
         self.config = config
+        self.lockstep = lockstep
         self.platform = platform
         py_trees.blackboard.Blackboard.clear()
         self.root = create_tree(config.tree.grasp_attempts)
@@ -86,23 +88,36 @@ class Session:
                 continue
             if rec.start is None:
                 rec.start = t_before
+            finished = node.status in (Status.SUCCESS, Status.FAILURE)
+            if finished and (rec.end is None or rec.status == Status.RUNNING.value):
+                rec.end = t_after
             rec.status = node.status.value
             rec.message = node.feedback_message
-            if node.status in (Status.SUCCESS, Status.FAILURE):
-                rec.end = t_after
+
+    def _charge_wall(self, seconds: float) -> None:
+        node = self.root.tip()
+        while node is not None and node.name not in self.records:
+            node = node.parent
+        if node is not None:
+            self.records[node.name].wall += seconds
+
+    def tick_once(self) -> bool:
+        """One tick of the tree, then one tick period of the platform; True while running."""
+        t_before = self.platform.now()
+        w0 = time.perf_counter()
+        self.tree.tick()
+        if self.lockstep and not wait_for_jobs(timeout=60.0):
+            raise RuntimeError("a leaf's computation took longer than 60 s")
+        self._charge_wall(time.perf_counter() - w0)
+        self.platform.step(1.0 / self.config.tree.rate)
+        self._record(t_before, self.platform.now())
+        return self.root.status == Status.RUNNING
 
     def run(self) -> SessionResult:
-        period = 1.0 / self.config.tree.rate
         wall0 = time.perf_counter()
         t_start = self.platform.now()
         timed_out = False
-        while True:
-            t_before = self.platform.now()
-            self.tree.tick()
-            self.platform.step(period)
-            self._record(t_before, self.platform.now())
-            if self.root.status != Status.RUNNING:
-                break
+        while self.tick_once():
             if self.platform.now() - t_start > self.config.tree.max_duration:
                 timed_out = True
                 self.root.stop(Status.INVALID)

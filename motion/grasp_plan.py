@@ -127,3 +127,65 @@ def plan_joint_move(
     """Time-optimal straight joint-space move between two configurations."""
     return time_optimal(np.vstack([q_start, q_goal]), model.v_max, model.a_max,
                         TrajectoryOptions(velocity_scale=velocity_scale))
+
+
+def lowest_point_along(
+    model: RobotModel, path: FloatArray, points_tool: FloatArray, stride: int = 4
+) -> float:
+    """Lowest world z (m) that the held points (tool frame) reach along a joint path."""
+    low = np.inf
+    for q in path[::stride]:
+        T = model.fk(q, "tool_frame")
+        low = min(low, float((points_tool @ T[:3, :3].T)[:, 2].min() + T[2, 3]))
+    T = model.fk(path[-1], "tool_frame")
+    return min(low, float((points_tool @ T[:3, :3].T)[:, 2].min() + T[2, 3]))
+
+
+def plan_carry(
+    model: RobotModel,
+    q_start: FloatArray,
+    q_goal: FloatArray,
+    points_tool: FloatArray,
+    floor_z: float,
+    velocity_scale: float = 0.6,
+    rises: tuple[float, ...] = (0.10, 0.20, 0.30),
+) -> JointTrajectory:
+    """A time-optimal move carrying an object whose points (tool frame, m) stay above
+    ``floor_z`` (world, m): straight in joint space if that clears, else through a raised
+    via pose half-way between the start and goal tool poses.
+
+    Raises
+    ------
+    PlanningError
+        When no tried path keeps the object above the floor.
+    """
+    from scipy.spatial.transform import Rotation, Slerp
+
+    opts = TrajectoryOptions(velocity_scale=velocity_scale)
+    pts = np.asarray(points_tool, float)
+    if len(pts) > 300:
+        pts = pts[np.linspace(0, len(pts) - 1, 300).astype(int)]
+    direct = time_optimal(np.vstack([q_start, q_goal]), model.v_max, model.a_max, opts)
+    low = lowest_point_along(model, direct.positions, pts)
+    if low >= floor_z:
+        return direct
+    T_s, T_g = model.fk(q_start), model.fk(q_goal)
+    mid = Slerp([0.0, 1.0], Rotation.from_matrix([T_s[:3, :3], T_g[:3, :3]]))(0.5)
+    lows = [low]
+    for rise in rises:
+        T_via = np.eye(4)
+        T_via[:3, :3] = mid.as_matrix()
+        T_via[:3, 3] = (T_s[:3, 3] + T_g[:3, 3]) / 2
+        T_via[2, 3] = max(T_s[2, 3], T_g[2, 3]) + rise
+        ik = solve_ik(model, T_via, q_seed=(q_start + q_goal) / 2)
+        if not ik.success:
+            continue
+        traj = time_optimal(np.vstack([q_start, ik.q, q_goal]), model.v_max, model.a_max, opts)
+        low = lowest_point_along(model, traj.positions, pts)
+        if low >= floor_z:
+            return traj
+        lows.append(low)
+    raise PlanningError(
+        f"every carry path takes the object down to z = {max(lows):.3f} m "
+        f"(floor {floor_z:.3f} m)"
+    )

@@ -42,7 +42,12 @@ class IKOptions:
     seed
         Seed of the random generator used for restarts (deterministic results).
     posture_weight
-        Gain of the null-space pull towards ``model.home`` (0 disables it).
+        Gain of the null-space pull towards ``model.home`` (0 disables it). Applied on the
+        random restarts, whose starts are arbitrary; near singularities it lets the arm drift
+        along its self-motion, so the seeded first start goes without it unless
+        ``posture_on_seed``.
+    posture_on_seed
+        Also apply the posture pull on the first (seeded) start.
     """
 
     max_iterations: int = 100
@@ -54,6 +59,7 @@ class IKOptions:
     restarts: int = 20
     seed: int | None = 0
     posture_weight: float = 0.05
+    posture_on_seed: bool = False
 
 
 @dataclass
@@ -113,6 +119,7 @@ def _descend(
     target: pin.SE3,
     qp: np.ndarray,
     qp_home: np.ndarray,
+    posture_weight: float,
     opts: IKOptions,
 ) -> tuple[np.ndarray, float, float, int, bool]:
     """One damped least-squares descent from ``qp`` (Pinocchio layout)."""
@@ -140,10 +147,10 @@ def _descend(
         Jt = pin.Jlog6(T_frame_target) @ J
         JJt = Jt @ Jt.T
         v = Jt.T @ np.linalg.solve(JJt + lam, err)
-        if opts.posture_weight > 0.0:
+        if posture_weight > 0.0:
             # (Nearly) exact null-space projector: a damped one leaks the posture pull into the
             # task and stalls the error above the tolerance.
-            z = opts.posture_weight * pin.difference(m, qp, qp_home)
+            z = posture_weight * pin.difference(m, qp, qp_home)
             v += z - Jt.T @ np.linalg.solve(JJt + tiny, Jt @ z)
         v *= opts.step
         peak = np.max(np.abs(v))
@@ -170,7 +177,8 @@ def _solve_single(
     best_cost = np.inf
     for attempt in range(opts.restarts + 1):
         q0 = q_seed if attempt == 0 else model.random_configuration(rng, margin=0.05)
-        qp, dp, dr, its, ok = _descend(model, fid, target, model.to_pin(q0), qp_home, opts)
+        w = opts.posture_weight if attempt > 0 or opts.posture_on_seed else 0.0
+        qp, dp, dr, its, ok = _descend(model, fid, target, model.to_pin(q0), qp_home, w, opts)
         total += its
         if ok:
             return IKResult(model.from_pin(qp), True, dp, dr, total, attempt)
@@ -259,7 +267,7 @@ def solve_ik_or_raise(
     """`solve_ik`, raising `IKError` (naming the frame and residuals) when it fails."""
     result = solve_ik(model, T_world_target, q_seed, frame, options, symmetric_about_z)
     if not result.success:
-        p = np.asarray(T_world_target, dtype=float)[:3, 3]
+        p = validate_pose(T_world_target)[:3, 3]
         raise IKError(
             f"IK failed for frame {frame!r} at position {np.round(p, 4).tolist()} m: "
             f"residual {result.position_error:.2e} m, {result.rotation_error:.2e} rad after "

@@ -65,12 +65,12 @@ MIN_CLOUD_POINTS = 30
 
 _CLOSING_AXIS_RADIUS = 0.03  # neighbourhood for the closing-axis PCA, m
 _MAX_NORMAL_NEIGHBOURS = 30
-_N_EXTREME = 5  # points per x-extreme used for antipodality
 _SEEN_ALIGNMENT = 0.3  # below this the side's bounding surface is taken as unseen
 _UNSEEN_SIDE = 0.36  # score of an unseen side: one perfect visible side gives 0.6
 _N_REF = 40  # region points for a full point score
+_PROFILE_BINS = 4  # bins across the pad width for the boundary profile of an unseen side
 _DUP_APPROACH_DEG = 5.0  # approaches of one seed closer than this are merged
-_CHUNK_ELEMENTS = 2_000_000  # candidates x points evaluated at once (memory bound)
+_CHUNK_ELEMENTS = 250_000  # candidates x points per evaluation batch (stays in cache)
 
 REJECT_REASONS = (
     "few_points",
@@ -79,6 +79,7 @@ REJECT_REASONS = (
     "palm_collision",
     "finger_collision",
     "occupied_below",
+    "not_antipodal",
 )
 
 
@@ -121,6 +122,9 @@ class SamplerOptions:
     fill_below : treat the volume below each observed point down to the support as occupied.
     dedup_distance : tool points closer than this may be duplicates.
     dedup_angle_deg : approach and closing axes closer than this may be duplicates.
+    friction_cone_deg : half-angle of the pads' friction cone (40 deg: mu ~ 0.84). A visible
+        contact whose mean normal is further than this from the closing axis cannot hold; since
+        it is under 45 deg, no grasp pinching a right-angled edge across its two faces passes.
     """
 
     n_seeds: int = 400
@@ -141,6 +145,7 @@ class SamplerOptions:
     fill_below: bool = True
     dedup_distance: float = 0.005
     dedup_angle_deg: float = 10.0
+    friction_cone_deg: float = 40.0
 
     def __post_init__(self) -> None:
         _check_int("n_seeds", self.n_seeds, 1)
@@ -159,6 +164,7 @@ class SamplerOptions:
         _check_float("palm_check_depth", self.palm_check_depth, 0.0, 1.0)
         _check_float("dedup_distance", self.dedup_distance, 0.0, 1.0)
         _check_float("dedup_angle_deg", self.dedup_angle_deg, 0.0, 90.0)
+        _check_float("friction_cone_deg", self.friction_cone_deg, 0.0, 90.0)
         if not isinstance(self.fill_below, bool):
             raise ValueError(f"SamplerOptions.fill_below must be a bool, got {self.fill_below!r}")
         g = self.gripper
@@ -378,23 +384,61 @@ def _box_min_world_z(row: FloatArray, lo: FloatArray, hi: FloatArray) -> FloatAr
     return np.minimum(row * lo, row * hi).sum(axis=1)
 
 
-def _segments_hit_box(p: FloatArray, u: FloatArray, length: FloatArray, lo: FloatArray,
-                      hi: FloatArray) -> FloatArray:
-    """Whether segments ``p - t u``, t in [0, length], meet boxes [lo, hi]; (c, m) bool.
+def _column_tops(points: FloatArray, cell: float) -> FloatArray:
+    """Highest point per ``cell`` x ``cell`` xy cell: the tops of the filled-below columns."""
+    ij = np.floor((points[:, :2] - points[:, :2].min(axis=0)) / cell).astype(np.int64)
+    key = ij[:, 0] * (ij[:, 1].max() + 1) + ij[:, 1]
+    order = np.lexsort((-points[:, 2], key))  # per cell, highest first
+    first = np.ones(order.size, dtype=bool)
+    first[1:] = key[order][1:] != key[order][:-1]
+    return points[order[first]]
 
-    ``p`` (c, m, 3) in the box frames, ``u`` (c, 3), ``length`` (m,), ``lo``/``hi`` (c, 3).
+
+def _segments_hit_boxes(coords: list[FloatArray], u: FloatArray, length: FloatArray,
+                        boxes: list[tuple[FloatArray, FloatArray]]) -> FloatArray:
+    """Whether segments ``p - t u``, t in [0, length], meet any of the boxes; (c, m) bool.
+
+    ``coords`` are the segment tops' x, y, z (each (c, m)) in the candidate frames, ``u`` (c, 3)
+    world up in those frames, ``length`` (m,) and each box a (lo, hi) pair of (c, 3) corners.
     """
-    us = np.where(np.abs(u) < 1e-12, 1e-12, u)[:, None, :]
-    t1 = (p - lo[:, None, :]) / us
-    t2 = (p - hi[:, None, :]) / us
-    t_in = np.minimum(t1, t2).max(axis=2)
-    t_out = np.maximum(t1, t2).min(axis=2)
-    return np.maximum(t_in, 0.0) <= np.minimum(t_out, length[None, :])
+    us = np.where(np.abs(u) < 1e-12, 1e-12, u)  # parallel axes give huge, harmless t
+    hit = np.zeros(coords[0].shape, dtype=bool)
+    for lo, hi in boxes:
+        t_in = np.zeros(coords[0].shape)
+        t_out = np.broadcast_to(length[None, :], coords[0].shape)
+        for k in range(3):
+            t1 = (coords[k] - lo[:, k:k + 1]) / us[:, k:k + 1]
+            t2 = (coords[k] - hi[:, k:k + 1]) / us[:, k:k + 1]
+            t_in = np.maximum(t_in, np.minimum(t1, t2))
+            t_out = np.minimum(t_out, np.maximum(t1, t2))
+        hit |= t_in <= t_out
+    return hit
 
 
-def _evaluate(points: FloatArray, normals: FloatArray, origin: FloatArray, rot: FloatArray,
-              support_z: float, opts: SamplerOptions) -> dict[str, FloatArray]:
-    """Test candidates (frames ``rot`` at seed points ``origin``) against all points."""
+def _frame_coords(points: FloatArray, origin: FloatArray, rot: FloatArray,
+                  dtype: type = np.float64) -> list[FloatArray]:
+    """x, y, z (each (c, m)) of ``points`` in the frames ``rot`` at ``origin``."""
+    ref = points.mean(axis=0)  # small magnitudes keep float32 accurate to well under 1 um
+    p = np.ascontiguousarray((points - ref).T, dtype=dtype)  # BLAS is slow on F-order here
+    o = origin - ref
+    out = []
+    for k in range(3):
+        axis = rot[:, :, k]
+        v = axis.astype(dtype) @ p
+        v -= np.einsum("ci,ci->c", o, axis).astype(dtype)[:, None]
+        out.append(v)
+    return out
+
+
+def _evaluate(points: FloatArray, normals: FloatArray, columns: FloatArray | None,
+              origin: FloatArray, rot: FloatArray, support_z: float,
+              opts: SamplerOptions) -> dict[str, FloatArray]:
+    """Test candidates (frames ``rot`` at seed points ``origin``) against the cloud.
+
+    Stages run on the candidates still alive, cheapest first, so each rejection is counted under
+    the first reason that applies. The dense (candidate, point) arrays are float32 and reduced
+    with ``where=`` to keep the memory traffic down; that is what the run time is made of.
+    """
     g = opts.gripper
     c = rot.shape[0]
     hs = 0.5 * g.stroke
@@ -402,101 +446,148 @@ def _evaluate(points: FloatArray, normals: FloatArray, origin: FloatArray, rot: 
     pz, tip = g.palm_z, g.finger_tip
     r_line = max(opts.voxel, 0.003)
 
-    q = np.einsum("cmk,ckj->cmj", points[None, :, :] - origin[:, None, :], rot)
-    x, y, z = q[..., 0], q[..., 1], q[..., 2]
-    ax, ay = np.abs(x), np.abs(y)
-    strip = ay <= hfw
-    # First surface along the approach: the seed itself is on the line, so this is finite.
-    z_first = np.where(strip & (ax <= r_line), z, np.inf).min(axis=1)
-    col = strip & (ax <= hs) & (z >= z_first[:, None])
-    extent = np.where(col, z, -np.inf).max(axis=1) - z_first
+    # Stage 1: first surface, depth, closing region and its extent.
+    x, y, z = _frame_coords(points, origin, rot, np.float32)
+    ax = np.abs(x)
+    strip = np.abs(y) <= hfw
+    in_x = ax <= hs
+    # The seed itself lies on the approach line, so z_first is finite and <= 0.
+    z_first = np.min(z, axis=1, where=strip & (ax <= r_line), initial=np.inf).astype(np.float64)
+    col = strip & in_x
+    col &= z >= z_first[:, None]
+    extent = np.max(z, axis=1, where=col, initial=-np.inf) - z_first
     z_tool = z_first + np.minimum(opts.depth, 0.5 * extent)
-    zp = z - z_tool[:, None]
-    band = strip & (zp >= pz) & (zp <= tip)
-    region = band & (ax <= hs)
-    n_region = region.sum(axis=1)
-    xmin = np.where(region, x, np.inf).min(axis=1)
-    xmax = np.where(region, x, -np.inf).max(axis=1)
+    zp = z
+    zp -= z_tool.astype(np.float32)[:, None]  # z is not needed any more
+    band = strip & (zp >= pz)
+    band &= zp <= tip
+    region = band & in_x
+    n_region = np.count_nonzero(region, axis=1)
     has = n_region > 0
+    xmin = np.min(x, axis=1, where=region, initial=np.inf).astype(np.float64)
+    xmax = np.max(x, axis=1, where=region, initial=-np.inf).astype(np.float64)
     width = np.where(has, xmax - xmin, 0.0)
     shift = np.where(has, 0.5 * (xmin + xmax), 0.0)
-    xs = x - shift[:, None]
-    axs = np.abs(xs)
     half_w = 0.5 * width
-    inner = half_w + opts.clearance  # finger pad at the opening
+    inner = half_w + opts.clearance  # finger pads at the opening
     outer = inner + g.finger_thickness
 
     reason = np.zeros(c, dtype=np.int64)
+    reason[n_region < opts.min_points] = 1
+    reason[(reason == 0) & (width + 2.0 * opts.clearance > g.stroke + 1e-12)] = 2
 
-    def mark(code: int, bad: FloatArray) -> None:
-        reason[(reason == 0) & bad] = code
-
-    mark(1, n_region < opts.min_points)
-    mark(2, width + 2.0 * opts.clearance > g.stroke + 1e-12)
-
-    # Table: lowest corner of the finger boxes and the palm box.
+    # Stage 2: lowest corner of the finger boxes and the (extended) palm box above the table.
+    ones = np.ones(c)
+    boxes = [
+        (np.stack([inner, -hfw * ones, pz * ones], 1),
+         np.stack([outer, hfw * ones, tip * ones], 1)),
+        (np.stack([-outer, -hfw * ones, pz * ones], 1),
+         np.stack([-inner, hfw * ones, tip * ones], 1)),
+        (np.tile([-0.5 * g.palm_width, -0.5 * g.palm_depth, pz - opts.palm_check_depth], (c, 1)),
+         np.tile([0.5 * g.palm_width, 0.5 * g.palm_depth, pz], (c, 1))),
+    ]
     row = rot[:, 2, :]  # world z of the frame axes
     tool_local = np.stack([shift, np.zeros(c), z_tool], axis=1)
-    tool_world = origin + np.einsum("cij,cj->ci", rot, tool_local)
-    ones = np.ones(c)
-    f_lo = np.stack([inner, -hfw * ones, pz * ones], axis=1)
-    f_hi = np.stack([outer, hfw * ones, tip * ones], axis=1)
-    fl_lo = np.stack([-outer, -hfw * ones, pz * ones], axis=1)
-    fl_hi = np.stack([-inner, hfw * ones, tip * ones], axis=1)
-    p_lo = np.tile([-0.5 * g.palm_width, -0.5 * g.palm_depth, pz - opts.palm_check_depth], (c, 1))
-    p_hi = np.tile([0.5 * g.palm_width, 0.5 * g.palm_depth, pz], (c, 1))
-    lowest = tool_world[:, 2] + np.minimum.reduce([
-        _box_min_world_z(row, f_lo, f_hi),
-        _box_min_world_z(row, fl_lo, fl_hi),
-        _box_min_world_z(row, p_lo, p_hi),
-    ])
-    mark(3, lowest < support_z + opts.table_clearance)
+    tool = origin + np.einsum("cij,cj->ci", rot, tool_local)
+    lowest = tool[:, 2] + np.minimum.reduce([_box_min_world_z(row, lo, hi) for lo, hi in boxes])
+    reason[(reason == 0) & (lowest < support_z + opts.table_clearance)] = 3
 
-    palm = ((ay <= 0.5 * g.palm_depth) & (zp < pz) & (zp >= pz - opts.palm_check_depth)
-            & (axs <= 0.5 * g.palm_width))
-    mark(4, palm.any(axis=1))
-    fingers = band & (axs > half_w[:, None] + 1e-9) & (axs <= outer[:, None])
-    mark(5, fingers.any(axis=1))
-
+    # Stage 3: cloud points in the palm box or the finger boxes (clearance gap included).
     alive = np.nonzero(reason == 0)[0]
-    if opts.fill_below and alive.size:
-        local = np.stack([xs[alive], y[alive], zp[alive]], axis=2)
-        u = row[alive]  # world up in the grasp frames
-        length = np.maximum(points[:, 2] - support_z, 0.0)
-        hit = np.zeros((alive.size, points.shape[0]), dtype=bool)
-        for lo, hi in ((f_lo, f_hi), (fl_lo, fl_hi), (p_lo, p_hi)):
-            hit |= _segments_hit_box(local, u, length, lo[alive], hi[alive])
+    if alive.size:
+        ya = np.abs(y[alive])
+        za = zp[alive]
+        xa = np.abs(x[alive] - shift[alive, None].astype(np.float32))
+        palm = ((ya <= 0.5 * g.palm_depth) & (za < pz) & (za >= pz - opts.palm_check_depth)
+                & (xa <= 0.5 * g.palm_width))
+        reason[alive[palm.any(axis=1)]] = 4
+        fingers = (band[alive] & (xa > half_w[alive, None] + 1e-6)
+                   & (xa <= outer[alive, None]))
+        reason[alive[(reason[alive] == 0) & fingers.any(axis=1)]] = 5
+        alive = np.nonzero(reason == 0)[0]
+
+    # Stage 4: fingers or palm inside the volume below the observed surface.
+    if columns is not None and alive.size:
+        coords = _frame_coords(columns, tool[alive], rot[alive])
+        length = np.maximum(columns[:, 2] - support_z, 0.0)
+        hit = _segments_hit_boxes(coords, row[alive], length,
+                                  [(lo[alive], hi[alive]) for lo, hi in boxes])
         reason[alive[hit.any(axis=1)]] = 6
         alive = np.nonzero(reason == 0)[0]
 
+    # Stage 5: contact normals at the two extremes (antipodality) and the quality.
     quality = np.zeros(c)
     if alive.size:
-        quality[alive] = _quality(normals, rot[alive], region[alive], xs[alive], y[alive],
-                                  half_w[alive], hfw, n_region[alive], opts.voxel)
-    return {"reason": reason, "quality": quality, "width": width, "tool": tool_world}
+        xs = x[alive] - shift[alive, None].astype(np.float32)
+        antipodal, bad = _antipodality(normals, rot[alive], region[alive], strip[alive],
+                                       zp[alive], xs, y[alive], half_w[alive], opts)
+        quality[alive] = antipodal * _support_score(region[alive], xs, y[alive], half_w[alive],
+                                                    n_region[alive], hfw, opts.voxel)
+        reason[alive[bad]] = 7
+        quality[reason != 0] = 0.0
+    return {"reason": reason, "quality": quality, "width": width, "tool": tool}
 
 
-def _quality(normals: FloatArray, rot: FloatArray, region: FloatArray, xs: FloatArray,
-             y: FloatArray, half_w: FloatArray, hfw: float, n_region: FloatArray,
-             voxel: float) -> FloatArray:
-    """Antipodality x (0.6 + 0.2 point score + 0.2 centring) for valid candidates."""
-    k = min(_N_EXTREME, region.shape[1])
-    nx_all = np.einsum("mi,ci->cm", normals, rot[:, :, 0])  # normal . closing axis
-    sides = []
+def _antipodality(normals: FloatArray, rot: FloatArray, region: FloatArray, strip: FloatArray,
+                  zp: FloatArray, xs: FloatArray, y: FloatArray, half_w: FloatArray,
+                  opts: SamplerOptions) -> tuple[FloatArray, FloatArray]:
+    """Antipodal score in [0, 1] and the not-antipodal mask of valid candidates.
+
+    Per side the contact patch is the region points within ``_PATCH`` of the extreme; its
+    alignment is the mean of the normals' components along the outward closing direction. A side
+    with alignment below ``_SEEN_ALIGNMENT`` is unseen (the object's bounding surface there is on
+    the hidden side of the view) unless the visible surface goes on under the fingertip (then the
+    finger would meet that surface, badly aligned). A seen side further than the friction cone
+    from the closing axis makes the grasp not antipodal. An unseen side is assumed to be a wall
+    along the visible boundary, parallel to the approach: the boundary profile across the pad
+    (the outermost point in each of ``_PROFILE_BINS`` bins along y) gives its inclination, and
+    a wall outside the friction cone (e.g. across the corner of a box seen from the top) also
+    makes the grasp not antipodal.
+    """
+    g = opts.gripper
+    patch_tol = max(1.5 * opts.voxel, 0.003)
+    reach = opts.clearance + g.finger_thickness
+    hw = half_w[:, None].astype(np.float32)
+    nx = np.ascontiguousarray(rot[:, :, 0], dtype=np.float32) @ np.ascontiguousarray(
+        normals.T, dtype=np.float32)  # normal . closing axis, (c, m)
+    under_tip = strip & (zp > g.finger_tip) & (zp <= g.finger_tip + reach)
+    min_align = math.cos(math.radians(opts.friction_cone_deg))
+    scores = []
+    bad = np.zeros(rot.shape[0], dtype=bool)
+    bin_w = g.finger_width / _PROFILE_BINS
+    bins = [region & (y >= -0.5 * g.finger_width + b * bin_w)
+            & (y <= -0.5 * g.finger_width + (b + 1) * bin_w) for b in range(_PROFILE_BINS)]
+    offset = np.arange(_PROFILE_BINS)
     for sign in (1.0, -1.0):
-        key = np.where(region, sign * xs, -np.inf)
-        idx = np.argpartition(-key, k - 1, axis=1)[:, :k]
-        ok = np.take_along_axis(region, idx, axis=1)
-        align = (sign * np.take_along_axis(nx_all, idx, axis=1) * ok).sum(axis=1)
-        align = align / np.maximum(ok.sum(axis=1), 1)
-        sides.append(np.where(align >= _SEEN_ALIGNMENT, np.clip(align, 0.0, 1.0), _UNSEEN_SIDE))
-    antipodal = np.sqrt(sides[0] * sides[1])
+        sx = sign * xs
+        profile = np.stack([np.max(sx, axis=1, where=inb, initial=-np.inf) for inb in bins], 1)
+        top = np.argmax(profile, axis=1)
+        dist = np.abs(offset[None, :] - top[:, None])
+        drop = profile.max(axis=1, keepdims=True) - profile - 0.5 * opts.voxel
+        far = (dist >= 2) & np.isfinite(profile)  # bins >= 1 cm away: voxel jitter is small
+        slope = np.max(np.where(far, drop / np.maximum(dist, 1) / bin_w, 0.0), axis=1)
+        wall_align = 1.0 / np.sqrt(1.0 + np.maximum(slope, 0.0) ** 2)
+        patch = region & (sx >= hw - patch_tol)
+        align = (np.sum(sign * nx, axis=1, where=patch, dtype=np.float64)
+                 / np.maximum(np.count_nonzero(patch, axis=1), 1))
+        continues = np.any(under_tip & (sx > hw + 1e-6) & (sx <= hw + reach), axis=1)
+        seen = (align >= _SEEN_ALIGNMENT) | continues
+        bad |= seen & (align < min_align)
+        bad |= ~seen & (wall_align < min_align)
+        scores.append(np.where(seen, np.clip(align, 0.0, 1.0), _UNSEEN_SIDE * wall_align))
+    return np.sqrt(scores[0] * scores[1]), bad
+
+
+def _support_score(region: FloatArray, xs: FloatArray, y: FloatArray, half_w: FloatArray,
+                   n_region: FloatArray, hfw: float, voxel: float) -> FloatArray:
+    """0.6 + 0.2 * point score + 0.2 * centring, in [0.6, 1]."""
     point_score = np.minimum(1.0, n_region / _N_REF)
     cnt = np.maximum(n_region, 1)
-    mx = np.abs((xs * region).sum(axis=1) / cnt)
-    my = np.abs((y * region).sum(axis=1) / cnt)
-    centring = np.clip(1.0 - 0.5 * (mx / np.maximum(half_w, voxel, 1e-3) + my / hfw), 0.0, 1.0)
-    return antipodal * (0.6 + 0.2 * point_score + 0.2 * centring)
+    mx = np.abs(np.sum(xs, axis=1, where=region, dtype=np.float64) / cnt)
+    my = np.abs(np.sum(y, axis=1, where=region, dtype=np.float64) / cnt)
+    centring = np.clip(1.0 - 0.5 * (mx / np.maximum(half_w, max(voxel, 1e-3)) + my / hfw),
+                       0.0, 1.0)
+    return 0.6 + 0.2 * point_score + 0.2 * centring
 
 
 def _deduplicate(tool: FloatArray, rot: FloatArray, opts: SamplerOptions) -> FloatArray:
@@ -577,10 +668,13 @@ def sample_grasps_with_stats(cloud_world: FloatArray, viewpoint_world: FloatArra
     quality = np.zeros(n_cand)
     width = np.zeros(n_cand)
     tool = np.zeros((n_cand, 3))
+    # Columns at twice the voxel: a finger (1 x 2 cm) cannot slip between them.
+    columns = _column_tops(points, max(opts.voxel, 0.002)) if opts.fill_below else None
     chunk = max(1, _CHUNK_ELEMENTS // m)
     for start in range(0, n_cand, chunk):
         sl = slice(start, min(start + chunk, n_cand))
-        res = _evaluate(points, normals, points[cand_seed[sl]], rot[sl], support_z, opts)
+        res = _evaluate(points, normals, columns, points[cand_seed[sl]], rot[sl], support_z,
+                        opts)
         reason[sl], quality[sl], width[sl], tool[sl] = (
             res["reason"], res["quality"], res["width"], res["tool"])
 

@@ -26,7 +26,7 @@ class HandoverPoseOptions:
     """Distances in metres."""
 
     n_rolls: int = 12  # rotations about the handover direction tried, evenly spaced
-    table_clearance: float = 0.15  # the hand point stays this far above the table
+    table_clearance: float = 0.05  # the held object's lowest point stays this far above the table
     body_clearance: float = 0.20  # ... and this far in front of the shoulder, along the plane
     max_checks: int = 300
     arm: ArmModelOptions = ArmModelOptions()
@@ -82,6 +82,7 @@ def compute_handover_target(
     c_robot_tool: FloatArray,
     reach: Callable[[FloatArray], FloatArray | None],
     table_top: float,
+    object_points_tool: FloatArray | None = None,
     options: HandoverPoseOptions | None = None,
 ) -> HandoverTarget:
     """Search the person's postures by cost and return the first the robot can serve.
@@ -94,6 +95,8 @@ def compute_handover_target(
         grasp that holds the object, m.
     reach : IK of a tool pose; returns the joint vector or None when unreachable.
     table_top : world z of the table surface, m.
+    object_points_tool : (N, 3) the held object's cloud in the tool frame, m; without it the
+        object is taken as the two region centres only.
 
     Raises
     ------
@@ -105,15 +108,20 @@ def compute_handover_target(
     v_tool = np.asarray(c_human_tool, float) - np.asarray(c_robot_tool, float)
     found: dict[str, object] = {}
     shoulder = keypoints.shoulder
+    if object_points_tool is None:
+        pts = np.vstack([c_human_tool, c_robot_tool]).astype(float)
+    else:
+        pts = np.asarray(object_points_tool, float)
+    floor = table_top + opts.table_clearance
 
     def feasible(hand: FloatArray) -> bool:
-        if hand[2] < table_top + opts.table_clearance:
-            return False
-        if float((hand - shoulder) @ grid.u) < opts.body_clearance:
+        if hand[2] < floor or float((hand - shoulder) @ grid.u) < opts.body_clearance:
             return False
         d = handover_direction(keypoints, hand)
         for R in tool_orientations(v_tool, d, opts.n_rolls):
             T = tool_pose(R, c_human_tool, hand)
+            if float((pts @ R.T)[:, 2].min()) + T[2, 3] < floor:
+                continue
             q = reach(T)
             if q is not None:
                 found.update(T=T, q=q, alignment=float(R[:, 2] @ d))

@@ -187,7 +187,7 @@ class SimulatedPerson:
         inv_p, inv_q = p.invertTransform(hp, hq)
         rel_p, rel_q = p.multiplyTransforms(inv_p, inv_q, op, oq)
         self._grip_cid = p.createConstraint(self.hand, -1, self._probe.body_id, -1, p.JOINT_FIXED,
-                                            [0, 0, 0], rel_p, [0, 0, 0], [0, 0, 0, 1], rel_q,
+                                            [0, 0, 0], rel_p, [0, 0, 0], rel_q, [0, 0, 0, 1],
                                             physicsClientId=self.client)
         p.changeConstraint(self._grip_cid, maxForce=self.config.grip_limit * 3,
                            physicsClientId=self.client)
