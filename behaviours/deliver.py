@@ -7,6 +7,7 @@ from typing import Any
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf, held_points_tool
+from behaviours.execute_grasp import VerifyHeld
 from motion.grasp_plan import plan_carry
 from motion.robot import RobotModel
 
@@ -37,14 +38,21 @@ class Deliver(HandoverLeaf):
             self.platform.execute(traj)
             self._started = True
             self._last_seen = now
+            self._deadline = now + traj.duration + self.config.tree.tracking_margin
         if self.platform.people():
             self._last_seen = now
         elif now - self._last_seen > LOST_PERSON_TIMEOUT:
             self.platform.stop()
             return self.fail("the person left during delivery")
+        if self.platform.gripper_state().width < VerifyHeld.min_width:
+            self.platform.stop()
+            return self.fail("the object slipped out of the gripper during delivery")
         if self.platform.trajectory_done():
             self.feedback_message = "at the handover pose"
             return Status.SUCCESS
+        if now > self._deadline:
+            self.platform.stop()
+            return self.fail("the arm did not reach the handover pose in time")
         self.feedback_message = "moving to the handover pose"
         return Status.RUNNING
 

@@ -9,6 +9,10 @@ from behaviours.common import HandoverLeaf
 _PHASES = ("open", "to_pre", "approach", "close", "lift")
 
 
+class TrackingError(RuntimeError):
+    """The arm lags its trajectory (blocked, stalled or far off)."""
+
+
 class ExecuteGrasp(HandoverLeaf):
     reads = ("grasp_plan",)
     writes = ("grasp_attempts",)
@@ -32,6 +36,9 @@ class ExecuteGrasp(HandoverLeaf):
         elapsed = self.platform.now() - self._t0
         if phase in ("open", "close"):
             return elapsed > 0.3 and not self.platform.gripper_state().moving or elapsed > 2.0
+        limit = getattr(self.bb.grasp_plan, phase).duration + self.config.tree.tracking_margin
+        if elapsed > limit:
+            raise TrackingError(f"the arm did not finish the {phase} move within {limit:.1f} s")
         return self.platform.trajectory_done()
 
     def step(self) -> Status:
@@ -48,7 +55,7 @@ class ExecuteGrasp(HandoverLeaf):
         return Status.SUCCESS
 
     def terminate(self, new_status: Status) -> None:
-        if new_status == Status.INVALID and self._platform is not None:
+        if new_status in (Status.INVALID, Status.FAILURE) and self._platform is not None:
             self.platform.stop()
 
 

@@ -15,6 +15,7 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
+from behaviours.execute_grasp import VerifyHeld
 
 
 class ReleaseOnPull(HandoverLeaf):
@@ -29,6 +30,7 @@ class ReleaseOnPull(HandoverLeaf):
         self._baseline = np.zeros(3)
         self._pull_since: float | None = None
         self._peak = 0.0
+        self._pulled_out = False
 
     def step(self) -> Status:
         cfg = self.config.release
@@ -59,7 +61,12 @@ class ReleaseOnPull(HandoverLeaf):
         if self._phase == "watch":
             pull = float(np.linalg.norm(self.platform.wrench().force - self._baseline))
             self._peak = max(self._peak, pull)
-            if pull > cfg.threshold and self._person_at_object():
+            at_object = self._person_at_object()
+            if at_object and self.platform.gripper_state().width < VerifyHeld.min_width:
+                # pulled clean out of the fingers: open so they do not jam on it
+                self.platform.gripper_open()
+                self._phase, self._open_t0, self._pulled_out = "opening", now, True
+            elif pull > cfg.threshold and at_object:
                 self._pull_since = now if self._pull_since is None else self._pull_since
                 if now - self._pull_since >= cfg.hold_time:
                     self.platform.gripper_open()
@@ -76,6 +83,7 @@ class ReleaseOnPull(HandoverLeaf):
                 "baseline": self._baseline.tolist(),
                 "peak_pull": self._peak,
                 "opened_at": self._open_t0,
+                "pulled_out": self._pulled_out,
             }
             self.feedback_message = f"released at {self._peak:.1f} N"
             return Status.SUCCESS

@@ -22,10 +22,17 @@ class SelectGrasp(AsyncLeaf):
         regions = self.bb.regions
         viewpoint = obs.frame.T_world_camera[:3, 3].copy()
         options = SamplerOptions(seed=self.config.seed)
+        floor = self.config.tree.min_grasp_quality
 
         def work() -> GraspRanking:
             grasps = sample_grasps(obs.cloud_world, viewpoint, obs.support_height, options)
-            return rank_grasps(grasps, regions.pc_human, regions.pc_robot)
+            # the paper's score ignores grasp quality: keep it to grasps worth trying
+            good = [g for g in grasps if g.quality >= floor]
+            ranking = rank_grasps(good or grasps, regions.pc_human, regions.pc_robot)
+            if not good:
+                note = f"no candidate reached quality {floor:.2f}: all were ranked"
+                ranking.fallback = f"{ranking.fallback}; {note}" if ranking.fallback else note
+            return ranking
 
         return work
 

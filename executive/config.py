@@ -43,11 +43,11 @@ class ReleaseConfig(_Model):
     """Release-on-pull detector."""
 
     threshold: float = Field(6.0, gt=0.0, description="pull above the still baseline, N")
-    hold_time: float = Field(0.10, ge=0.0, description="pull must last this long, s")
+    hold_time: float = Field(0.05, ge=0.0, description="pull must last this long, s")
     settle_time: float = Field(0.30, ge=0.0, description="stillness before the baseline, s")
     baseline_time: float = Field(0.15, gt=0.0, description="averaging window, s")
     timeout: float = Field(15.0, gt=0.0, description="wait for a pull at most, s")
-    hand_distance: float = Field(0.12, gt=0.0, description="person wrist within this, m")
+    hand_distance: float = Field(0.15, gt=0.0, description="person wrist within this, m")
 
 
 class TreeConfig(_Model):
@@ -59,6 +59,8 @@ class TreeConfig(_Model):
     person_timeout: float = Field(10.0, gt=0.0, description="s")
     max_duration: float = Field(120.0, gt=0.0, description="episode bound, simulated s")
     speed_scale: float = Field(0.6, gt=0.0, le=1.0, description="of the joint velocity limits")
+    min_grasp_quality: float = Field(0.4, ge=0.0, le=1.0, description="sampler quality floor")
+    tracking_margin: float = Field(3.0, gt=0.0, description="s past a trajectory's end")
 
 
 class SessionConfig(_Model):

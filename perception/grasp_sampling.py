@@ -26,25 +26,35 @@ view of an object on a table. All inputs and outputs are in the world frame (z u
    box; a cloud point lies in a finger box at the opening ``width + 2 * clearance`` (the test also
    covers the clearance gap, so a surface cut off by the region bound cannot hide in it); or, with
    ``fill_below``, a finger or the palm box intersects the volume directly below an observed point
-   down to the support plane. A single view cannot see what is behind the visible surfaces; for an
-   object resting on a table, the space under its visible top is solid, and without this test a
-   finger could be placed inside the hidden body of a wide object (e.g. pinching the edge of a
-   slab). It is conservative for overhangs (the space under a handle or a raised plate counts as
-   occupied).
-4. Quality in [0, 1]: antipodality from the ``5`` region points at each x-extreme (mean of their
-   normals' components along the outward closing direction, +x on the right, -x on the left). A
-   side whose extreme normals do not face the finger (alignment < 0.3) is taken as unseen (its
-   bounding surface is on the hidden side of the view) and scores the prior 0.36, so a grasp with
-   one perfect visible side scores 0.6 and a grasp with two perfect sides 1.0. The antipodality is
-   the geometric mean of both side scores, scaled by ``0.6 + 0.2 * point score + 0.2 * centring``
-   (point score: region points / 40, capped at 1; centring: how close the region points' centroid
-   is to the grasp centre along x and y).
+   down to the support plane (collisions are resolved to about one voxel). A single view cannot
+   see behind the visible surfaces; for an object resting on a table the space under its visible
+   top is solid, and without this test a finger could be put inside the hidden body of a wide
+   object (e.g. pinching the edge of a slab). It is conservative for overhangs (the space under a
+   handle or a raised plate counts as occupied).
+4. Antipodality and quality. Per side, the contact patch is the region points within ~4.5 mm of
+   the extreme; its alignment is the mean of the normals' components along the outward closing
+   direction. A side whose alignment is under 0.3 is *unseen* (its bounding surface is on the
+   hidden side of the view) unless the visible surface goes on under the fingertip; an unseen
+   side is assumed to be a wall along the visible boundary, parallel to the approach, whose
+   inclination comes from the boundary profile across the pad. A candidate is rejected as not
+   antipodal when a seen side, or an unseen side's assumed wall, is further than
+   ``friction_cone_deg`` (40 deg) from the closing axis: below 45 deg, so no pinch across a
+   right-angled edge or corner passes. Quality in [0, 1] is the geometric mean of the two side
+   scores (a seen side: its alignment; an unseen side: 0.36 x its wall alignment, so one perfect
+   visible side gives at most 0.6 and two give 1.0), times ``0.6 + 0.2 * point score + 0.2 *
+   centring`` (region points / 40, capped at 1; how close the region points' centroid is to the
+   grasp centre along x and y).
 5. Candidates are sorted by quality (stable), near-duplicates (tool point within
    ``dedup_distance`` and approach and closing axis, sign-free, within ``dedup_angle_deg``) are
    dropped, and at most ``max_grasps`` are returned.
 
 Every returned ``Grasp.T_world_grasp`` is a proper rotation: x the closing axis, z the approach
 (gripper towards object), y = z x x, origin at the tool point between the finger tips.
+
+Limitations: faces thinner than ``normal_radius`` (e.g. the 8 mm rim of a plate) get normals
+blended with the adjacent face, so straight grasps on them may fail the friction test and tilted
+pinches win; the quality is a geometric heuristic, not a learned or force-closure score; the
+object is assumed to rest on (or above) the support plane.
 """
 
 from __future__ import annotations
@@ -196,14 +206,14 @@ class SamplingStats:
     n_candidates: int = 0
     rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REJECT_REASONS, 0))
     n_valid: int = 0
-    n_duplicates: int = 0
+    n_duplicates: int = 0  # valid but dropped as near-duplicates or over max_grasps
     n_returned: int = 0
 
     def summary(self) -> str:
         rej = ", ".join(f"{k}={v}" for k, v in self.rejected.items())
         return (f"{self.n_candidates} candidates from {self.n_seeds} seeds on {self.n_points} "
                 f"points ({self.n_approaches_outside_cone} approaches outside the cone); "
-                f"rejected: {rej}; valid {self.n_valid}, duplicates {self.n_duplicates}, "
+                f"rejected: {rej}; valid {self.n_valid}, dropped {self.n_duplicates}, "
                 f"returned {self.n_returned}")
 
 
@@ -563,9 +573,12 @@ def _antipodality(normals: FloatArray, rot: FloatArray, region: FloatArray, stri
         profile = np.stack([np.max(sx, axis=1, where=inb, initial=-np.inf) for inb in bins], 1)
         top = np.argmax(profile, axis=1)
         dist = np.abs(offset[None, :] - top[:, None])
-        drop = profile.max(axis=1, keepdims=True) - profile - 0.5 * opts.voxel
-        far = (dist >= 2) & np.isfinite(profile)  # bins >= 1 cm away: voxel jitter is small
-        slope = np.max(np.where(far, drop / np.maximum(dist, 1) / bin_w, 0.0), axis=1)
+        # Boundary jitter is up to about a voxel: allow half a voxel over >= 2 bins and a whole
+        # one between neighbouring bins (which still sees a wall the pad only partly covers).
+        drop = profile.max(axis=1, keepdims=True) - profile
+        slack = np.where(dist >= 2, 0.5 * opts.voxel, opts.voxel)
+        ok = (dist >= 1) & np.isfinite(profile)
+        slope = np.max(np.where(ok, (drop - slack) / np.maximum(dist, 1) / bin_w, 0.0), axis=1)
         wall_align = 1.0 / np.sqrt(1.0 + np.maximum(slope, 0.0) ** 2)
         patch = region & (sx >= hw - patch_tol)
         align = (np.sum(sign * nx, axis=1, where=patch, dtype=np.float64)
@@ -687,7 +700,7 @@ def sample_grasps_with_stats(cloud_world: FloatArray, viewpoint_world: FloatArra
 
     order = valid[np.argsort(-quality[valid], kind="stable")]
     keep = order[_deduplicate(tool[order], rot[order], opts)]
-    stats.n_duplicates = int(min(valid.size, n_cand) - keep.size)
+    stats.n_duplicates = int(valid.size - keep.size)
     grasps = []
     for i in keep:
         t = np.eye(4)

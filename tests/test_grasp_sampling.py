@@ -162,3 +162,256 @@ def assert_no_penetration_of_box(grasps, size, centre, yaw=0.0, margin=0.002):
         for lo, hi in finger_and_palm_boxes(g):
             pts = box_samples_world(g, lo, hi)
             assert not inside_box(pts, size, centre, yaw, margin).any(), (g.T_world_grasp, g.width)
+
+
+def assert_no_penetration_of_mug(grasps, r_out=0.035, wall=0.004, height=0.09, bottom=0.005,
+                                 centre=CENTRE, margin=0.003):
+    r_in = r_out - wall
+    for g in grasps:
+        for lo, hi in finger_and_palm_boxes(g):
+            p = box_samples_world(g, lo, hi) - centre
+            r = np.hypot(p[:, 0], p[:, 1])
+            in_wall = (r > r_in + margin) & (r < r_out - margin) & (p[:, 2] > margin) & (
+                p[:, 2] < height - margin)
+            in_bottom = (r < r_out - margin) & (p[:, 2] > margin) & (p[:, 2] < bottom - margin)
+            assert not (in_wall | in_bottom).any(), (g.T_world_grasp, g.width)
+
+
+VOXEL = OPTS.voxel  # collisions are resolved to about one voxel
+
+
+# ----------------------------------------------------------------------------- normals, voxels
+
+
+def test_estimate_normals_face_the_viewpoint():
+    u, v = _grid(0.1, 0.1, 0.003)
+    plane = np.stack([u, v, np.zeros_like(u)], axis=1)
+    up = estimate_normals(plane, np.array([0.0, 0.0, 1.0]), 0.01)
+    assert np.allclose(up, [0.0, 0.0, 1.0], atol=1e-6)
+    down = estimate_normals(plane, np.array([0.3, 0.0, -1.0]), 0.01)
+    assert np.allclose(down, [0.0, 0.0, -1.0], atol=1e-6)
+    rng = np.random.default_rng(0)
+    d = rng.normal(size=(3000, 3))
+    sphere = 0.05 * d / np.linalg.norm(d, axis=1, keepdims=True)
+    n = estimate_normals(sphere, np.zeros(3), 0.01)  # viewpoint inside: normals point inwards
+    assert np.allclose(np.linalg.norm(n, axis=1), 1.0)
+    assert np.median(np.einsum("ij,ij->i", n, -sphere / 0.05)) > 0.99
+
+
+def test_estimate_normals_rejects_bad_input():
+    with pytest.raises(ValueError, match="points"):
+        estimate_normals(np.zeros((5, 2)), np.zeros(3), 0.01)
+    with pytest.raises(ValueError, match="viewpoint"):
+        estimate_normals(np.zeros((5, 3)), np.zeros(2), 0.01)
+    with pytest.raises(ValueError, match="radius"):
+        estimate_normals(np.zeros((5, 3)), np.zeros(3), 0.0)
+
+
+def test_voxel_downsample_averages_per_voxel():
+    pts = np.array([[0.0001, 0.0001, 0.0], [0.0009, 0.0001, 0.0], [0.0101, 0.0, 0.0]])
+    out = voxel_downsample(pts, 0.005)
+    assert out.shape == (2, 3)
+    assert np.allclose(sorted(out[:, 0]), [0.0005, 0.0101])
+    assert voxel_downsample(pts, 0.0).shape == (3, 3)
+
+
+# ----------------------------------------------------------------------------- objects
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.7])
+def test_elongated_box_is_grasped_across_its_narrow_side(yaw):
+    size = (0.10, 0.03, 0.03)
+    cloud, centre = box_view(size, yaw=yaw)
+    grasps = sample_grasps(cloud, CAM_FRONT, 0.0)
+    check_grasp_invariants(grasps)
+    long_axis = _yaw(yaw)[:, 0]
+    top = np.array([g.T_world_grasp[:3, 0] for g in grasps[:10]])
+    assert np.all(np.abs(top @ long_axis) < 0.35)  # within ~20 deg of the narrow axis
+    every = np.array([g.T_world_grasp[:3, 0] for g in grasps])
+    assert np.all(np.abs(every @ long_axis) < 0.8)  # never along the 10 cm side
+    # Centres lie inside the true box although its far side was never seen (up to half a pad:
+    # a tilted grasp at an end may hold it with part of the pad).
+    centres = np.array([g.T_world_grasp[:3, 3] for g in grasps])
+    assert inside_box(centres, size, centre, yaw, margin=-G.finger_width / 2).all()
+    assert_no_penetration_of_box(grasps, size, centre, yaw, margin=VOXEL)
+
+
+def test_recentring_on_a_box_seen_from_one_side():
+    """Only the -y long side is visible; across grasps must still centre on the true mid-line."""
+    size = (0.10, 0.03, 0.03)
+    cloud, centre = box_view(size)
+    assert cloud[:, 1].max() < centre[1] + 0.015 + 1e-9  # the +y side is hidden
+    visible_side = cloud[np.abs(cloud[:, 1] - (centre[1] - 0.015)) < 1e-9]
+    assert len(visible_side) > 100
+    grasps = sample_grasps(cloud, CAM_FRONT, 0.0)
+    across = [g for g in grasps[:20] if abs(g.T_world_grasp[1, 0]) > 0.95]
+    assert len(across) >= 5
+    for g in across:
+        assert abs(g.T_world_grasp[1, 3] - centre[1]) < VOXEL
+        assert g.width == pytest.approx(0.03, abs=2 * VOXEL)
+        # One side seen and well aligned, the other unseen: quality near 0.6, not 1.
+        assert 0.4 < g.quality < 0.8
+
+
+def test_mug_body_grasps():
+    r_out, height = 0.035, 0.09
+    p, n = mug_surface(r_out=r_out, height=height)
+    cloud = render(p, n, CAM_FRONT)
+    grasps = sample_grasps(cloud, CAM_FRONT, 0.0)
+    check_grasp_invariants(grasps)
+    centres = np.array([g.T_world_grasp[:3, 3] for g in grasps]) - CENTRE
+    assert np.all(np.hypot(centres[:, 0], centres[:, 1]) <= r_out + VOXEL)
+    assert np.all((centres[:, 2] >= 0.0) & (centres[:, 2] <= height + VOXEL))
+    assert_no_penetration_of_mug(grasps, r_out=r_out, height=height)
+    # The 7 cm body is too wide to take whole with 8 mm clearance per side (8.6 > 8.5 cm).
+    assert all(g.width + 2 * OPTS.clearance <= G.stroke for g in grasps)
+
+
+def test_thin_raised_plate():
+    size = (0.12, 0.05, 0.008)
+    cloud, centre = box_view(size, z0=0.03)
+    grasps = sample_grasps(cloud, CAM_FRONT, 0.0)
+    check_grasp_invariants(grasps)
+    top = np.array([g.T_world_grasp[:3, 0] for g in grasps[:3]])
+    assert np.all(np.abs(top[:, 0]) < 0.5)  # across the 5 cm, never along the 12 cm
+    centres = np.array([g.T_world_grasp[:3, 3] for g in grasps])
+    assert inside_box(centres, size, centre, margin=-G.finger_width / 2).all()
+    assert_no_penetration_of_box(grasps, size, centre, margin=VOXEL)
+
+
+@pytest.mark.parametrize("cam", [CENTRE + np.array([0.0, 0.0, 0.5]), CAM_FRONT])
+def test_slab_wider_than_the_stroke_has_no_grasp(cam):
+    """20 x 20 x 5 cm on the table: every horizontal extent exceeds the stroke; the 5 cm thickness
+    could only be pinched with a finger under the slab (table) or inside its hidden body, and a
+    pinch across a right-angled edge or corner is outside a 40 deg friction cone. So: nothing."""
+    cloud, _ = box_view((0.2, 0.2, 0.05), cam=cam)
+    with pytest.raises(NoGraspError, match=r"too_wide=\d+"):
+        sample_grasps(cloud, cam, 0.0)
+
+
+# ----------------------------------------------------------------------------- behaviour
+
+
+def test_deterministic_for_a_seed():
+    cloud, _ = box_view((0.08, 0.04, 0.05), yaw=0.4)
+    a = sample_grasps(cloud, CAM_FRONT, 0.0, SamplerOptions(seed=3))
+    b = sample_grasps(cloud, CAM_FRONT, 0.0, SamplerOptions(seed=3))
+    assert len(a) == len(b)
+    for ga, gb in zip(a, b, strict=True):
+        assert np.array_equal(ga.T_world_grasp, gb.T_world_grasp)
+        assert ga.width == gb.width and ga.quality == gb.quality
+    c = sample_grasps(cloud, CAM_FRONT, 0.0, SamplerOptions(seed=4))
+    pairs = zip(a, c, strict=False)
+    assert not all(np.array_equal(ga.T_world_grasp, gc.T_world_grasp) for ga, gc in pairs)
+
+
+def test_approach_cone_and_caps():
+    cloud, _ = box_view((0.10, 0.03, 0.03))
+    opts = SamplerOptions(approach_cone_deg=10.0, max_grasps=7)
+    grasps, stats = sample_grasps_with_stats(cloud, CAM_FRONT, 0.0, opts)
+    check_grasp_invariants(grasps, opts=opts)
+    assert len(grasps) == 7
+    assert stats.n_approaches_outside_cone > 0
+    assert stats.n_candidates == sum(stats.rejected.values()) + stats.n_valid
+    assert stats.n_returned == 7
+
+
+def test_duplicates_are_removed():
+    cloud, _ = box_view((0.10, 0.03, 0.03))
+    grasps = sample_grasps(cloud, CAM_FRONT, 0.0)
+    pos = np.array([g.T_world_grasp[:3, 3] for g in grasps])
+    rot = np.array([g.T_world_grasp[:3, :3] for g in grasps])
+    cos10 = math.cos(math.radians(OPTS.dedup_angle_deg))
+    for i in range(len(grasps)):
+        near = np.linalg.norm(pos[i + 1:] - pos[i], axis=1) < OPTS.dedup_distance
+        same_app = rot[i + 1:, :, 2] @ rot[i, :, 2] >= cos10
+        same_close = np.abs(rot[i + 1:, :, 0] @ rot[i, :, 0]) >= cos10
+        assert not np.any(near & same_app & same_close)
+
+
+def test_support_plane_is_respected_when_raised():
+    """The same box on a table at z = 0.7 m: identical constraints relative to that plane."""
+    size = (0.10, 0.03, 0.03)
+    cam = CAM_FRONT + [0.0, 0.0, 0.7]
+    cloud, centre = box_view(size, z0=0.7, cam=cam)
+    grasps = sample_grasps(cloud, cam, 0.7)
+    check_grasp_invariants(grasps, support_z=0.7)
+    with pytest.raises(NoGraspError, match="table_collision"):
+        # Claiming the table is at the box top leaves no room for any finger.
+        sample_grasps(cloud, cam, 0.7 + 0.03)
+
+
+def test_bad_inputs_raise_value_error():
+    cloud, _ = box_view((0.10, 0.03, 0.03))
+    with pytest.raises(ValueError, match="cloud_world"):
+        sample_grasps(cloud[:, :2], CAM_FRONT, 0.0)
+    with pytest.raises(ValueError, match="cloud_world"):
+        sample_grasps(cloud[:10], CAM_FRONT, 0.0)
+    bad = cloud.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(ValueError, match="cloud_world"):
+        sample_grasps(bad, CAM_FRONT, 0.0)
+    with pytest.raises(ValueError, match="viewpoint_world"):
+        sample_grasps(cloud, CAM_FRONT[:2], 0.0)
+    with pytest.raises(ValueError, match="viewpoint_world"):
+        sample_grasps(cloud, [np.inf, 0.0, 0.0], 0.0)
+    with pytest.raises(ValueError, match="support_z"):
+        sample_grasps(cloud, CAM_FRONT, float("nan"))
+    with pytest.raises(ValueError, match="options"):
+        sample_grasps(cloud, CAM_FRONT, 0.0, options={"n_seeds": 3})
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"n_seeds": 0}, {"n_seeds": 2.5}, {"voxel": -0.001}, {"normal_radius": 0.0},
+    {"approach_cone_deg": 200.0}, {"n_rotations": 0}, {"depth": float("nan")},
+    {"clearance": 0.05}, {"min_points": 0}, {"max_grasps": 0}, {"seed": -1},
+    {"fill_below": 1}, {"friction_cone_deg": 95.0}, {"n_seeds": True},
+])
+def test_bad_options_raise_value_error(kwargs):
+    with pytest.raises(ValueError, match=next(iter(kwargs))):
+        SamplerOptions(**kwargs)
+
+
+def test_no_grasp_error_on_a_tiny_cloud():
+    """Valid input that collapses to a couple of voxels is a NoGraspError, not a ValueError."""
+    rng = np.random.default_rng(0)
+    cloud = CENTRE + 0.001 * rng.random((40, 3))
+    with pytest.raises(NoGraspError, match="points"):
+        sample_grasps(cloud, CAM_FRONT, 0.0)
+
+
+def test_runtime_on_a_20k_point_cloud():
+    p, n = box_surface((0.15, 0.06, 0.08), CENTRE + [0.0, 0.0, 0.04], 0.3, step=0.0007)
+    cloud = render(p, n, CAM_FRONT)
+    rng = np.random.default_rng(1)
+    cloud = cloud[rng.choice(len(cloud), 20_000)] + rng.normal(0.0, 0.0005, (20_000, 3))
+    t0 = time.perf_counter()
+    grasps = sample_grasps(cloud, CAM_FRONT, 0.0)
+    elapsed = time.perf_counter() - t0
+    check_grasp_invariants(grasps)
+    assert elapsed < 5.0  # about 0.5 s on two cores; loose so a busy machine does not fail it
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    sx=st.floats(0.015, 0.15), sy=st.floats(0.015, 0.15), sz=st.floats(0.01, 0.10),
+    yaw=st.floats(0.0, math.pi), cam_az=st.floats(-math.pi, math.pi),
+    cam_el=st.floats(math.radians(35.0), math.radians(89.0)), seed=st.integers(0, 1000),
+)
+def test_random_boxes_respect_width_table_and_solid(sx, sy, sz, yaw, cam_az, cam_el, seed):
+    size = (sx, sy, sz)
+    centre_xy = (0.5, 0.0)
+    cam = np.array([*centre_xy, 0.0]) + 0.5 * np.array(
+        [math.cos(cam_el) * math.cos(cam_az), math.cos(cam_el) * math.sin(cam_az),
+         math.sin(cam_el)])
+    cloud, centre = box_view(size, centre_xy, yaw, cam=cam)
+    opts = SamplerOptions(seed=seed, n_seeds=150)
+    try:
+        grasps = sample_grasps(cloud, cam, 0.0, opts)
+    except NoGraspError:
+        # Only legitimate when the box is wider than the opening in both horizontal directions
+        # or too low to put a finger beside it above the table.
+        assert min(sx, sy) + 2 * opts.clearance > G.stroke - 0.01 or sz < 0.02
+        return
+    check_grasp_invariants(grasps, opts=opts)
+    assert_no_penetration_of_box(grasps, size, centre, yaw, margin=VOXEL)

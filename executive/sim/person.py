@@ -21,6 +21,7 @@ from perception.types import FloatArray, HumanKeypoints
 HAND_LENGTH = 0.08  # wrist to palm centre, m
 HAND_MASS = 0.5  # kg; a lighter hand lets a taken object sag (see the design notes)
 GRASP_RADIUS = 0.015  # the hand closes once the palm is this close to the part, m
+PULL_RAMP = 0.5  # s from no pull to the full pull force
 
 
 class PersonState(enum.Enum):
@@ -251,11 +252,14 @@ class SimulatedPerson:
                 d = self.shoulder - hand
                 d[2] = 0.0
                 self._pull_dir = d / max(np.linalg.norm(d), 1e-9)
-                self._drive_to(hand + 0.2 * self._pull_dir, cfg.pull_force)
+                self._drive_to(hand + 0.2 * self._pull_dir, 0.5)
                 self._pull_start = hand
                 self.pulled = True
                 self._set_state(PersonState.PULLING, now)
         elif self.state is PersonState.PULLING:
+            # people ramp their pull up over about half a second rather than jerk
+            ramp = min(1.0, (now - self._state_since) / PULL_RAMP)
+            self._drive_to(self._target, max(cfg.pull_force * ramp, 0.5))
             if self._grip_load() > cfg.grip_limit:
                 self._release_and_rest(now)
             elif np.linalg.norm(self.hand_position() - self._pull_start) > 0.08:

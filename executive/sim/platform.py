@@ -148,10 +148,11 @@ class PyBulletPlatform(Platform):
         return human_region_centroid(self.client, self.object)
 
     def _lifted(self) -> bool:
-        aabb = p.getAABB(self.object.body_id, -1, physicsClientId=self.client)
-        low = min(aabb[0][2], *(p.getAABB(self.object.body_id, li, physicsClientId=self.client)[0][2]
-                                for li in self.object.link_labels if li >= 0))
-        return bool(low > TABLE_TOP + 0.05)
+        """Off the table: no contact with it and the lowest point clear by 1 cm."""
+        body = self.object.body_id
+        low = min(p.getAABB(body, li, physicsClientId=self.client)[0][2]
+                  for li in self.object.link_labels)
+        return bool(low > TABLE_TOP + 0.01 and not self.object_on_table())
 
     # --- clock ---------------------------------------------------------------------------------
     def now(self) -> float:
