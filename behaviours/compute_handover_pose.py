@@ -9,6 +9,7 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import AsyncLeaf, held_points_tool
+from motion.clearance import clears_table
 from motion.ik import IKOptions, solve_ik
 from motion.robot import RobotModel
 from perception.handover_pose import compute_handover_target
@@ -37,9 +38,13 @@ class ComputeHandoverPose(AsyncLeaf):
         robot = self.robot
         ik_opts = IKOptions(restarts=2)
 
+        table_top = self.table_top
+
         def reach(T: FloatArray) -> FloatArray | None:
             res = solve_ik(robot, T, q_seed=q_seed, options=ik_opts)
-            return res.q if res.success else None
+            if not res.success or not clears_table(robot, res.q, table_top):
+                return None
+            return res.q
 
         def work() -> HandoverTarget:
             base = robot.fk(q_seed, "base_link")[:3, 3]

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from motion.clearance import LINK_RADIUS, min_link_height
 from motion.exceptions import IKError, PlanningError
 from motion.ik import IKOptions, solve_ik
 from motion.robot import RobotModel
@@ -132,13 +133,14 @@ def plan_joint_move(
 def lowest_point_along(
     model: RobotModel, path: FloatArray, points_tool: FloatArray, stride: int = 4
 ) -> float:
-    """Lowest world z (m) that the held points (tool frame) reach along a joint path."""
+    """Lowest world z (m) along a joint path of the held points (tool frame) and of the arm's
+    joint origins less their link radius."""
     low = np.inf
-    for q in path[::stride]:
+    for q in (*path[::stride], path[-1]):
         T = model.fk(q, "tool_frame")
-        low = min(low, float((points_tool @ T[:3, :3].T)[:, 2].min() + T[2, 3]))
-    T = model.fk(path[-1], "tool_frame")
-    return min(low, float((points_tool @ T[:3, :3].T)[:, 2].min() + T[2, 3]))
+        low = min(low, float((points_tool @ T[:3, :3].T)[:, 2].min() + T[2, 3]),
+                  min_link_height(model, q) - LINK_RADIUS)
+    return low
 
 
 def plan_carry(
