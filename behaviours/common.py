@@ -42,9 +42,13 @@ KEYS: dict[str, str] = {
 }
 
 def held_points_tool(observation: ObjectObservation, plan: GraspPlan) -> FloatArray:
-    """The object's cloud in the tool frame of the grasp that holds it, m."""
+    """The object's cloud in the tool frame of the grasp that holds it, m, with the unseen
+    underside filled in: each point is also dropped onto the surface it rested on."""
+    cloud = observation.cloud_world
+    under = cloud.copy()
+    under[:, 2] = observation.support_height
     T_grasp_world = np.linalg.inv(plan.T_world_grasp)
-    return observation.cloud_world @ T_grasp_world[:3, :3].T + T_grasp_world[:3, 3]
+    return np.vstack([cloud, under]) @ T_grasp_world[:3, :3].T + T_grasp_world[:3, 3]
 
 
 _EXECUTOR = cf.ThreadPoolExecutor(max_workers=2, thread_name_prefix="handover-leaf")

@@ -77,7 +77,8 @@ class ReleaseOnPull(HandoverLeaf):
             self.feedback_message = f"pull {pull:.1f} N (threshold {cfg.threshold:.1f} N)"
             return Status.RUNNING
         # opening
-        if now - self._open_t0 > 0.3 and not self.platform.gripper_state().moving:
+        opened_for = now - self._open_t0
+        if opened_for > 0.3 and not self.platform.gripper_state().moving or opened_for > 1.5:
             self.bb.release = {
                 "opened": True,
                 "baseline": self._baseline.tolist(),

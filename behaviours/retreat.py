@@ -38,7 +38,12 @@ class Retreat(HandoverLeaf):
                     continue
                 self.platform.execute(traj)
                 self._active = True
+                self._deadline = self.platform.now() + traj.duration + \
+                    self.config.tree.tracking_margin
             if not self.platform.trajectory_done():
+                if self.platform.now() > self._deadline:
+                    self.platform.stop()
+                    return self.fail(f"the arm is blocked retreating ({self._moves[0]})")
                 self.feedback_message = f"retreating ({self._moves[0]})"
                 return Status.RUNNING
             self._moves.pop(0)
