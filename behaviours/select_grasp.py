@@ -8,6 +8,7 @@ from typing import Any
 from py_trees.common import Status
 
 from behaviours.common import AsyncLeaf
+from perception.exceptions import NoGraspError
 from perception.grasp_sampling import SamplerOptions, sample_grasps
 from perception.grasp_selection import rank_grasps
 from perception.types import GraspRanking
@@ -28,9 +29,15 @@ class SelectGrasp(AsyncLeaf):
             grasps = sample_grasps(obs.cloud_world, viewpoint, obs.support_height, options)
             # the paper's score ignores grasp quality: keep it to grasps worth trying
             good = [g for g in grasps if g.quality >= floor]
-            ranking = rank_grasps(good or grasps, regions.pc_human, regions.pc_robot)
-            if not good:
-                note = f"no candidate reached quality {floor:.2f}: all were ranked"
+            note = None
+            try:
+                ranking = rank_grasps(good, regions.pc_human, regions.pc_robot)
+            except NoGraspError as exc:
+                if len(good) == len(grasps):
+                    raise
+                note = f"no robot-region grasp of quality >= {floor:.2f} ({exc}): all ranked"
+                ranking = rank_grasps(grasps, regions.pc_human, regions.pc_robot)
+            if note:
                 ranking.fallback = f"{ranking.fallback}; {note}" if ranking.fallback else note
             return ranking
 

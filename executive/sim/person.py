@@ -264,7 +264,8 @@ class SimulatedPerson:
                 self._release_and_rest(now)
             elif np.linalg.norm(self.hand_position() - self._pull_start) > 0.08:
                 # the object came free of the gripper: carry it home
-                    self._drive_to(self.rest_hand + np.array([-0.15, 0, 0.25]), 60.0)
+                    # towards the body first, clear of the opened fingers
+                    self._drive_to(self._pull_start + 0.25 * self._pull_dir, 60.0)
                     self._set_state(PersonState.TAKEN, now)
         self._update_segments()
 
