@@ -12,10 +12,9 @@ import concurrent.futures as cf
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 import py_trees
 from py_trees.common import Access, Status
-
-import numpy as np
 
 from executive.config import SessionConfig
 from executive.platform import Platform

@@ -48,9 +48,16 @@ def run(
             f"{object} has {instances_of(object)} instances (0..{instances_of(object) - 1})",
             param_hint="--instance")
     _check_out_path(json_path, "--json")
+    from typing import get_args
+
     from pydantic import ValidationError
 
-    from executive.config import PersonConfig, SessionConfig, SimConfig
+    from executive.config import PersonBehaviour, PersonConfig, SessionConfig, SimConfig
+
+    if person not in get_args(PersonBehaviour):
+        raise typer.BadParameter(
+            f"unknown person behaviour {person!r}; known: {', '.join(get_args(PersonBehaviour))}",
+            param_hint="--person")
     from executive.session import run_simulated
 
     try:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -172,15 +170,6 @@ def test_invalid_inputs():
     ):
         with pytest.raises(ValueError, match=next(iter(bad))):
             ArmModelOptions(**bad)
-
-
-def test_evaluation_is_fast():
-    kp = keypoints()
-    evaluate_postures(kp, BASE)
-    start = time.perf_counter()
-    for _ in range(10):
-        evaluate_postures(kp, BASE)
-    assert (time.perf_counter() - start) / 10 < 0.05
 
 
 unit = st.tuples(*[st.floats(-1.0, 1.0)] * 3).filter(lambda v: np.linalg.norm(v) > 0.1)

@@ -4,7 +4,7 @@ import pytest
 from perception.exceptions import EmptyRegionError, GroundingError
 from perception.grounding import OracleGrounder, region_masks
 from perception.pointcloud import observe_object
-from perception.types import LABEL_HUMAN, LABEL_ROBOT, CameraIntrinsics, RGBDFrame, RegionCells
+from perception.types import LABEL_HUMAN, LABEL_ROBOT, CameraIntrinsics, RegionCells, RGBDFrame
 from perception.visual_prompt import draw_visual_prompt
 
 K = CameraIntrinsics(fx=615.0, fy=615.0, cx=320.0, cy=240.0, width=640, height=480)

@@ -1,0 +1,45 @@
+"""The CLI's bad-input handling: clear errors, no simulation started."""
+
+import subprocess
+import sys
+
+import pytest
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "executive.cli", *args], capture_output=True,
+                          text=True, timeout=120)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("run", "--object", "teapot"), "unknown object"),
+        (("run", "--object", "mug", "--seed", "-1"), "seed"),
+        (("run", "--object", "mug", "--instance", "99"), "instances"),
+        (("run", "--object", "mug", "--json", "/no/such/folder/out.json"), "does not exist"),
+        (("run", "--object", "mug", "--person", "ghost"), "person"),
+    ],
+)
+def test_bad_inputs_fail_clearly(args, message) -> None:
+    proc = run_cli(*args)
+    assert proc.returncode != 0
+    assert message in (proc.stderr + proc.stdout)
+    assert "Traceback" not in proc.stderr
+
+
+def test_objects_lists_fifteen_categories() -> None:
+    proc = run_cli("objects")
+    assert proc.returncode == 0
+    lines = [ln for ln in proc.stdout.splitlines() if "instances" in ln]
+    assert len(lines) >= 15
+
+
+def test_tree_prints_and_writes_dot(tmp_path) -> None:
+    dot = tmp_path / "tree.dot"
+    proc = run_cli("tree", "--dot", str(dot))
+    assert proc.returncode == 0, proc.stderr
+    for step in ("Perceive", "Ground regions", "Select grasp", "Plan grasp", "Track human",
+                 "Compute handover pose", "Deliver", "Release on pull"):
+        assert step in proc.stdout
+    assert "digraph" in dot.read_text()

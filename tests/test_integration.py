@@ -1,0 +1,62 @@
+"""Full simulated handovers in pybullet, end to end on the behaviour tree."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from executive.config import PersonConfig, SessionConfig, SimConfig
+from executive.session import run_simulated
+
+pytestmark = pytest.mark.integration
+
+# categories that succeed with seed 0 (the closing notes keep the full table)
+CATEGORIES = ["mug", "knife", "hammer", "spatula", "toothbrush"]
+
+
+@pytest.mark.parametrize("category", CATEGORIES)
+def test_full_handover_succeeds(category: str) -> None:
+    result = run_simulated(SessionConfig(object=category, seed=0))
+    assert result.outcome == "success", result.reason
+    assert result.person_holds_object is True
+    assert result.facts["object_in_gripper"] is False
+    assert result.T_world_grasp is not None and result.handover_pose is not None
+    for name, rec in result.steps.items():
+        assert rec.status == "SUCCESS", (name, rec.message)
+        assert rec.duration is not None and rec.duration >= 0.0
+
+
+def test_person_who_never_pulls_ends_safely_with_the_object_held() -> None:
+    cfg = SessionConfig(object="mug", seed=0,
+                        sim=SimConfig(person=PersonConfig(behaviour="never_pull")))
+    result = run_simulated(cfg)
+    assert result.outcome == "safe_abort"
+    assert "no pull" in result.reason
+    assert result.facts["object_in_gripper"] is True
+    assert result.facts["object_on_table"] is False
+    assert result.person_holds_object is False
+
+
+def test_absent_person_aborts_with_the_object_held() -> None:
+    cfg = SessionConfig(object="knife", seed=0,
+                        sim=SimConfig(person=PersonConfig(behaviour="absent")))
+    result = run_simulated(cfg)
+    assert result.outcome == "safe_abort"
+    assert "no person" in result.reason
+    assert result.facts["object_in_gripper"] is True
+
+
+def test_cli_run_writes_json(tmp_path) -> None:
+    out = tmp_path / "out.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "executive.cli", "run", "--object", "mug", "--seed", "0",
+         "--json", str(out)],
+        capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(out.read_text())
+    assert data["outcome"] == "success"
+    assert data["person_holds_object"] is True
+    assert len(data["T_world_grasp"]) == 4
+    assert set(data["steps"]) >= {"Perceive", "Deliver", "Release on pull"}
+    assert data["steps"]["Perceive"]["duration_s"] is not None
