@@ -32,7 +32,7 @@ class SimConfig(_Model):
 
     time_step: float = Field(1.0 / 240.0, gt=0.0, le=0.01, description="s")
     solver_iterations: int = Field(50, ge=10, le=500)
-    grip_force: float = Field(20.0, gt=0.0, le=60.0, description="per finger, N")
+    grip_force: float = Field(30.0, gt=0.0, le=60.0, description="per finger, N")
     wrench_noise: float = Field(0.3, ge=0.0, description="std of each force axis, N")
     wrench_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gui: bool = False

@@ -201,7 +201,8 @@ class PyBulletPlatform(Platform):
             raise PlatformError("trajectory holds NaN or infinite positions")
         if err.max() > 0.05:
             worst = int(err.argmax()) + 1
-            raise PlatformError(f"trajectory starts {err.max():.3f} rad from the arm (joint_{worst})")
+            raise PlatformError(
+                f"trajectory starts {err.max():.3f} rad from the arm (joint_{worst})")
         self._traj = trajectory
         self._traj_t0 = self._t
 
