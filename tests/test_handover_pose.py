@@ -60,9 +60,10 @@ def test_cheapest_reachable_posture_is_chosen():
     c_h, c_r = np.array([0.06, 0, 0.03]), np.array([0.0, 0, 0.03])
     target = compute_handover_target(PERSON, np.zeros(3), c_h, c_r, reach, table_top=0.0)
     assert np.linalg.norm(target.T_world_tool[:3, 3]) < 0.75
-    assert target.hand_point[2] >= 0.15
-    # the person's region centre lands on the hand point
+    # the person's region centre lands on the hand point, the object clear of the table
     T = target.T_world_tool
+    for c in (c_h, c_r):
+        assert (T[:3, :3] @ c + T[:3, 3])[2] >= 0.05 - 1e-9
     assert np.allclose(T[:3, :3] @ c_h + T[:3, 3], target.hand_point, atol=1e-9)
     # and the object's axis points at the person
     v = T[:3, :3] @ (c_h - c_r)

@@ -245,9 +245,11 @@ class SimulatedPerson:
                 if n > 1e-9:
                     self._drive_to(self._target + lead / n * min(n, cfg.reach_speed * dt), 60.0)
         elif self.state is PersonState.HOLDING:
-            if self._grip_load() > cfg.grip_limit:
+            # a hand that is not taking the object yields as soon as it is tugged
+            if self._grip_load() > cfg.passive_grip:
                 self._release_and_rest(now)
-            elif cfg.pull_force > 0 and now - self._state_since > 0.3:
+            elif (cfg.behaviour != "never_pull" and cfg.pull_force > 0
+                  and now - self._state_since > 0.3):
                 hand = self.hand_position()
                 d = self.shoulder - hand
                 d[2] = 0.0
