@@ -245,8 +245,9 @@ class SimulatedPerson:
                 if n > 1e-9:
                     self._drive_to(self._target + lead / n * min(n, cfg.reach_speed * dt), 60.0)
         elif self.state is PersonState.HOLDING:
-            # a hand that is not taking the object yields as soon as it is tugged
-            if self._grip_load() > cfg.passive_grip:
+            # a hand that is not going to take the object yields as soon as it is tugged
+            limit = cfg.passive_grip if cfg.behaviour == "never_pull" else cfg.grip_limit
+            if self._grip_load() > limit:
                 self._release_and_rest(now)
             elif (cfg.behaviour != "never_pull" and cfg.pull_force > 0
                   and now - self._state_since > 0.3):
