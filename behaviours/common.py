@@ -8,8 +8,10 @@ with its message as the reason on the blackboard.
 
 from __future__ import annotations
 
+import asyncio
 import concurrent.futures as cf
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Coroutine
 from typing import Any
 
 import numpy as np
@@ -30,6 +32,7 @@ KEYS: dict[str, str] = {
     "observation": "ObjectObservation: mask, box and world-frame cloud of the object",
     "prompt": "VisualPrompt: the numbered grid image shown to the grounder",
     "regions": "Regions: cells, masks and world-frame clouds of both regions",
+    "grounding_attempts": "list[dict]: every grounder asked, in order, with why it failed",
     "ranking": "GraspRanking: robot-region grasps, best first",
     "grasp_cursor": "int: next index into the ranking for plan-grasp",
     "grasp_plan": "GraspPlan: the chosen grasp and its three trajectories",
@@ -52,6 +55,27 @@ def held_points_tool(observation: ObjectObservation, plan: GraspPlan) -> FloatAr
 
 _EXECUTOR = cf.ThreadPoolExecutor(max_workers=2, thread_name_prefix="handover-leaf")
 _IN_FLIGHT: set[cf.Future[Any]] = set()
+
+
+class _EventLoopThread:
+    """One asyncio loop on a daemon thread for I/O jobs (network requests): a coroutine run
+    there stops at once when its future is cancelled, which a blocking call in a worker
+    thread cannot do."""
+
+    def __init__(self) -> None:
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._lock = threading.Lock()
+
+    def submit(self, coro: Coroutine[Any, Any, Any]) -> cf.Future[Any]:
+        with self._lock:
+            if self._loop is None:
+                self._loop = asyncio.new_event_loop()
+                threading.Thread(target=self._loop.run_forever, name="handover-io",
+                                 daemon=True).start()
+        return asyncio.run_coroutine_threadsafe(coro, self._loop)
+
+
+_IO_LOOP = _EventLoopThread()
 
 
 def wait_for_jobs(timeout: float) -> bool:
@@ -121,14 +145,19 @@ class HandoverLeaf(py_trees.behaviour.Behaviour):
 
 
 class AsyncLeaf(HandoverLeaf):
-    """A leaf whose work runs off the tick thread: started in initialise(), polled in update(),
-    abandoned in terminate() (the result of a halted job is discarded)."""
+    """A leaf whose work runs off the tick thread: started on its first tick, polled on the
+    next ones, cancelled in terminate() when a timeout or an abort halts it (the result of a
+    halted job is discarded).
+
+    ``job()`` returns either a plain callable (run on a worker thread) or a coroutine (run on
+    the I/O event loop, where cancelling really stops it).
+    """
 
     def __init__(self, name: str) -> None:
         super().__init__(name)
         self._future: cf.Future[Any] | None = None
 
-    def job(self) -> Callable[[], Any]:
+    def job(self) -> Callable[[], Any] | Coroutine[Any, Any, Any]:
         """Return the work to run; it reads inputs now (on the tick thread)."""
         raise NotImplementedError
 
@@ -136,21 +165,34 @@ class AsyncLeaf(HandoverLeaf):
         """Consume the job's result on the tick thread."""
         raise NotImplementedError
 
+    def failed(self, exc: BaseException) -> Status:
+        """The job raised ``exc``; runs on the tick thread."""
+        return self.fail(f"{type(exc).__name__}: {exc}")
+
+    def halted(self) -> None:
+        """The job was cancelled before it finished; runs on the tick thread."""
+
     def initialise(self) -> None:
         self._future = None
 
     def step(self) -> Status:
         if self._future is None:
-            self._future = _EXECUTOR.submit(self.job())
+            work = self.job()
+            if asyncio.iscoroutine(work):
+                self._future = _IO_LOOP.submit(work)
+            else:
+                self._future = _EXECUTOR.submit(work)  # type: ignore[arg-type]
             _IN_FLIGHT.add(self._future)
             self._future.add_done_callback(_IN_FLIGHT.discard)
             self.feedback_message = "working"
         if not self._future.done():
             return Status.RUNNING
         future, self._future = self._future, None
+        if future.cancelled():  # CancelledError is no Exception: keep it out of the tick
+            return self.fail("the job was cancelled")
         exc = future.exception()
         if exc is not None:
-            return self.fail(f"{type(exc).__name__}: {exc}")
+            return self.failed(exc)
         return self.done(future.result())
 
     def terminate(self, new_status: Status) -> None:
@@ -158,3 +200,4 @@ class AsyncLeaf(HandoverLeaf):
             self._future.cancel()
             _IN_FLIGHT.discard(self._future)
             self._future = None
+            self.halted()

@@ -1,33 +1,196 @@
-"""Ground regions: the numbered grid prompt, a grounder's cells, and the region clouds."""
+"""Ground regions: the numbered grid prompt, then a grounder's cells, then the region clouds.
+
+Three leaves, wired in ``trees/handover.py``::
+
+    Ground regions (Sequence)
+    |- Make prompt                  the N x N numbered grid over the detector's box
+    `- Name regions (Selector)
+        |- Ask VLM (Retry k)        only when a VLM is configured
+        |   `- VLM timeout (Timeout t)
+        |       `- Query VLM
+        `- Geometric grounder       (or Oracle grounder: simulation ground truth)
+
+Every grounder asked appends one record to ``grounding_attempts``: which grounder, whether it
+answered usable regions, why not, and how long it took (wall s).
+"""
 
 from __future__ import annotations
 
+import random
+import time
+from collections.abc import Coroutine
+from typing import Any
+
 from py_trees.common import Status
 
-from behaviours.common import HandoverLeaf
+from behaviours.common import AsyncLeaf, HandoverLeaf
 from perception.grounding import Grounder, OracleGrounder, region_masks
+from perception.types import RegionCells, Regions
 from perception.visual_prompt import draw_visual_prompt
+
+_REPLY_CHARS = 500  # of a VLM's raw reply kept in the record
 
 
 def make_grounder(name: str) -> Grounder:
+    """The offline grounders by name: ``oracle`` or ``geometric``."""
     if name == "oracle":
         return OracleGrounder()
-    raise ValueError(f"unknown grounder {name!r} (known: oracle)")
+    if name == "geometric":
+        from perception.geometric_grounding import GeometricGrounder
+
+        return GeometricGrounder()
+    raise ValueError(f"unknown offline grounder {name!r} (known: oracle, geometric)")
 
 
-class GroundRegions(HandoverLeaf):
+def _describe(regions: Regions) -> str:
+    cells = regions.cells
+    return (f"{cells.grounder}: human {list(cells.human)} ({len(regions.pc_human)} pts), "
+            f"robot {list(cells.robot)} ({len(regions.pc_robot)} pts)")
+
+
+class MakePrompt(HandoverLeaf):
+    """Draws the visual prompt; it stays on the blackboard even when grounding fails."""
+
     reads = ("observation",)
-    writes = ("prompt", "regions")
+    writes = ("prompt", "grounding_attempts")
 
     def step(self) -> Status:
         obs = self.bb.observation
-        prompt = draw_visual_prompt(obs.frame.rgb, obs.bbox, self.config.tree.grid)
-        self.bb.prompt = prompt  # kept even if grounding fails, for inspection
-        cells = make_grounder(self.config.grounder).ground(prompt, obs)
-        regions = region_masks(prompt, obs, cells)
-        self.bb.regions = regions
-        self.feedback_message = (
-            f"{cells.grounder}: human {list(cells.human)} ({len(regions.pc_human)} pts), "
-            f"robot {list(cells.robot)} ({len(regions.pc_robot)} pts)"
-        )
+        self.bb.grounding_attempts = []
+        self.bb.prompt = draw_visual_prompt(obs.frame.rgb, obs.bbox, self.config.tree.grid)
+        self.feedback_message = f"{self.config.tree.grid}x{self.config.tree.grid} grid over " \
+            f"box {self.bb.prompt.bbox}"
         return Status.SUCCESS
+
+
+class GroundWith(HandoverLeaf):
+    """Names the regions with an offline grounder (no network, answers at once)."""
+
+    reads = ("observation", "prompt", "grounding_attempts")
+    writes = ("regions", "grounding_attempts")
+
+    def __init__(self, name: str, grounder: str) -> None:
+        super().__init__(name)
+        if grounder not in ("oracle", "geometric"):
+            raise ValueError(f"unknown offline grounder {grounder!r} (known: oracle, geometric)")
+        self.grounder_name = grounder
+        self._grounder: Grounder | None = None
+
+    def setup(self, **kwargs: Any) -> None:
+        super().setup(**kwargs)
+        self._grounder = make_grounder(self.grounder_name)
+
+    def step(self) -> Status:
+        if self._grounder is None:
+            raise RuntimeError(f"{self.name} was ticked before setup()")
+        t0 = time.perf_counter()
+        record: dict[str, Any] = {"grounder": self.grounder_name, "attempt": 1}
+        try:
+            cells = self._grounder.ground(self.bb.prompt, self.bb.observation)
+            regions = region_masks(self.bb.prompt, self.bb.observation, cells)
+        except Exception as exc:
+            record.update(ok=False, reason=f"{type(exc).__name__}: {exc}",
+                          wall_s=time.perf_counter() - t0)
+            self.bb.grounding_attempts.append(record)
+            return self.fail(record["reason"])
+        record.update(ok=True, reason="", wall_s=time.perf_counter() - t0,
+                      human=list(cells.human), robot=list(cells.robot))
+        self.bb.grounding_attempts.append(record)
+        self.bb.regions = regions
+        self.feedback_message = _describe(regions)
+        return Status.SUCCESS
+
+
+class QueryVLM(AsyncLeaf):
+    """Asks the VLM once for the human and robot cells, off the tick thread.
+
+    A reply is used only if it parses strictly and both sides' cells hold object points; any
+    other outcome fails this attempt (the Retry above asks again, then the fallback answers).
+    A Timeout or an abort that halts the leaf cancels the request at once.
+    """
+
+    reads = ("observation", "prompt", "object_name", "grounding_attempts")
+    writes = ("regions", "grounding_attempts")
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name)
+        self._client: Any = None
+        self._attempt = 0
+        self._t0 = 0.0
+
+    def setup(self, **kwargs: Any) -> None:
+        super().setup(**kwargs)
+        vlm = self.config.vlm
+        if not vlm.configured:
+            return  # fails on its first tick with a clear reason
+        from perception.vlm_client import VLMClient, VLMOptions
+
+        options = VLMOptions(
+            base_url=str(vlm.base_url), model=vlm.model, api_key_env=vlm.api_key_env,
+            timeout=vlm.timeout, max_retries=vlm.http_retries, backoff_base=vlm.backoff_base,
+            backoff_max=vlm.backoff_max, jitter=vlm.jitter, retry_after_max=vlm.retry_after_max,
+            max_tokens=vlm.max_tokens,
+        )
+        self._client = VLMClient(options, rng=random.Random(self.config.seed))
+
+    def initialise(self) -> None:
+        super().initialise()
+        self._t0 = time.monotonic()
+
+    def job(self) -> Coroutine[Any, Any, Any]:
+        from perception.vlm_grounding import ask_regions
+
+        if self._client is None:
+            raise RuntimeError("no VLM is configured (set a VLM base URL)")
+        self._attempt = sum(1 for a in self.bb.grounding_attempts if a["grounder"] == "vlm") + 1
+        prompt = self.bb.prompt
+        deadline = self._t0 + self.config.vlm.timeout
+        return ask_regions(self._client, prompt.image, self.bb.object_name, prompt.n,
+                           deadline=deadline)
+
+    def _record(self, ok: bool, reason: str, reply: Any = None, **extra: Any) -> None:
+        record: dict[str, Any] = {"grounder": "vlm", "attempt": self._attempt, "ok": ok,
+                                  "reason": reason, "wall_s": time.monotonic() - self._t0}
+        attempts = getattr(reply, "attempts", None)
+        if attempts is not None:
+            record["http"] = [
+                {"status": a.status, "error": a.error, "wait_before_s": a.wait_before,
+                 "duration_s": a.duration} for a in attempts
+            ]
+        text = getattr(reply, "text", None)
+        if text is not None:
+            record["reply"] = text[:_REPLY_CHARS]
+        record.update(extra)
+        self.bb.grounding_attempts.append(record)
+
+    def step(self) -> Status:
+        if self._client is None:
+            self._attempt = 1
+            self._record(False, "no VLM is configured")
+            return self.fail("no VLM is configured")
+        return super().step()
+
+    def failed(self, exc: BaseException) -> Status:
+        reason = f"{type(exc).__name__}: {exc}"
+        # typed VLM errors carry the HTTP attempts; a parse error carries the reply itself
+        reply = getattr(exc, "reply", None)
+        if reply is None and getattr(exc, "attempts", None) is not None:
+            reply = exc
+        self._record(False, reason, reply)
+        return self.fail(reason)
+
+    def done(self, result: tuple[RegionCells, Any]) -> Status:
+        cells, reply = result
+        try:
+            regions = region_masks(self.bb.prompt, self.bb.observation, cells)
+        except Exception as exc:
+            reason = f"{type(exc).__name__}: {exc}"
+            self._record(False, reason, reply, human=list(cells.human), robot=list(cells.robot))
+            return self.fail(reason)
+        self._record(True, "", reply, human=list(cells.human), robot=list(cells.robot))
+        self.bb.regions = regions
+        self.feedback_message = _describe(regions)
+        return Status.SUCCESS
+
+    def halted(self) -> None:
+        self._record(False, "halted before the reply (timeout or abort); request cancelled")

@@ -16,6 +16,27 @@ err = Console(stderr=True)
 out = Console()
 
 
+def _validation_message(exc: Exception) -> str:
+    from pydantic import ValidationError
+
+    if isinstance(exc, ValidationError):
+        return "; ".join(f"{'.'.join(map(str, e['loc'])) or 'config'}: {e['msg']}"
+                         for e in exc.errors())
+    return str(exc)
+
+
+def _check_scene(object: str, instance: int) -> None:
+    from executive.sim.objects import CATEGORIES, instances_of
+
+    if object not in CATEGORIES:
+        raise typer.BadParameter(
+            f"unknown object {object!r}; known: {', '.join(CATEGORIES)}", param_hint="--object")
+    if instance >= instances_of(object):
+        raise typer.BadParameter(
+            f"{object} has {instances_of(object)} instances (0..{instances_of(object) - 1})",
+            param_hint="--instance")
+
+
 def _check_out_path(path: Path | None, hint: str) -> None:
     if path is None:
         return
@@ -36,24 +57,49 @@ def run(
     person: Annotated[str, typer.Option(help="cooperative | never_pull | walk_away | absent")
                       ] = "cooperative",
     pull_force: Annotated[float, typer.Option(min=0.0, max=80.0, help="person's pull, N")] = 12.0,
+    grounder: Annotated[str, typer.Option(
+        help="oracle | vlm | geometric | auto (the VLM when one is configured, else geometric)")
+    ] = "auto",
+    vlm_base_url: Annotated[str | None, typer.Option(
+        envvar="HANDOVER_VLM_BASE_URL",
+        help="OpenAI-compatible API root, e.g. http://127.0.0.1:8000/v1")] = None,
+    vlm_model: Annotated[str, typer.Option(envvar="HANDOVER_VLM_MODEL")] = "gpt-4o",
+    vlm_key_env: Annotated[str, typer.Option(
+        help="environment variable holding the VLM's API key")] = "HANDOVER_VLM_API_KEY",
+    vlm_timeout: Annotated[float, typer.Option(min=0.1, max=300.0,
+                                               help="per VLM question, s")] = 20.0,
+    vlm_attempts: Annotated[int, typer.Option(min=1, max=10,
+                                              help="VLM questions before the fallback")] = 3,
+    grid: Annotated[int, typer.Option(min=2, max=10, help="visual prompt cells per side")] = 5,
+    record: Annotated[Path | None, typer.Option(
+        help="keep the session's files (session.json, prompt.png) in this folder")] = None,
 ) -> None:
     """Run one simulated handover session."""
-    from executive.sim.objects import CATEGORIES, instances_of
-
-    if object not in CATEGORIES:
-        raise typer.BadParameter(
-            f"unknown object {object!r}; known: {', '.join(CATEGORIES)}", param_hint="--object")
-    if instance >= instances_of(object):
-        raise typer.BadParameter(
-            f"{object} has {instances_of(object)} instances (0..{instances_of(object) - 1})",
-            param_hint="--instance")
+    _check_scene(object, instance)
     _check_out_path(json_path, "--json")
+    if record is not None and record.exists() and not record.is_dir():
+        raise typer.BadParameter(f"{record} is not a folder", param_hint="--record")
     from typing import get_args
 
     from pydantic import ValidationError
 
-    from executive.config import PersonBehaviour, PersonConfig, SessionConfig, SimConfig
+    from executive.config import (
+        GrounderName,
+        PersonBehaviour,
+        PersonConfig,
+        SessionConfig,
+        SimConfig,
+        TreeConfig,
+        VLMConfig,
+    )
 
+    if grounder not in get_args(GrounderName):
+        raise typer.BadParameter(
+            f"unknown grounder {grounder!r}; known: {', '.join(get_args(GrounderName))}",
+            param_hint="--grounder")
+    if grounder == "vlm" and not vlm_base_url:
+        raise typer.BadParameter("--grounder vlm needs --vlm-base-url (or HANDOVER_VLM_BASE_URL)",
+                                 param_hint="--grounder")
     if person not in get_args(PersonBehaviour):
         raise typer.BadParameter(
             f"unknown person behaviour {person!r}; known: {', '.join(get_args(PersonBehaviour))}",
@@ -63,12 +109,16 @@ def run(
     try:
         cfg = SessionConfig(
             object=object, instance=instance, seed=seed,
+            grounder=grounder,  # type: ignore[arg-type]
+            vlm=VLMConfig(base_url=vlm_base_url or None, model=vlm_model,
+                          api_key_env=vlm_key_env, timeout=vlm_timeout, attempts=vlm_attempts),
             sim=SimConfig(gui=gui, person=PersonConfig(behaviour=person,  # type: ignore[arg-type]
                                                        pull_force=pull_force)),
+            tree=TreeConfig(grid=grid),
         )
     except ValidationError as exc:
-        raise typer.BadParameter(str(exc).splitlines()[-1]) from None
-    result = run_simulated(cfg)
+        raise typer.BadParameter(_validation_message(exc)) from None
+    result = run_simulated(cfg, record=record)
     table = Table(title=f"handover: {object} (instance {instance}, seed {seed})")
     for col in ("step", "status", "duration [s]", "detail"):
         table.add_column(col)
@@ -76,6 +126,12 @@ def run(
         d = rec.duration
         table.add_row(name, rec.status, "-" if d is None else f"{d:.2f}", rec.message)
     err.print(table)
+    for attempt in result.grounding_attempts:
+        verdict = "ok" if attempt["ok"] else attempt["reason"]
+        err.print(f"  grounder {attempt['grounder']} #{attempt['attempt']} "
+                  f"({attempt['wall_s']:.2f} s): {verdict}", highlight=False, markup=False)
+    if record is not None:
+        err.print(f"session files in {record}")
     if json_path is not None:
         json_path.write_text(json.dumps({"request": cfg.model_dump(), **result.to_json()},
                                         indent=2))
@@ -86,6 +142,32 @@ def run(
         raise typer.Exit(0)
     err.print(line)
     raise typer.Exit(1)
+
+
+@app.command()
+def prompt(
+    object: Annotated[str, typer.Option("--object", help="object category, see `objects`")],
+    out_path: Annotated[Path, typer.Option("--out", help="PNG file to write")],
+    seed: Annotated[int, typer.Option(min=0, max=2**31 - 1, help="scene seed")] = 0,
+    instance: Annotated[int, typer.Option(min=0, help="which instance of the category")] = 0,
+    grid: Annotated[int, typer.Option(min=2, max=10, help="cells per side")] = 5,
+) -> None:
+    """Write the visual prompt (numbered grid over the object) of a simulated scene."""
+    _check_scene(object, instance)
+    _check_out_path(out_path, "--out")
+    if out_path.suffix.lower() != ".png":
+        raise typer.BadParameter(f"{out_path} must end in .png", param_hint="--out")
+    import cv2
+
+    from executive.sim.snapshot import observe_scene
+    from perception.visual_prompt import draw_visual_prompt
+
+    obs = observe_scene(object, instance, seed)
+    vp = draw_visual_prompt(obs.frame.rgb, obs.bbox, grid)
+    if not cv2.imwrite(str(out_path), cv2.cvtColor(vp.image, cv2.COLOR_RGB2BGR)):
+        err.print(f"could not write {out_path}")
+        raise typer.Exit(1)
+    out.print(f"{grid}x{grid} prompt over box {vp.bbox} written to {out_path}")
 
 
 @app.command()
@@ -101,13 +183,17 @@ def objects() -> None:
 @app.command()
 def tree(
     dot: Annotated[Path | None, typer.Option(help="write the tree's dot source here")] = None,
+    vlm: Annotated[bool, typer.Option(help="the tree as it is with a VLM configured")] = True,
 ) -> None:
     """Print the handover tree."""
     import py_trees
 
+    from executive.config import SessionConfig, VLMConfig
     from trees.handover import create_tree
 
-    root = create_tree()
+    # the URL only switches the VLM branch on; nothing is contacted
+    config = SessionConfig(vlm=VLMConfig(base_url="http://127.0.0.1/v1" if vlm else None))
+    root = create_tree(config)
     out.print(py_trees.display.unicode_tree(root), highlight=False)
     if dot is not None:
         _check_out_path(dot, "--dot")

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 PersonBehaviour = Literal["cooperative", "never_pull", "walk_away", "absent"]
+# oracle: simulation ground truth; vlm: the paper's VLM, falling back to geometric;
+# geometric: shape only, offline; auto: vlm when a VLM is configured, else geometric.
+GrounderName = Literal["oracle", "vlm", "geometric", "auto"]
 
 
 class _Model(BaseModel):
@@ -64,11 +67,49 @@ class TreeConfig(_Model):
     tracking_margin: float = Field(3.0, gt=0.0, description="s past a trajectory's end")
 
 
+class VLMConfig(_Model):
+    """The vision-language model asked for the regions (OpenAI-compatible chat completions).
+
+    The API key is never part of the configuration: it is read from the environment variable
+    named by ``api_key_env`` when the client is made.
+    """
+
+    base_url: str | None = Field(None, description="e.g. https://api.openai.com/v1; None: off")
+    model: str = Field("gpt-4o", min_length=1)
+    api_key_env: str = Field("HANDOVER_VLM_API_KEY", min_length=1, pattern=r"^[A-Za-z_]\w*$")
+    attempts: int = Field(3, ge=1, le=10, description="questions asked before falling back")
+    timeout: float = Field(20.0, gt=0.0, le=300.0, description="per question, wall s")
+    http_retries: int = Field(2, ge=0, le=10, description="per question, on 429/5xx/drops")
+    backoff_base: float = Field(0.5, ge=0.0, description="s")
+    backoff_max: float = Field(8.0, ge=0.0, description="s")
+    jitter: float = Field(0.5, ge=0.0, le=1.0, description="fraction of each backoff")
+    retry_after_max: float = Field(30.0, ge=0.0, description="longest Retry-After honoured, s")
+    max_tokens: int = Field(300, ge=16, le=4096)
+
+    @property
+    def configured(self) -> bool:
+        return bool(self.base_url)
+
+
 class SessionConfig(_Model):
     object: str = "mug"
     instance: int = Field(0, ge=0)
     seed: int = Field(0, ge=0, le=2**31 - 1)
-    grounder: Literal["oracle"] = "oracle"
+    grounder: GrounderName = "auto"
+    vlm: VLMConfig = VLMConfig()
     sim: SimConfig = SimConfig()
     release: ReleaseConfig = ReleaseConfig()
     tree: TreeConfig = TreeConfig()
+
+    @model_validator(mode="after")
+    def _vlm_needs_url(self) -> SessionConfig:
+        if self.grounder == "vlm" and not self.vlm.configured:
+            raise ValueError("grounder 'vlm' needs a VLM base URL (vlm.base_url)")
+        return self
+
+    @property
+    def resolved_grounder(self) -> Literal["oracle", "vlm", "geometric"]:
+        """The grounder that answers first; ``auto`` resolves by whether a VLM is set."""
+        if self.grounder == "auto":
+            return "vlm" if self.vlm.configured else "geometric"
+        return self.grounder

@@ -3,8 +3,10 @@ the platform clock, and report the outcome."""
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -45,9 +47,14 @@ class SessionResult:
     person_holds_object: bool | None = None
     facts: dict[str, Any] = field(default_factory=dict)
     grasp_attempts: list[dict[str, Any]] = field(default_factory=list)
+    grounder: str | None = None  # the grounder whose regions were used
+    grounding_attempts: list[dict[str, Any]] = field(default_factory=list)
+    # the visual prompt shown to the grounder, RGB (H, W, 3); kept out of the JSON
+    prompt_image: np.ndarray | None = field(default=None, repr=False)
 
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
+        out.pop("prompt_image")
         out["steps"] = {
             name: {"status": r.status, "duration_s": r.duration, "start_s": r.start,
                    "wall_s": r.wall, "message": r.message}
@@ -72,13 +79,15 @@ class Session:
         self.lockstep = lockstep
         self.platform = platform
         py_trees.blackboard.Blackboard.clear()
-        self.root = create_tree(config.tree.grasp_attempts)
+        self.root = create_tree(config)
         self.tree = py_trees.trees.BehaviourTree(self.root)
         self.tree.setup(platform=platform, config=config, robot=robot, table_top=table_top)
         writer = py_trees.blackboard.Client(name="session", namespace=NAMESPACE)
         writer.register_key("object_name", access=py_trees.common.Access.WRITE)
         writer.object_name = config.object
         self.records = {name: StepRecord() for name in STEPS}
+        # a VLM request ends by its own deadline; computation gets a minute
+        self._job_bound = max(60.0, config.vlm.timeout + 10.0)
         self._nodes = {n.name: n for n in self.root.iterate() if n.name in STEPS}
 
     def _record(self, t_before: float, t_after: float) -> None:
@@ -106,8 +115,8 @@ class Session:
         t_before = self.platform.now()
         w0 = time.perf_counter()
         self.tree.tick()
-        if self.lockstep and not wait_for_jobs(timeout=60.0):
-            raise RuntimeError("a leaf's computation took longer than 60 s")
+        if self.lockstep and not wait_for_jobs(timeout=self._job_bound):
+            raise RuntimeError(f"a leaf's job took longer than {self._job_bound:.0f} s")
         self._charge_wall(time.perf_counter() - w0)
         self.platform.step(1.0 / self.config.tree.rate)
         self._record(t_before, self.platform.now())
@@ -142,6 +151,8 @@ class Session:
             outcome, reason = "safe_abort", failure
         else:
             outcome, reason = "failure", f"safe abort failed after: {failure}"
+        regions = _blackboard_value("regions")
+        prompt = _blackboard_value("prompt")
         plan = _blackboard_value("grasp_plan")
         target = _blackboard_value("target")
         pose = None
@@ -163,17 +174,36 @@ class Session:
             person_holds_object=holds if isinstance(holds, bool) else None,
             facts=facts,
             grasp_attempts=list(_blackboard_value("grasp_attempts") or []),
+            grounder=None if regions is None else regions.cells.grounder,
+            grounding_attempts=list(_blackboard_value("grounding_attempts") or []),
+            prompt_image=None if prompt is None else prompt.image,
         )
 
 
-def run_simulated(config: SessionConfig) -> SessionResult:
-    """Run one session on a fresh pybullet world."""
+def write_session_folder(folder: Path, config: SessionConfig, result: SessionResult) -> None:
+    """Keep a session's files: ``session.json`` (request and result) and ``prompt.png``."""
+    import cv2
+
+    folder.mkdir(parents=True, exist_ok=True)
+    payload = {"request": config.model_dump(mode="json"), **result.to_json()}
+    (folder / "session.json").write_text(json.dumps(payload, indent=2))
+    if result.prompt_image is not None:
+        bgr = cv2.cvtColor(result.prompt_image, cv2.COLOR_RGB2BGR)
+        if not cv2.imwrite(str(folder / "prompt.png"), bgr):
+            raise OSError(f"could not write {folder / 'prompt.png'}")
+
+
+def run_simulated(config: SessionConfig, record: Path | None = None) -> SessionResult:
+    """Run one session on a fresh pybullet world; with ``record``, keep its files there."""
     from executive.sim.platform import TABLE_TOP, PyBulletPlatform
 
     robot = RobotModel()
     platform = PyBulletPlatform(config.sim, config.object, config.instance, config.seed,
                                 q_start=robot.observe)
     try:
-        return Session(config, platform, robot, TABLE_TOP).run()
+        result = Session(config, platform, robot, TABLE_TOP).run()
     finally:
         platform.close()
+    if record is not None:
+        write_session_folder(record, config, result)
+    return result

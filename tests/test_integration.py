@@ -17,7 +17,7 @@ CATEGORIES = ["mug", "knife", "hammer", "spatula", "toothbrush"]
 
 @pytest.mark.parametrize("category", CATEGORIES)
 def test_full_handover_succeeds(category: str) -> None:
-    result = run_simulated(SessionConfig(object=category, seed=0))
+    result = run_simulated(SessionConfig(object=category, seed=0, grounder="oracle"))
     assert result.outcome == "success", result.reason
     assert result.person_holds_object is True
     assert result.facts["object_in_gripper"] is False
@@ -28,7 +28,7 @@ def test_full_handover_succeeds(category: str) -> None:
 
 
 def test_person_who_never_pulls_ends_safely_with_the_object_held() -> None:
-    cfg = SessionConfig(object="mug", seed=0,
+    cfg = SessionConfig(object="mug", seed=0, grounder="oracle",
                         sim=SimConfig(person=PersonConfig(behaviour="never_pull")))
     result = run_simulated(cfg)
     assert result.outcome == "safe_abort"
@@ -39,7 +39,7 @@ def test_person_who_never_pulls_ends_safely_with_the_object_held() -> None:
 
 
 def test_absent_person_aborts_with_the_object_held() -> None:
-    cfg = SessionConfig(object="knife", seed=0,
+    cfg = SessionConfig(object="knife", seed=0, grounder="oracle",
                         sim=SimConfig(person=PersonConfig(behaviour="absent")))
     result = run_simulated(cfg)
     assert result.outcome == "safe_abort"
@@ -51,7 +51,7 @@ def test_cli_run_writes_json(tmp_path) -> None:
     out = tmp_path / "out.json"
     proc = subprocess.run(
         [sys.executable, "-m", "executive.cli", "run", "--object", "mug", "--seed", "0",
-         "--json", str(out)],
+         "--grounder", "oracle", "--json", str(out)],
         capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     data = json.loads(out.read_text())

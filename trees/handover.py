@@ -23,13 +23,14 @@ import py_trees
 from behaviours.compute_handover_pose import ComputeHandoverPose
 from behaviours.deliver import Deliver
 from behaviours.execute_grasp import ExecuteGrasp, VerifyHeld
-from behaviours.ground_regions import GroundRegions
+from behaviours.ground_regions import GroundWith, MakePrompt, QueryVLM
 from behaviours.perceive import Perceive
 from behaviours.plan_grasp import PlanGrasp
 from behaviours.release_on_pull import ReleaseOnPull
 from behaviours.retreat import Retreat
 from behaviours.select_grasp import SelectGrasp
 from behaviours.track_human import TrackHuman
+from executive.config import SessionConfig
 
 # The eight steps of the handover, by the name of their node in the tree.
 STEPS = (
@@ -44,8 +45,36 @@ STEPS = (
 )
 
 
-def create_tree(grasp_attempts: int = 3) -> py_trees.behaviour.Behaviour:
-    """Build the handover tree (no platform needed: leaves get it in ``setup``)."""
+def ground_regions(config: SessionConfig) -> py_trees.behaviour.Behaviour:
+    """The grounding subtree: the prompt, then the VLM (retried, each try time-bounded) with
+    the geometric grounder as its fallback, or one offline grounder alone."""
+    first = config.resolved_grounder
+    if first == "vlm":
+        ask = py_trees.decorators.Retry(
+            "Ask VLM",
+            py_trees.decorators.Timeout("VLM timeout", QueryVLM("Query VLM"),
+                                        duration=config.vlm.timeout),
+            config.vlm.attempts,
+        )
+        grounders: list[py_trees.behaviour.Behaviour] = [
+            ask, GroundWith("Geometric grounder", "geometric")]
+    else:
+        grounders = [GroundWith(f"{first.capitalize()} grounder", first)]
+    return py_trees.composites.Sequence(
+        "Ground regions",
+        memory=True,
+        children=[
+            MakePrompt("Make prompt"),
+            py_trees.composites.Selector("Name regions", memory=True, children=grounders),
+        ],
+    )
+
+
+def create_tree(config: SessionConfig | None = None) -> py_trees.behaviour.Behaviour:
+    """Build the handover tree for ``config`` (no platform needed: leaves get it in
+    ``setup``)."""
+    config = config or SessionConfig()
+    grasp_attempts = config.tree.grasp_attempts
     grasp_and_lift = py_trees.decorators.Retry(
         "Grasp and lift",
         py_trees.composites.Sequence(
@@ -61,7 +90,7 @@ def create_tree(grasp_attempts: int = 3) -> py_trees.behaviour.Behaviour:
         memory=True,
         children=[
             Perceive("Perceive"),
-            GroundRegions("Ground regions"),
+            ground_regions(config),
             SelectGrasp("Select grasp"),
             grasp_and_lift,
             TrackHuman("Track human"),
