@@ -12,6 +12,10 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+_FONT = cv2.FONT_HERSHEY_SIMPLEX
+_LINE = (255, 255, 0)  # RGB
+_MIN_LABEL_PX, _MAX_LABEL_PX = 11.0, 22.0
+
 
 @dataclass
 class VisualPrompt:
@@ -67,13 +71,28 @@ def square_box(
     return max(0, c0 - pc), max(0, r0 - pr), min(w, c1 + pc), min(h, r1 + pr)
 
 
+def label_scale(cell_w: float, cell_h: float, digits: int) -> tuple[float, int]:
+    """OpenCV font scale and stroke for a cell label of ``digits`` digits.
+
+    The label is about 30 % of the cell's smaller side high (at least 11 px, so it stays legible
+    at 640x480, at most 22 px) and at most 60 % of the cell wide, so the object shows through.
+    """
+    (w1, h1), _ = cv2.getTextSize("0" * digits, _FONT, 1.0, 1)
+    height = float(np.clip(0.3 * min(cell_w, cell_h), _MIN_LABEL_PX, _MAX_LABEL_PX))
+    scale = height / h1
+    if w1 * scale > 0.6 * cell_w:
+        scale = max(0.6 * cell_w / w1, _MIN_LABEL_PX / h1)
+    return scale, 1 if scale < 0.7 else 2
+
+
 def draw_visual_prompt(
     rgb: NDArray[np.uint8], bbox: tuple[int, int, int, int], n: int = 5
 ) -> VisualPrompt:
     """Draw the numbered grid over ``bbox`` on a copy of ``rgb``.
 
-    Labels get a dark halo under a light fill so they stay legible on any background, with a
-    font scaled to the cell size.
+    Lines and labels are light on a dark halo so they stay legible on any background; each
+    label sits in its cell's top-left corner, sized to the cell, leaving the centre of the cell
+    (and the object under it) visible.
     """
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
         raise ValueError(f"rgb must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
@@ -82,21 +101,20 @@ def draw_visual_prompt(
     img = np.ascontiguousarray(rgb.copy())
     c0, r0, c1, r1 = box
     for k in range(n + 1):
-        x = int(round(c0 + (c1 - c0) * k / n))
-        y = int(round(r0 + (r1 - r0) * k / n))
-        cv2.line(img, (x, r0), (x, r1 - 1), (0, 0, 0), 3)
-        cv2.line(img, (c0, y), (c1 - 1, y), (0, 0, 0), 3)
-        cv2.line(img, (x, r0), (x, r1 - 1), (255, 255, 0), 1)
-        cv2.line(img, (c0, y), (c1 - 1, y), (255, 255, 0), 1)
-    cell_px = min((c1 - c0) / n, (r1 - r0) / n)
-    scale = float(np.clip(cell_px / 40.0, 0.3, 1.2))
-    thick = max(1, int(round(scale * 2)))
-    for idx, (a, b, c, d) in enumerate(cells, start=1):
+        x = min(int(round(c0 + (c1 - c0) * k / n)), c1 - 1)
+        y = min(int(round(r0 + (r1 - r0) * k / n)), r1 - 1)
+        cv2.line(img, (x, r0), (x, r1 - 1), (0, 0, 0), 2)
+        cv2.line(img, (c0, y), (c1 - 1, y), (0, 0, 0), 2)
+    for k in range(n + 1):
+        x = min(int(round(c0 + (c1 - c0) * k / n)), c1 - 1)
+        y = min(int(round(r0 + (r1 - r0) * k / n)), r1 - 1)
+        cv2.line(img, (x, r0), (x, r1 - 1), _LINE, 1)
+        cv2.line(img, (c0, y), (c1 - 1, y), _LINE, 1)
+    scale, thick = label_scale((c1 - c0) / n, (r1 - r0) / n, len(str(n * n)))
+    for idx, (a, b, _, _) in enumerate(cells, start=1):
         text = str(idx)
-        (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
-        org = (int((a + c - tw) / 2), int((b + d + th) / 2))
-        cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), thick + 2,
-                    cv2.LINE_AA)
-        cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), thick,
-                    cv2.LINE_AA)
+        (_, th), _ = cv2.getTextSize(text, _FONT, scale, thick)
+        org = (int(a) + 3, int(b) + 3 + th)
+        cv2.putText(img, text, org, _FONT, scale, (0, 0, 0), thick + 2, cv2.LINE_AA)
+        cv2.putText(img, text, org, _FONT, scale, (255, 255, 255), thick, cv2.LINE_AA)
     return VisualPrompt(image=img, bbox=box, n=n, cell_boxes=cells)

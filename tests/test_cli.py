@@ -19,6 +19,14 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
         (("run", "--object", "mug", "--instance", "99"), "instances"),
         (("run", "--object", "mug", "--json", "/no/such/folder/out.json"), "does not exist"),
         (("run", "--object", "mug", "--person", "ghost"), "person"),
+        (("run", "--object", "mug", "--grounder", "crystal_ball"), "unknown grounder"),
+        (("run", "--object", "mug", "--grounder", "vlm"), "--vlm-base-url"),
+        (("run", "--object", "mug", "--vlm-timeout", "0"), "vlm-timeout"),
+        (("run", "--object", "mug", "--vlm-key-env", "NOT A NAME",
+          "--vlm-base-url", "http://127.0.0.1:9/v1"), "api_key_env"),
+        (("prompt", "--object", "mug", "--out", "/no/such/folder/p.png"), "does not exist"),
+        (("prompt", "--object", "mug", "--out", "p.jpg"), ".png"),
+        (("prompt", "--object", "teapot", "--out", "p.png"), "unknown object"),
     ],
 )
 def test_bad_inputs_fail_clearly(args, message) -> None:
@@ -43,3 +51,16 @@ def test_tree_prints_and_writes_dot(tmp_path) -> None:
                  "Compute handover pose", "Deliver", "Release on pull"):
         assert step in proc.stdout
     assert "digraph" in dot.read_text()
+
+
+def test_prompt_writes_the_numbered_grid_image(tmp_path) -> None:
+    import cv2
+    import numpy as np
+
+    png = tmp_path / "mug.png"
+    proc = run_cli("prompt", "--object", "mug", "--seed", "1", "--grid", "4", "--out", str(png))
+    assert proc.returncode == 0, proc.stderr
+    image = cv2.imread(str(png))
+    assert image is not None and image.shape == (480, 640, 3)
+    # the grid's light lines are drawn: pure (255, 255, 0) RGB pixels are present
+    assert np.any(np.all(image == (0, 255, 255), axis=2))  # BGR order on disk

@@ -1,7 +1,28 @@
 """The pybullet world: objects, the person, the platform."""
 
 import contextlib
-import io
+import os
+import sys
+from collections.abc import Iterator
 
-with contextlib.redirect_stdout(io.StringIO()):  # pybullet prints its build time on import
+
+@contextlib.contextmanager
+def quiet_stdout() -> Iterator[None]:
+    """Silence C-level writes to stdout and stderr: pybullet prints its build time there."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, devnull):
+            os.close(fd)
+
+
+with quiet_stdout():
     import pybullet  # noqa: F401

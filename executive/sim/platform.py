@@ -3,18 +3,16 @@
 from __future__ import annotations
 
 import contextlib
-import io
 import math
 import tempfile
 from pathlib import Path
 
 import numpy as np
-
-with contextlib.redirect_stdout(io.StringIO()):  # pybullet prints its build time on import
-    import pybullet as p
+import pybullet as p
 
 from executive.config import SimConfig
 from executive.platform import GripperState, Platform, PlatformError, Wrench
+from executive.sim import quiet_stdout
 from executive.sim.objects import SpawnedObject, human_region_centroid, make_object, spawn_object
 from executive.sim.person import ObjectProbe, PersonState, SimulatedPerson
 from motion.robot import ARM_JOINTS, FINGER_JOINTS, URDF_PATH
@@ -70,7 +68,7 @@ class PyBulletPlatform(Platform):
         self._tmp = tempfile.TemporaryDirectory(prefix="handover-sim-")
         self.workdir = workdir or Path(self._tmp.name)
         mode = p.GUI if config.gui else p.DIRECT
-        with contextlib.redirect_stdout(io.StringIO()):
+        with quiet_stdout():
             self.client = p.connect(mode)
         c = self.client
         p.resetSimulation(physicsClientId=c)
