@@ -9,6 +9,11 @@ class ObjectNotFoundError(PerceptionError):
     """The detector found no pixels (or no valid depth) for the requested object."""
 
 
+class DetectorUnavailableError(PerceptionError):
+    """A learned detector or segmenter cannot be built: its libraries or its weights are missing,
+    or the weights are of an unsupported kind."""
+
+
 class GroundingError(PerceptionError):
     """A grounder could not name usable regions."""
 
