@@ -14,7 +14,7 @@ class TrackingError(RuntimeError):
 
 
 class ExecuteGrasp(HandoverLeaf):
-    reads = ("grasp_plan",)
+    reads = ("grasp_plan", "grasp_attempts")
     writes = ("grasp_attempts",)
 
     def initialise(self) -> None:
@@ -54,6 +54,11 @@ class ExecuteGrasp(HandoverLeaf):
             self._started = False
         return Status.SUCCESS
 
+    def fail(self, reason: str) -> Status:
+        phase = _PHASES[min(self._phase, len(_PHASES) - 1)]
+        self.bb.grasp_attempts.append({"stage": f"execute ({phase})", "reason": reason})
+        return super().fail(reason)
+
     def terminate(self, new_status: Status) -> None:
         if new_status in (Status.INVALID, Status.FAILURE) and self._platform is not None:
             self.platform.stop()
@@ -62,6 +67,7 @@ class ExecuteGrasp(HandoverLeaf):
 class VerifyHeld(HandoverLeaf):
     """The object is held when the closed fingers stopped apart (not on each other)."""
 
+    reads = ("grasp_attempts",)
     writes = ("grasp_attempts",)
 
     min_width = 0.003  # m: below this the fingers closed on nothing

@@ -106,17 +106,21 @@ def _plan_variant(
             f"pre-grasp unreachable (residual {pre.position_error * 1000:.1f} mm, "
             f"{pre.rotation_error:.3f} rad)"
         )
-    approach = cartesian_line(model, pre.q, T_pre, T_grasp, opts.line_steps)
-    lift = cartesian_line(model, approach[-1], T_grasp, _lift_pose(T_grasp, opts.lift_height),
-                          opts.line_steps)
     fast = TrajectoryOptions(velocity_scale=opts.velocity_scale)
     slow = TrajectoryOptions(velocity_scale=opts.approach_velocity_scale)
+    to_pre = time_optimal(np.vstack([q_start, pre.q]), model.v_max, model.a_max, fast)
+    # IK wraps continuous joints to (-pi, pi] but the move to them is unwrapped: chain each
+    # segment from where the previous one really ends, or the next would start 2 pi away
+    q_pre = to_pre.positions[-1].copy()
+    approach = cartesian_line(model, q_pre, T_pre, T_grasp, opts.line_steps)
+    lift = cartesian_line(model, approach[-1], T_grasp, _lift_pose(T_grasp, opts.lift_height),
+                          opts.line_steps)
     return GraspPlan(
         T_world_grasp=T_grasp,
-        q_pre=pre.q,
+        q_pre=q_pre,
         q_grasp=approach[-1],
         q_lift=lift[-1],
-        to_pre=time_optimal(np.vstack([q_start, pre.q]), model.v_max, model.a_max, fast),
+        to_pre=to_pre,
         approach=time_optimal(approach, model.v_max, model.a_max, slow),
         lift=time_optimal(lift, model.v_max, model.a_max, slow),
     )

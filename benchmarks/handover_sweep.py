@@ -1,0 +1,59 @@
+"""End-to-end simulated handovers over the object library: outcome per category and grounder.
+
+    python benchmarks/handover_sweep.py                       # all categories, seed 0, both
+    python benchmarks/handover_sweep.py --seeds 0,1,2 --grounders geometric --jobs 2
+
+Prints one line per episode and a table of successes per category and grounder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections import defaultdict
+from concurrent.futures import ProcessPoolExecutor
+
+
+def _episode(args: tuple[str, int, str]) -> tuple[str, int, str, str, str, float]:
+    from executive.config import SessionConfig
+    from executive.session import run_simulated
+
+    category, seed, grounder = args
+    t0 = time.perf_counter()
+    result = run_simulated(SessionConfig(object=category, seed=seed,
+                                         grounder=grounder))  # type: ignore[arg-type]
+    return category, seed, grounder, result.outcome, result.reason, time.perf_counter() - t0
+
+
+def main() -> None:
+    from executive.sim.objects import CATEGORIES
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--objects", default=",".join(CATEGORIES))
+    parser.add_argument("--seeds", default="0")
+    parser.add_argument("--grounders", default="oracle,geometric")
+    parser.add_argument("--jobs", type=int, default=2)
+    a = parser.parse_args()
+    objects = a.objects.split(",")
+    seeds = [int(s) for s in a.seeds.split(",")]
+    grounders = a.grounders.split(",")
+    runs = [(o, s, g) for o in objects for s in seeds for g in grounders]
+    wins: dict[tuple[str, str], int] = defaultdict(int)
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=a.jobs) as pool:
+        for cat, seed, grounder, outcome, reason, wall in pool.map(_episode, runs):
+            wins[(cat, grounder)] += outcome == "success"
+            print(f"{cat:12s} seed {seed:<3d} {grounder:10s} {outcome:10s} {wall:5.1f} s  "
+                  f"{reason[:80]}", flush=True)
+    print(f"\n{'category':12s} " + " ".join(f"{g:>10s}" for g in grounders))
+    for cat in objects:
+        print(f"{cat:12s} " + " ".join(f"{wins[(cat, g)]:>7d}/{len(seeds):<2d}"
+                                       for g in grounders))
+    totals = " ".join(f"{sum(wins[(c, g)] for c in objects):>6d}/{len(objects) * len(seeds):<3d}"
+                      for g in grounders)
+    print(f"{'all':12s} {totals}")
+    print(f"{len(runs)} episodes in {time.perf_counter() - t0:.0f} s wall ({a.jobs} processes)")
+
+
+if __name__ == "__main__":
+    main()
