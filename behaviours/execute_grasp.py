@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
+from motion.grasp_plan import GraspPlanOptions, plan_lift
+from motion.robot import RobotModel
 
 _PHASES = ("open", "to_pre", "approach", "close", "lift")
 
@@ -17,7 +22,15 @@ class ExecuteGrasp(HandoverLeaf):
     reads = ("grasp_plan", "grasp_attempts")
     writes = ("grasp_attempts",)
 
+    # the arm may end the approach this far off its plan (fingers pressing on the object)
+    replan_tolerance = 0.02  # rad
+
+    def setup(self, **kwargs: Any) -> None:
+        super().setup(**kwargs)
+        self.robot: RobotModel = kwargs["robot"]
+
     def initialise(self) -> None:
+        self._lift = None
         self._phase = 0
         self._started = False
         self._t0 = 0.0
@@ -28,6 +41,13 @@ class ExecuteGrasp(HandoverLeaf):
             self.platform.gripper_open()
         elif phase == "close":
             self.platform.gripper_close()
+        elif phase == "lift":
+            self._lift = plan.lift
+            q = self.platform.joint_positions()
+            if np.abs(q - plan.lift.positions[0]).max() > self.replan_tolerance:
+                opts = GraspPlanOptions(velocity_scale=self.config.tree.speed_scale)
+                self._lift = plan_lift(self.robot, q, opts)
+            self.platform.execute(self._lift)
         else:
             self.platform.execute(getattr(plan, phase))
         self._t0 = self.platform.now()
@@ -36,7 +56,8 @@ class ExecuteGrasp(HandoverLeaf):
         elapsed = self.platform.now() - self._t0
         if phase in ("open", "close"):
             return elapsed > 0.3 and not self.platform.gripper_state().moving or elapsed > 2.0
-        limit = getattr(self.bb.grasp_plan, phase).duration + self.config.tree.tracking_margin
+        traj = self._lift if phase == "lift" else getattr(self.bb.grasp_plan, phase)
+        limit = traj.duration + self.config.tree.tracking_margin
         if elapsed > limit:
             raise TrackingError(f"the arm did not finish the {phase} move within {limit:.1f} s")
         return self.platform.trajectory_done()

@@ -25,6 +25,10 @@ class PlanGrasp(HandoverLeaf):
         self.robot: RobotModel = kwargs["robot"]
 
     def step(self) -> Status:
+        # after a failed try the arm may still be braking: plan from where it comes to rest
+        if not self.platform.arm_still(0.02):
+            self.feedback_message = "waiting for the arm to settle"
+            return Status.RUNNING
         ranking = self.bb.ranking
         cursor = self.bb.grasp_cursor
         if cursor >= len(ranking.grasps):

@@ -126,6 +126,22 @@ def _plan_variant(
     )
 
 
+def plan_lift(
+    model: RobotModel, q_now: FloatArray, options: GraspPlanOptions | None = None
+) -> JointTrajectory:
+    """A vertical lift of ``options.lift_height`` (m) from where the arm is now.
+
+    Used when the arm ends its approach off the planned configuration (the fingers met the
+    object or the table), so the planned lift would not start at the arm.
+    """
+    opts = options or GraspPlanOptions()
+    T_now = model.fk(q_now)
+    path = cartesian_line(model, q_now, T_now, _lift_pose(T_now, opts.lift_height),
+                          opts.line_steps)
+    return time_optimal(path, model.v_max, model.a_max,
+                        TrajectoryOptions(velocity_scale=opts.approach_velocity_scale))
+
+
 def plan_joint_move(
     model: RobotModel, q_start: FloatArray, q_goal: FloatArray, velocity_scale: float = 0.6
 ) -> JointTrajectory:

@@ -15,10 +15,13 @@ pytestmark = pytest.mark.integration
 CATEGORIES = ["mug", "knife", "hammer", "spatula", "toothbrush"]
 
 
+@pytest.mark.parametrize("grounder", ["oracle", "geometric"])
 @pytest.mark.parametrize("category", CATEGORIES)
-def test_full_handover_succeeds(category: str) -> None:
-    result = run_simulated(SessionConfig(object=category, seed=0, grounder="oracle"))
+def test_full_handover_succeeds(category: str, grounder: str) -> None:
+    result = run_simulated(SessionConfig(object=category, seed=0,
+                                         grounder=grounder))  # type: ignore[arg-type]
     assert result.outcome == "success", result.reason
+    assert result.grounder == grounder
     assert result.person_holds_object is True
     assert result.facts["object_in_gripper"] is False
     assert result.T_world_grasp is not None and result.handover_pose is not None
