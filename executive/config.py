@@ -24,6 +24,7 @@ class PersonConfig(_Model):
     reach_speed: float = Field(0.35, gt=0.0, le=2.0, description="hand speed when reaching, m/s")
     grip_limit: float = Field(60.0, gt=0.0, description="hand lets go above this force, N")
     passive_grip: float = Field(10.0, gt=0.0, description="... while not pulling, N")
+    passive_hold: float = Field(1.0, gt=0.0, description="a never_pull hand's holding force, N")
     walk_away_after: float = Field(2.0, ge=0.0, description="s after the object is lifted")
     standoff: float = Field(1.05, ge=0.7, le=1.6, description="torso centre x, m")
     shoulder_height: float = Field(0.60, ge=0.3, le=0.9, description="above the table top, m")

@@ -23,3 +23,16 @@ def test_elbow_bends_down():
     wrist = shoulder + np.array([-0.4, 0.0, 0.0])
     elbow = elbow_position(shoulder, wrist, 0.3, 0.26)
     assert elbow[2] < shoulder[2]
+
+
+def test_a_grip_rides_out_a_jolt_but_not_a_sustained_overload() -> None:
+    from executive.sim.person import OVERLOAD_TIME, SimulatedPerson
+
+    person = SimulatedPerson.__new__(SimulatedPerson)  # the timing logic alone, no world
+    person._overload_since = None
+    loads = iter([80.0, 80.0, 5.0, 80.0, 80.0, 80.0, 80.0])
+    person._grip_load = lambda: next(loads)  # type: ignore[method-assign]
+    dt = OVERLOAD_TIME / 3
+    verdicts = [person._overloaded(60.0, k * dt) for k in range(7)]
+    # a jolt of two steps is forgiven; four steps over the limit (>= OVERLOAD_TIME) are not
+    assert verdicts == [False, False, False, False, False, False, True]

@@ -22,6 +22,8 @@ HAND_LENGTH = 0.08  # wrist to palm centre, m
 HAND_MASS = 0.5  # kg; a lighter hand lets a taken object sag (see the design notes)
 GRASP_RADIUS = 0.015  # the hand closes once the palm is this close to the part, m
 PULL_RAMP = 0.5  # s from no pull to the full pull force
+OVERLOAD_TIME = 0.1  # s a grip must be overloaded before the hand lets go
+PASSIVE_DRAG = 0.05  # a relaxed hand lets go once dragged this far from where it closed, m
 
 
 class PersonState(enum.Enum):
@@ -110,6 +112,8 @@ class SimulatedPerson:
         p.changeConstraint(self._drive, self.rest_hand.tolist(), maxForce=60.0,
                            physicsClientId=client)
         self._target = self.rest_hand.copy()
+        self._hold_point = self.rest_hand.copy()
+        self._overload_since: float | None = None
         seg_v = [p.createVisualShape(p.GEOM_CAPSULE, radius=0.04 if i == 0 else 0.035,
                                      length=length, rgbaColor=[0.9, 0.75, 0.6, 1],
                                      physicsClientId=client)
@@ -205,6 +209,16 @@ class SimulatedPerson:
         f = p.getConstraintState(self._grip_cid, physicsClientId=self.client)
         return float(np.linalg.norm(f[:3]))
 
+    def _overloaded(self, limit: float, now: float) -> bool:
+        """The grip has carried more than ``limit`` (N) for OVERLOAD_TIME: a hand rides out
+        the jolt of the fingers letting go, not a sustained tug."""
+        if self._grip_load() <= limit:
+            self._overload_since = None
+            return False
+        if self._overload_since is None:
+            self._overload_since = now
+        return now - self._overload_since >= OVERLOAD_TIME
+
     def update(self, now: float, dt: float) -> None:
         """Advance the script by one simulation step of ``dt`` seconds."""
         if self.hand < 0:
@@ -236,7 +250,11 @@ class SimulatedPerson:
             dist = float(np.linalg.norm(err))
             if dist < GRASP_RADIUS:
                 self._close_hand()
-                self._drive_to(hand, 60.0)
+                # a hand that will not take the object rests on it, relaxed: it neither pulls
+                # nor carries the object's weight, and it cannot be dragged far
+                passive = cfg.behaviour == "never_pull"
+                self._drive_to(hand, cfg.passive_hold if passive else 60.0)
+                self._hold_point = hand
                 self._set_state(PersonState.HOLDING, now)
             else:
                 # the target leads the hand towards the part at the reaching speed
@@ -246,8 +264,10 @@ class SimulatedPerson:
                     self._drive_to(self._target + lead / n * min(n, cfg.reach_speed * dt), 60.0)
         elif self.state is PersonState.HOLDING:
             # a hand that is not going to take the object yields as soon as it is tugged
-            limit = cfg.passive_grip if cfg.behaviour == "never_pull" else cfg.grip_limit
-            if self._grip_load() > limit:
+            passive = cfg.behaviour == "never_pull"
+            limit = cfg.passive_grip if passive else cfg.grip_limit
+            dragged = float(np.linalg.norm(self.hand_position() - self._hold_point))
+            if self._overloaded(limit, now) or (passive and dragged > PASSIVE_DRAG):
                 self._release_and_rest(now)
             elif (cfg.behaviour != "never_pull" and cfg.pull_force > 0
                   and now - self._state_since > 0.3):
@@ -263,7 +283,7 @@ class SimulatedPerson:
             # people ramp their pull up over about half a second rather than jerk
             ramp = min(1.0, (now - self._state_since) / PULL_RAMP)
             self._drive_to(self._target, max(cfg.pull_force * ramp, 0.5))
-            if self._grip_load() > cfg.grip_limit:
+            if self._overloaded(cfg.grip_limit, now):
                 self._release_and_rest(now)
             elif np.linalg.norm(self.hand_position() - self._pull_start) > 0.08:
                 # the object came free of the gripper: carry it home
