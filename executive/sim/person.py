@@ -209,15 +209,15 @@ class SimulatedPerson:
         f = p.getConstraintState(self._grip_cid, physicsClientId=self.client)
         return float(np.linalg.norm(f[:3]))
 
-    def _overloaded(self, limit: float, now: float) -> bool:
-        """The grip has carried more than ``limit`` (N) for OVERLOAD_TIME: a hand rides out
+    def _overloaded(self, limit: float, now: float, hold: float = OVERLOAD_TIME) -> bool:
+        """The grip has carried more than ``limit`` (N) for ``hold`` s: a firm hand rides out
         the jolt of the fingers letting go, not a sustained tug."""
         if self._grip_load() <= limit:
             self._overload_since = None
             return False
         if self._overload_since is None:
             self._overload_since = now
-        return now - self._overload_since >= OVERLOAD_TIME
+        return now - self._overload_since >= hold
 
     def update(self, now: float, dt: float) -> None:
         """Advance the script by one simulation step of ``dt`` seconds."""
@@ -267,7 +267,9 @@ class SimulatedPerson:
             passive = cfg.behaviour == "never_pull"
             limit = cfg.passive_grip if passive else cfg.grip_limit
             dragged = float(np.linalg.norm(self.hand_position() - self._hold_point))
-            if self._overloaded(limit, now) or (passive and dragged > PASSIVE_DRAG):
+            # a relaxed hand yields at once
+            hold = 0.0 if passive else OVERLOAD_TIME
+            if self._overloaded(limit, now, hold) or (passive and dragged > PASSIVE_DRAG):
                 self._release_and_rest(now)
             elif (cfg.behaviour != "never_pull" and cfg.pull_force > 0
                   and now - self._state_since > 0.3):
