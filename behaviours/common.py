@@ -34,6 +34,7 @@ KEYS: dict[str, str] = {
     "regions": "Regions: cells, masks and world-frame clouds of both regions",
     "grounding_attempts": "list[dict]: every grounder asked, in order, with why it failed",
     "ranking": "GraspRanking: robot-region grasps, best first",
+    "grasp_source": "dict: the grasp back end asked for, the one used, why, and its wall s",
     "grasp_cursor": "int: next index into the ranking for plan-grasp",
     "grasp_plan": "GraspPlan: the chosen grasp and its three trajectories",
     "grasp_attempts": "list[dict]: every grasp tried, with why it failed",

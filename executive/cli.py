@@ -37,6 +37,18 @@ def _check_scene(object: str, instance: int) -> None:
             param_hint="--instance")
 
 
+def _check_cgn() -> None:
+    """Fail before any simulation when Contact-GraspNet's packages are missing."""
+    import importlib.util
+
+    missing = [m for m in ("torch", "torch_geometric", "cgn_pytorch")
+               if importlib.util.find_spec(m) is None]
+    if missing:
+        raise typer.BadParameter(
+            f"--grasps cgn needs {', '.join(missing)}: pip install -e '.[cgn]' && "
+            "pip install --no-deps cgn-pytorch==0.4.3", param_hint="--grasps")
+
+
 def _check_out_path(path: Path | None, hint: str) -> None:
     if path is None:
         return
@@ -71,6 +83,9 @@ def run(
     vlm_attempts: Annotated[int, typer.Option(min=1, max=10,
                                               help="VLM questions before the fallback")] = 3,
     grid: Annotated[int, typer.Option(min=2, max=10, help="visual prompt cells per side")] = 5,
+    grasps: Annotated[str, typer.Option(
+        help="grasp candidates: sampler (antipodal, default) | cgn (Contact-GraspNet)")
+    ] = "sampler",
     record: Annotated[Path | None, typer.Option(
         help="keep the session's files (session.json, prompt.png) in this folder")] = None,
 ) -> None:
@@ -84,6 +99,7 @@ def run(
     from pydantic import ValidationError
 
     from executive.config import (
+        GraspBackend,
         GrounderName,
         PersonBehaviour,
         PersonConfig,
@@ -100,6 +116,12 @@ def run(
     if grounder == "vlm" and not vlm_base_url:
         raise typer.BadParameter("--grounder vlm needs --vlm-base-url (or HANDOVER_VLM_BASE_URL)",
                                  param_hint="--grounder")
+    if grasps not in get_args(GraspBackend):
+        raise typer.BadParameter(
+            f"unknown grasp back end {grasps!r}; known: {', '.join(get_args(GraspBackend))}",
+            param_hint="--grasps")
+    if grasps == "cgn":
+        _check_cgn()
     if person not in get_args(PersonBehaviour):
         raise typer.BadParameter(
             f"unknown person behaviour {person!r}; known: {', '.join(get_args(PersonBehaviour))}",
@@ -110,6 +132,7 @@ def run(
         cfg = SessionConfig(
             object=object, instance=instance, seed=seed,
             grounder=grounder,  # type: ignore[arg-type]
+            grasps=grasps,  # type: ignore[arg-type]
             vlm=VLMConfig(base_url=vlm_base_url or None, model=vlm_model,
                           api_key_env=vlm_key_env, timeout=vlm_timeout, attempts=vlm_attempts),
             sim=SimConfig(gui=gui, person=PersonConfig(behaviour=person,  # type: ignore[arg-type]

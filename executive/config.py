@@ -10,6 +10,9 @@ PersonBehaviour = Literal["cooperative", "never_pull", "walk_away", "absent"]
 # oracle: simulation ground truth; vlm: the paper's VLM, falling back to geometric;
 # geometric: shape only, offline; auto: vlm when a VLM is configured, else geometric.
 GrounderName = Literal["oracle", "vlm", "geometric", "auto"]
+# sampler: the antipodal sampler (fast, no learned weights); cgn: Contact-GraspNet, falling
+# back to the sampler when it proposes nothing usable.
+GraspBackend = Literal["sampler", "cgn"]
 
 
 class _Model(BaseModel):
@@ -97,6 +100,7 @@ class SessionConfig(_Model):
     instance: int = Field(0, ge=0)
     seed: int = Field(0, ge=0, le=2**31 - 1)
     grounder: GrounderName = "auto"
+    grasps: GraspBackend = "sampler"
     vlm: VLMConfig = VLMConfig()
     sim: SimConfig = SimConfig()
     release: ReleaseConfig = ReleaseConfig()

@@ -48,6 +48,7 @@ class SessionResult:
     facts: dict[str, Any] = field(default_factory=dict)
     grasp_attempts: list[dict[str, Any]] = field(default_factory=list)
     grounder: str | None = None  # the grounder whose regions were used
+    grasp_source: dict[str, Any] | None = None  # the grasp back end used, and why
     grounding_attempts: list[dict[str, Any]] = field(default_factory=list)
     # the visual prompt shown to the grounder, RGB (H, W, 3); kept out of the JSON
     prompt_image: np.ndarray | None = field(default=None, repr=False)
@@ -175,6 +176,7 @@ class Session:
             facts=facts,
             grasp_attempts=list(_blackboard_value("grasp_attempts") or []),
             grounder=None if regions is None else regions.cells.grounder,
+            grasp_source=_blackboard_value("grasp_source"),
             grounding_attempts=list(_blackboard_value("grounding_attempts") or []),
             prompt_image=None if prompt is None else prompt.image,
         )
