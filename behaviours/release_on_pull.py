@@ -31,6 +31,7 @@ class ReleaseOnPull(HandoverLeaf):
         self._pull_since: float | None = None
         self._peak = 0.0
         self._pulled_out = False
+        self._person_came = False  # the person's wrist was at the object while watching
 
     def step(self) -> Status:
         cfg = self.config.release
@@ -62,8 +63,12 @@ class ReleaseOnPull(HandoverLeaf):
             pull = float(np.linalg.norm(self.platform.wrench().force - self._baseline))
             self._peak = max(self._peak, pull)
             at_object = self._person_at_object()
-            if at_object and self.platform.gripper_state().width < VerifyHeld.min_width:
-                # pulled clean out of the fingers: open so they do not jam on it
+            self._person_came |= at_object
+            if self.platform.gripper_state().width < VerifyHeld.min_width:
+                if not self._person_came:
+                    return self.fail("the object slipped out of the gripper with nobody at it")
+                # pulled clean out of the fingers (the person may be away with it already):
+                # nothing is held, so opening is safe and keeps the fingers off it
                 self.platform.gripper_open()
                 self._phase, self._open_t0, self._pulled_out = "opening", now, True
             elif pull > cfg.threshold and at_object:
