@@ -115,7 +115,14 @@ class Grasp:
 
 @dataclass
 class GraspRanking:
-    """Robot-region grasps ranked by the paper's score, best first."""
+    """Grasps ranked for the handover, best first (the paper's score on G_robot by default).
+
+    ``mode`` is the selection rule (``perception.grasp_selection``: "A3"/"B2" the paper's score
+    on G_robot, "A2" on every grasp outside G_human, "A1" the best pair, "B1" random).
+    ``ranked_indices`` index ``grasps`` into the candidate list in every mode; ``robot_indices``
+    equals it in A3/B2/B1 and lists G_robot in increasing order in A1/A2. ``pair`` is A1's best
+    pair (the chosen grasp first), None in the other modes.
+    """
 
     grasps: list[Grasp]
     scores: FloatArray
@@ -125,6 +132,9 @@ class GraspRanking:
     fallback: str | None = None  # why the paper's rule could not be applied as written
     human_indices: tuple[int, ...] = ()  # indices (into the candidate list) of G_human
     robot_indices: tuple[int, ...] = ()  # indices of the ranked G_robot, best first
+    mode: str = "A3"
+    ranked_indices: tuple[int, ...] = ()  # indices of ``grasps`` in the candidate list
+    pair: tuple[int, int] | None = None
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,12 @@
-"""Tests of the paper's handover grasp ranking (world frame, m, rad)."""
+"""Tests of the paper's handover grasp ranking and its ablation modes (world frame, m, rad).
+
+The references below are plain transcriptions of the paper's equations: loops over grasps and
+pairs, arccos of the clipped dot product, population standard deviations.
+"""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
@@ -13,6 +19,8 @@ from perception.grasp_selection import (
     GraspSelectionOptions,
     pairwise_scores,
     rank_grasps,
+    score_grasps,
+    split_by_regions,
     split_regions,
 )
 from perception.types import Grasp
@@ -64,6 +72,51 @@ def naive_scores(T_robot, T_human, alpha):
         aa = sum((a[i, j] - mu_a) / sd_a if sd_a > 1e-9 else 0.0 for j in range(H)) / H
         out[i] = alpha * dd + (1 - alpha) * aa
     return out
+
+
+def naive_d(Ti, Tj):
+    return float(np.linalg.norm(Ti[:3, 3] - Tj[:3, 3]))
+
+
+def naive_theta(Ti, Tj):
+    zi = Ti[:3, 2] / np.linalg.norm(Ti[:3, 2])
+    zj = Tj[:3, 2] / np.linalg.norm(Tj[:3, 2])
+    return math.acos(max(-1.0, min(1.0, float(zi @ zj))))
+
+
+def naive_mean_std(values):
+    mu = sum(values) / len(values)
+    return mu, math.sqrt(sum((v - mu) ** 2 for v in values) / len(values))
+
+
+def naive_pair_walk(T, alpha):
+    """A1 as written: pair scores over i < j, pairs by decreasing score (ties: smaller pair
+    first), each grasp listed at its first pair. Returns [(new grasps, pair score)] per step."""
+    n = len(T)
+    pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+    d = {p: naive_d(T[p[0]], T[p[1]]) for p in pairs}
+    a = {p: naive_theta(T[p[0]], T[p[1]]) for p in pairs}
+    mu_d, sd_d = naive_mean_std(list(d.values()))
+    mu_a, sd_a = naive_mean_std(list(a.values()))
+    score = {
+        p: alpha * ((d[p] - mu_d) / sd_d if sd_d > 1e-9 else 0.0)
+        + (1 - alpha) * ((a[p] - mu_a) / sd_a if sd_a > 1e-9 else 0.0)
+        for p in pairs
+    }
+    steps, seen = [], set()
+    for p in sorted(pairs, key=lambda q: (-score[q], q)):
+        new = {k for k in p if k not in seen}
+        if new:
+            steps.append((new, score[p]))
+            seen |= new
+    return steps
+
+
+def random_poses(rng, n, spread=0.1):
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, :3] = Rotation.random(n, random_state=rng).as_matrix()
+    T[:, :3, 3] = rng.uniform(-spread, spread, (n, 3))
+    return T
 
 
 def line_scene(z_robot=(Z, X)):
@@ -206,39 +259,280 @@ def test_invalid_inputs():
         GraspSelectionOptions(eps=-0.01)
     with pytest.raises(ValueError, match="alpha"):
         GraspSelectionOptions(alpha=-0.1)
+    with pytest.raises(ValueError, match="precision"):
+        GraspSelectionOptions(precision="float16")
+    with pytest.raises(ValueError, match="precision"):
+        score_grasps(np.eye(4)[None], np.eye(4)[None], precision="half")
+    with pytest.raises(ValueError, match="human_grasps"):
+        score_grasps(np.eye(4)[None], [])
+    with pytest.raises(ValueError, match="robot_grasps"):
+        score_grasps(np.zeros((1, 4, 4)), np.eye(4)[None])  # zero approach axis
+    with pytest.raises(ValueError, match="mode"):
+        rank_grasps(grasps, pc_h, pc_r, mode="A4")
+    with pytest.raises(ValueError, match="rng"):
+        rank_grasps(grasps, pc_h, pc_r, mode="B1", rng=0.5)
 
 
 def test_2000_by_2000_pairs():
     rng = np.random.default_rng(0)
-
-    def random_poses(n):
-        T = np.tile(np.eye(4), (n, 1, 1))
-        T[:, :3, :3] = Rotation.random(n, random_state=rng).as_matrix()
-        T[:, :3, 3] = rng.uniform(-0.1, 0.1, (n, 3))
-        return T
-
-    T_r, T_h = random_poses(2000), random_poses(2000)
+    T_r, T_h = random_poses(rng, 2000), random_poses(rng, 2000)
     scores = pairwise_scores(T_r, T_h)
     assert scores.shape == (2000,) and np.all(np.isfinite(scores))
+    # "auto" is float32 at this size; it stays within the documented tolerance of float64.
+    np.testing.assert_allclose(scores, pairwise_scores(T_r, T_h, precision="float64"),
+                               atol=1e-4)
 
 
-@settings(max_examples=60, deadline=None)
-@given(
+def test_score_grasps_takes_grasps_or_poses():
+    rng = np.random.default_rng(1)
+    T_r, T_h = random_poses(rng, 5), random_poses(rng, 4)
+    expected = naive_scores(T_r, T_h, 0.3)
+    np.testing.assert_allclose(score_grasps(T_r, T_h, 0.3), expected, atol=1e-12)
+    as_grasps = score_grasps([Grasp(t, 0.04) for t in T_r], [Grasp(t, 0.04) for t in T_h], 0.3)
+    np.testing.assert_allclose(as_grasps, expected, atol=1e-12)
+    # unnormalised approach axes are normalised first
+    T_r[:, :3, 2] *= 3.0
+    np.testing.assert_allclose(score_grasps(T_r, T_h, 0.3), expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("n_r, n_h", [(600, 500), (1100, 1000)])  # float32, then two threads
+def test_float32_tolerance_against_float64(n_r, n_h):
+    rng = np.random.default_rng(n_r)
+    T_r, T_h = random_poses(rng, n_r), random_poses(rng, n_h)
+    exact = score_grasps(T_r, T_h, precision="float64")
+    fast = score_grasps(T_r, T_h, precision="float32")
+    np.testing.assert_allclose(fast, exact, atol=1e-4)
+    np.testing.assert_array_equal(score_grasps(T_r, T_h), fast)  # "auto" is float32 here
+    np.testing.assert_allclose(score_grasps(T_r[:40], T_h[:30], precision="float64"),
+                               naive_scores(T_r[:40], T_h[:30], 0.5), atol=1e-10)
+
+
+def test_float32_ill_conditioned_spreads_are_recomputed_exactly():
+    rng = np.random.default_rng(5)
+    n_r, n_h = 700, 500
+    # Two tight clusters 0.3 m apart: every distance is 0.3 m within 0.1 %, so the one-pass
+    # spread is dominated by rounding; one shared approach direction: the angle spread is 0.
+    z = rng.normal(size=3)
+    z /= np.linalg.norm(z)
+    T_r, T_h = random_poses(rng, n_r), random_poses(rng, n_h)
+    T_r[:, :3, 3] = [0.3, 0.0, 0.0] + rng.normal(scale=1e-4, size=(n_r, 3))
+    T_h[:, :3, 3] = rng.normal(scale=1e-4, size=(n_h, 3))
+    for T in (T_r, T_h):
+        T[:, :3, :3] = [pose(np.zeros(3), z)[:3, :3]] * len(T)
+    fast = score_grasps(T_r, T_h, precision="float32")
+    exact = score_grasps(T_r, T_h, precision="float64")
+    np.testing.assert_allclose(fast, exact, atol=1e-9)
+    np.testing.assert_allclose(fast, 0.5 * score_grasps(T_r, T_h, alpha=1.0), atol=1e-9)
+    assert np.std(fast) > 0.1  # the distance term is there, standardised
+
+
+def test_float32_coincident_points_are_summed_exactly():
+    rng = np.random.default_rng(6)
+    T_r, T_h = random_poses(rng, 600), random_poses(rng, 500)
+    T_r[:50, :3, 3] = T_h[:50, :3, 3]  # products may round below zero: rows redone in float64
+    fast = score_grasps(T_r, T_h, precision="float32")
+    assert np.all(np.isfinite(fast))
+    np.testing.assert_allclose(fast, score_grasps(T_r, T_h, precision="float64"), atol=1e-4)
+
+
+def test_identical_grasps_have_zero_spread():
+    T = np.array([pose(np.array([0.1, 0.2, 0.3]), np.array([1.0, 2.0, 2.0]))] * 6)
+    for precision in ("float64", "float32"):
+        np.testing.assert_array_equal(score_grasps(T, T[:4], precision=precision), np.zeros(6))
+    grasps = [Grasp(t, 0.04) for t in T[:3]]
+    ranking = rank_grasps(grasps, np.zeros((0, 3)), np.zeros((0, 3)), mode="A1", rng=3)
+    assert set(ranking.pair) == {0, 1} and ranking.ranked_indices[2] == 2
+    np.testing.assert_array_equal(ranking.scores, np.zeros(3))
+
+
+# --------------------------------------------------------------------------- ablation modes
+
+
+def test_split_by_regions_takes_grasps_poses_or_points():
+    grasps, pc_h, pc_r = line_scene()
+    poses = np.array([g.T_world_grasp for g in grasps])
+    expected = ([0, 1], [2, 3])
+    for arg in (grasps, poses, poses[:, :3, 3]):
+        h, r = split_by_regions(arg, pc_h, pc_r)
+        assert (h.tolist(), r.tolist()) == expected
+    with pytest.raises(ValueError, match="grasps"):
+        split_by_regions(np.zeros((2, 4)), pc_h, pc_r)
+
+
+def test_b2_is_a3_and_the_default():
+    grasps, pc_h, pc_r = line_scene()
+    default = rank_grasps(grasps, pc_h, pc_r)
+    b2 = rank_grasps(grasps, pc_h, pc_r, mode="B2")
+    assert default.ranked_indices == b2.ranked_indices == default.robot_indices == (3, 2)
+    np.testing.assert_array_equal(default.scores, b2.scores)
+    assert default.mode == "A3" and b2.mode == "B2" and default.pair is None
+
+
+def test_a2_ranks_everything_outside_the_human_region():
+    # Grasp 4 is near neither region: A2 ranks it, A3 does not.
+    grasps, pc_h, pc_r = line_scene()
+    grasps.append(Grasp(pose(np.array([3.0, 0, 0]), X), 0.05, 0.5))
+    ranking = rank_grasps(grasps, pc_h, pc_r, mode="A2")
+    poses = np.array([g.T_world_grasp for g in grasps])
+    expected = naive_scores(poses[[2, 3, 4]], poses[[0, 1]], 0.5)
+    assert ranking.ranked_indices == (4, 3, 2)
+    np.testing.assert_allclose(ranking.scores, expected[[2, 1, 0]], atol=1e-12)
+    assert ranking.robot_indices == (2, 3) and ranking.n_robot == 2
+    assert rank_grasps(grasps, pc_h, pc_r).ranked_indices == (3, 2)
+
+
+def test_a2_empty_sets():
+    grasps, pc_h, pc_r = line_scene()
+    with pytest.raises(NoGraspError, match="A2: every candidate is in G_human"):
+        rank_grasps(grasps[:2], pc_h, pc_r, mode="A2")
+    far = np.array([[-10.0, 0, 0]])  # PC_human with no grasp near it: centroid fallback
+    ranking = rank_grasps(grasps, far, pc_r, mode="A2")
+    assert ranking.n_human == 0 and "centroid" in ranking.fallback
+    assert ranking.ranked_indices == (3, 2, 0, 1)
+    ranking = rank_grasps(grasps, np.zeros((0, 3)), pc_r, mode="A2")
+    assert "quality" in ranking.fallback and ranking.ranked_indices == (0, 1, 2, 3)
+
+
+def test_a1_hand_computed_pair():
+    # Three grasps on a line; the far pair (0, 2) has the largest distance and angle.
+    grasps = [
+        Grasp(pose(np.array([0.0, 0, 0]), Z), 0.05),
+        Grasp(pose(np.array([1.0, 0, 0]), X), 0.05),
+        Grasp(pose(np.array([3.0, 0, 0]), -Z), 0.05),
+    ]
+    ranking = rank_grasps(grasps, np.zeros((0, 3)), np.zeros((0, 3)), mode="A1", rng=0)
+    assert set(ranking.pair) == {0, 2} and ranking.ranked_indices[2] == 1
+    assert ranking.ranked_indices[:2] == ranking.pair
+    # pairs (0,1), (0,2), (1,2): d = 1, 3, 2 and theta = pi/2, pi, pi/2
+    d = np.array([1.0, 3.0, 2.0])
+    a = np.array([np.pi / 2, np.pi, np.pi / 2])
+    p = 0.5 * (d - d.mean()) / d.std() + 0.5 * (a - a.mean()) / a.std()
+    np.testing.assert_allclose(ranking.scores, [p[1], p[1], p[2]], atol=1e-7)
+
+
+def test_a1_single_and_empty():
+    g = Grasp(pose(np.zeros(3), Z), 0.05)
+    ranking = rank_grasps([g], np.zeros((0, 3)), np.zeros((0, 3)), mode="A1")
+    assert ranking.ranked_indices == (0,) and ranking.pair is None
+    assert "single candidate" in ranking.fallback
+    with pytest.raises(NoGraspError, match="0 candidates, mode A1"):
+        rank_grasps([], np.zeros((0, 3)), np.zeros((0, 3)), mode="A1")
+
+
+def test_a1_and_b1_are_deterministic_for_a_seed():
+    rng = np.random.default_rng(2)
+    T = random_poses(rng, 12)
+    grasps = [Grasp(t, 0.04) for t in T]
+    pc_r = T[:, :3, 3]  # every grasp in G_robot
+    none = np.zeros((0, 3))
+    for mode in ("A1", "B1"):
+        first = rank_grasps(grasps, none, pc_r, mode=mode, rng=7)
+        again = rank_grasps(grasps, none, pc_r, mode=mode, rng=np.random.default_rng(7))
+        assert first.ranked_indices == again.ranked_indices
+        np.testing.assert_array_equal(first.scores, again.scores)
+        orders = {rank_grasps(grasps, none, pc_r, mode=mode, rng=s).ranked_indices
+                  for s in range(20)}
+        assert len(orders) > 1
+    firsts = {rank_grasps(grasps, none, pc_r, mode="A1", rng=s).ranked_indices[0]
+              for s in range(20)}
+    assert len(firsts) == 2  # the coin picks either grasp of the same best pair
+
+
+def test_b1_is_a_permutation_of_g_robot():
+    grasps, pc_h, pc_r = line_scene()
+    ranking = rank_grasps(grasps, pc_h, pc_r, mode="B1", rng=4)
+    assert sorted(ranking.ranked_indices) == [2, 3]
+    assert ranking.robot_indices == ranking.ranked_indices
+    assert np.all(np.diff(ranking.scores) <= 0)
+    assert np.all((ranking.scores >= 0) & (ranking.scores < 1))
+    with pytest.raises(NoGraspError, match="no grasp in the robot region"):
+        rank_grasps(grasps, pc_h, np.zeros((0, 3)), mode="B1")
+
+
+def random_scene(seed, n, n_h, n_r):
+    rng = np.random.default_rng(seed)
+    T = random_poses(rng, n, 0.05)
+    grasps = [Grasp(t, 0.04, float(rng.uniform())) for t in T]
+    # Region points jittered around random grasp points, so some grasps fall in each region.
+    pc_h = T[rng.integers(0, n, n_h), :3, 3] + rng.normal(scale=0.015, size=(n_h, 3))
+    pc_r = T[rng.integers(0, n, n_r), :3, 3] + rng.normal(scale=0.015, size=(n_r, 3))
+    return T, grasps, pc_h, pc_r
+
+
+def naive_region_scores(T, grasps, ranked, human, pc_h, alpha):
+    if human:
+        return naive_scores(T[ranked], T[human], alpha)
+    if len(pc_h):
+        return np.linalg.norm(T[ranked, :3, 3] - pc_h.mean(axis=0), axis=1)
+    return np.array([grasps[i].quality for i in ranked])
+
+
+SCENE = dict(
     seed=st.integers(0, 2**32 - 1),
     n=st.integers(1, 12),
     n_h=st.integers(0, 6),
     n_r=st.integers(1, 6),
     alpha=st.floats(0.0, 1.0),
 )
-def test_property_matches_naive_reference(seed, n, n_h, n_r, alpha):
+
+
+@settings(max_examples=40, deadline=None)
+@given(**SCENE)
+def test_property_a2_matches_naive_reference(seed, n, n_h, n_r, alpha):
+    T, grasps, pc_h, pc_r = random_scene(seed, n, n_h, n_r)
+    opts = GraspSelectionOptions(alpha=alpha)
+    human, _ = naive_split(T[:, :3, 3], pc_h, pc_r, opts.eps)
+    outside = [i for i in range(n) if i not in human]
+    if not outside:
+        with pytest.raises(NoGraspError):
+            rank_grasps(grasps, pc_h, pc_r, opts, mode="A2")
+        return
+    ranking = rank_grasps(grasps, pc_h, pc_r, opts, mode="A2")
+    assert sorted(ranking.ranked_indices) == outside
+    assert np.all(np.diff(ranking.scores) <= 0)
+    expected = naive_region_scores(T, grasps, outside, human, pc_h, alpha)
+    by_index = dict(zip(ranking.ranked_indices, ranking.scores, strict=True))
+    np.testing.assert_allclose([by_index[i] for i in outside], expected, atol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 9), alpha=st.floats(0.0, 1.0),
+       coin=st.integers(0, 2**16))
+def test_property_a1_matches_naive_pair_walk(seed, n, alpha, coin):
     rng = np.random.default_rng(seed)
-    T = np.tile(np.eye(4), (n, 1, 1))
-    T[:, :3, :3] = Rotation.random(n, random_state=rng).as_matrix()
-    T[:, :3, 3] = rng.uniform(-0.05, 0.05, (n, 3))
-    grasps = [Grasp(t, 0.04, float(rng.uniform())) for t in T]
-    # Region points jittered around random grasp points, so some grasps fall in each region.
-    pc_h = T[rng.integers(0, n, n_h), :3, 3] + rng.normal(scale=0.015, size=(n_h, 3))
-    pc_r = T[rng.integers(0, n, n_r), :3, 3] + rng.normal(scale=0.015, size=(n_r, 3))
+    T = random_poses(rng, n, 0.05)
+    grasps = [Grasp(t, 0.04) for t in T]
+    ranking = rank_grasps(grasps, np.zeros((0, 3)), np.zeros((0, 3)),
+                          GraspSelectionOptions(alpha=alpha), mode="A1", rng=coin)
+    steps = naive_pair_walk(T, alpha)
+    assert set(ranking.pair) == steps[0][0] and ranking.ranked_indices[:2] == ranking.pair
+    k = 0
+    for members, score in steps:  # the walk, step by step (a coin orders two new grasps)
+        assert set(ranking.ranked_indices[k : k + len(members)]) == members
+        np.testing.assert_allclose(ranking.scores[k : k + len(members)], score, atol=1e-9)
+        k += len(members)
+    assert k == n and sorted(ranking.ranked_indices) == list(range(n))
+
+
+@settings(max_examples=30, deadline=None)
+@given(**SCENE)
+def test_property_b1_permutes_g_robot(seed, n, n_h, n_r, alpha):
+    T, grasps, pc_h, pc_r = random_scene(seed, n, n_h, n_r)
+    _, robot = naive_split(T[:, :3, 3], pc_h, pc_r, 0.02)
+    if not robot:
+        with pytest.raises(NoGraspError):
+            rank_grasps(grasps, pc_h, pc_r, mode="B1", rng=seed)
+        return
+    ranking = rank_grasps(grasps, pc_h, pc_r, mode="B1", rng=seed)
+    assert sorted(ranking.ranked_indices) == robot
+    assert ranking.ranked_indices == rank_grasps(grasps, pc_h, pc_r, mode="B1",
+                                                 rng=seed).ranked_indices
+
+
+@settings(max_examples=60, deadline=None)
+@given(**SCENE)
+def test_property_matches_naive_reference(seed, n, n_h, n_r, alpha):
+    T, grasps, pc_h, pc_r = random_scene(seed, n, n_h, n_r)
     opts = GraspSelectionOptions(alpha=alpha)
     human, robot = naive_split(T[:, :3, 3], pc_h, pc_r, opts.eps)
     if not robot:
@@ -251,11 +545,6 @@ def test_property_matches_naive_reference(seed, n, n_h, n_r, alpha):
     pairs = zip(ranking.grasps, ranking.robot_indices, strict=True)
     assert all(g is grasps[i] for g, i in pairs)
     assert np.all(np.diff(ranking.scores) <= 0)
-    if human:
-        expected = naive_scores(T[robot], T[human], alpha)
-    elif n_h:
-        expected = np.linalg.norm(T[robot, :3, 3] - pc_h.mean(axis=0), axis=1)
-    else:
-        expected = np.array([grasps[i].quality for i in robot])
+    expected = naive_region_scores(T, grasps, robot, human, pc_h, alpha)
     by_index = dict(zip(ranking.robot_indices, ranking.scores, strict=True))
     np.testing.assert_allclose([by_index[i] for i in robot], expected, atol=1e-9)
