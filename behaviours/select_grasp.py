@@ -21,7 +21,7 @@ class SelectGrasp(AsyncLeaf):
     def job(self) -> Callable[[], Any]:
         obs = self.bb.observation
         regions = self.bb.regions
-        backend, seed = self.config.grasps, self.config.seed
+        backend, seed, mode = self.config.grasps, self.config.seed, self.config.selection
         floor = self.config.tree.min_grasp_quality
 
         def work() -> tuple[GraspProposal, GraspRanking]:
@@ -31,12 +31,14 @@ class SelectGrasp(AsyncLeaf):
             good = [g for g in grasps if g.quality >= floor]
             note = None
             try:
-                ranking = rank_grasps(good, regions.pc_human, regions.pc_robot)
+                ranking = rank_grasps(good, regions.pc_human, regions.pc_robot, mode=mode,
+                                      rng=seed)
             except NoGraspError as exc:
                 if len(good) == len(grasps):
                     raise
                 note = f"no robot-region grasp of quality >= {floor:.2f} ({exc}): all ranked"
-                ranking = rank_grasps(grasps, regions.pc_human, regions.pc_robot)
+                ranking = rank_grasps(grasps, regions.pc_human, regions.pc_robot, mode=mode,
+                                      rng=seed)
             for extra in (proposal.note, note):
                 if extra:
                     ranking.fallback = f"{ranking.fallback}; {extra}" if ranking.fallback \

@@ -86,6 +86,9 @@ def run(
     grasps: Annotated[str, typer.Option(
         help="grasp candidates: sampler (antipodal, default) | cgn (Contact-GraspNet)")
     ] = "sampler",
+    selection: Annotated[str, typer.Option(
+        help="grasp choice: A3 (the paper's method) | A2 (person's region only) | "
+             "A1 (no regions) | B1 (random robot-region grasp)")] = "A3",
     record: Annotated[Path | None, typer.Option(
         help="keep the session's files (session.json, prompt.png) in this folder")] = None,
 ) -> None:
@@ -103,6 +106,7 @@ def run(
         GrounderName,
         PersonBehaviour,
         PersonConfig,
+        SelectionMode,
         SessionConfig,
         SimConfig,
         TreeConfig,
@@ -122,6 +126,10 @@ def run(
             param_hint="--grasps")
     if grasps == "cgn":
         _check_cgn()
+    if selection not in get_args(SelectionMode):
+        raise typer.BadParameter(
+            f"unknown selection {selection!r}; known: {', '.join(get_args(SelectionMode))}",
+            param_hint="--selection")
     if person not in get_args(PersonBehaviour):
         raise typer.BadParameter(
             f"unknown person behaviour {person!r}; known: {', '.join(get_args(PersonBehaviour))}",
@@ -133,6 +141,7 @@ def run(
             object=object, instance=instance, seed=seed,
             grounder=grounder,  # type: ignore[arg-type]
             grasps=grasps,  # type: ignore[arg-type]
+            selection=selection,  # type: ignore[arg-type]
             vlm=VLMConfig(base_url=vlm_base_url or None, model=vlm_model,
                           api_key_env=vlm_key_env, timeout=vlm_timeout, attempts=vlm_attempts),
             sim=SimConfig(gui=gui, person=PersonConfig(behaviour=person,  # type: ignore[arg-type]

@@ -13,6 +13,9 @@ GrounderName = Literal["oracle", "vlm", "geometric", "auto"]
 # sampler: the antipodal sampler (fast, no learned weights); cgn: Contact-GraspNet, falling
 # back to the sampler when it proposes nothing usable.
 GraspBackend = Literal["sampler", "cgn"]
+# The paper's comparisons: A1 no regions, A2 the person's region only, A3 (= B2) the full
+# method, B1 a random robot-region grasp.
+SelectionMode = Literal["A1", "A2", "A3", "B1"]
 
 
 class _Model(BaseModel):
@@ -101,6 +104,7 @@ class SessionConfig(_Model):
     seed: int = Field(0, ge=0, le=2**31 - 1)
     grounder: GrounderName = "auto"
     grasps: GraspBackend = "sampler"
+    selection: SelectionMode = "A3"
     vlm: VLMConfig = VLMConfig()
     sim: SimConfig = SimConfig()
     release: ReleaseConfig = ReleaseConfig()

@@ -24,6 +24,8 @@ def run_cli(*args: str) -> subprocess.CompletedProcess:
         (("run", "--object", "mug", "--vlm-timeout", "0"), "vlm-timeout"),
         (("run", "--object", "mug", "--vlm-key-env", "NOT A NAME",
           "--vlm-base-url", "http://127.0.0.1:9/v1"), "api_key_env"),
+        (("run", "--object", "mug", "--grasps", "magic"), "unknown grasp back end"),
+        (("run", "--object", "mug", "--selection", "C7"), "unknown selection"),
         (("prompt", "--object", "mug", "--out", "/no/such/folder/p.png"), "does not exist"),
         (("prompt", "--object", "mug", "--out", "p.jpg"), ".png"),
         (("prompt", "--object", "teapot", "--out", "p.png"), "unknown object"),
