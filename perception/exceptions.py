@@ -14,6 +14,10 @@ class DetectorUnavailableError(PerceptionError):
     or the weights are of an unsupported kind."""
 
 
+class GraspBackendUnavailableError(PerceptionError):
+    """A learned grasp back end cannot be built: its libraries or its weights are missing."""
+
+
 class GroundingError(PerceptionError):
     """A grounder could not name usable regions."""
 

@@ -1,5 +1,6 @@
 """Full simulated handovers in pybullet, end to end on the behaviour tree."""
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -63,3 +64,11 @@ def test_cli_run_writes_json(tmp_path) -> None:
     assert len(data["T_world_grasp"]) == 4
     assert set(data["steps"]) >= {"Perceive", "Deliver", "Release on pull"}
     assert data["steps"]["Perceive"]["duration_s"] is not None
+
+
+@pytest.mark.skipif(importlib.util.find_spec("cgn_pytorch") is None,
+                    reason="the cgn extra is not installed")
+def test_contact_graspnet_handover_succeeds() -> None:
+    result = run_simulated(SessionConfig(object="mug", seed=0, grasps="cgn"))
+    assert result.outcome == "success", result.reason
+    assert result.grasp_source is not None and result.grasp_source["backend"] == "cgn"
