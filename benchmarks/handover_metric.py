@@ -7,13 +7,13 @@ For every category (instance 0) and seed: one observation of the scene, regions 
 geometric grounder (what an offline run uses), candidates from each back end, the chosen grasp
 of each selection mode, and the metric against the TRUE person's region (the simulation's part
 labels), so a grounding mistake counts against the choice. Prints per-category success, the
-totals, and each back end's time per call.
+totals, and each back end's time per call. When Contact-GraspNet proposes nothing, the
+sampler's grasps stand in (as in a session) and the fallback is counted.
 """
 
 from __future__ import annotations
 
 import argparse
-import time
 from collections import defaultdict
 
 import numpy as np
@@ -44,6 +44,7 @@ def main() -> None:
     runs: dict[tuple[str, str], int] = defaultdict(int)
     times: dict[str, list[float]] = defaultdict(list)
     counts: dict[str, list[int]] = defaultdict(list)
+    fallbacks: dict[str, int] = defaultdict(int)
     for cat in objects:
         for seed in seeds:
             obs = observe_scene(cat, 0, seed)
@@ -54,10 +55,12 @@ def main() -> None:
             prompt = draw_visual_prompt(obs.frame.rgb, obs.bbox, 5)
             regions = region_masks(prompt, obs, GeometricGrounder().ground(prompt, obs))
             for backend in backends:
-                t0 = time.perf_counter()
                 proposal = propose_grasps(obs, backend, seed)
-                times[proposal.backend].append(time.perf_counter() - t0)
+                for name, seconds in proposal.wall_s.items():
+                    times[name].append(seconds)
                 counts[proposal.backend].append(len(proposal.grasps))
+                if proposal.backend != backend:
+                    fallbacks[backend] += 1
                 runs[(cat, backend)] += 1
                 line = []
                 for mode in modes:
@@ -86,8 +89,11 @@ def main() -> None:
         f"{sum(wins[(c, b, m)] for c in objects):>3d}/{sum(runs[(c, b)] for c in objects):<3d}"
         for b, m in cols))
     for backend, ts in times.items():
+        n = int(np.median(counts[backend])) if counts[backend] else 0
         print(f"{backend}: {np.median(ts):.3f} s per call (median of {len(ts)}, "
-              f"max {max(ts):.3f} s), median {int(np.median(counts[backend]))} grasps")
+              f"max {max(ts):.3f} s), median {n} grasps when it answered")
+    for backend, n in fallbacks.items():
+        print(f"{backend}: proposed nothing usable in {n} runs; the sampler's grasps were used")
 
 
 if __name__ == "__main__":

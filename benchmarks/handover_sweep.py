@@ -2,6 +2,7 @@
 
     python benchmarks/handover_sweep.py                       # all categories, seed 0, both
     python benchmarks/handover_sweep.py --seeds 0,1,2 --grounders geometric --jobs 2
+    python benchmarks/handover_sweep.py --grounders geometric --grasps cgn
 
 Prints one line per episode and a table of successes per category and grounder.
 """
@@ -14,13 +15,13 @@ from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor
 
 
-def _episode(args: tuple[str, int, str]) -> tuple[str, int, str, str, str, float]:
+def _episode(args: tuple[str, int, str, str]) -> tuple[str, int, str, str, str, float]:
     from executive.config import SessionConfig
     from executive.session import run_simulated
 
-    category, seed, grounder = args
+    category, seed, grounder, grasps = args
     t0 = time.perf_counter()
-    result = run_simulated(SessionConfig(object=category, seed=seed,
+    result = run_simulated(SessionConfig(object=category, seed=seed, grasps=grasps,  # type: ignore[arg-type]
                                          grounder=grounder))  # type: ignore[arg-type]
     return category, seed, grounder, result.outcome, result.reason, time.perf_counter() - t0
 
@@ -32,12 +33,13 @@ def main() -> None:
     parser.add_argument("--objects", default=",".join(CATEGORIES))
     parser.add_argument("--seeds", default="0")
     parser.add_argument("--grounders", default="oracle,geometric")
+    parser.add_argument("--grasps", default="sampler", help="grasp back end: sampler | cgn")
     parser.add_argument("--jobs", type=int, default=2)
     a = parser.parse_args()
     objects = a.objects.split(",")
     seeds = [int(s) for s in a.seeds.split(",")]
     grounders = a.grounders.split(",")
-    runs = [(o, s, g) for o in objects for s in seeds for g in grounders]
+    runs = [(o, s, g, a.grasps) for o in objects for s in seeds for g in grounders]
     wins: dict[tuple[str, str], int] = defaultdict(int)
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=a.jobs) as pool:
