@@ -36,6 +36,7 @@ from executive.config import SimConfig
 from executive.sim import platform as sim_platform
 from executive.sim.objects import CATEGORIES, ObjectModel, Part, instances_of
 from executive.sim.platform import PyBulletPlatform
+from executive.sim.snapshot import capture_settled
 from motion.robot import RobotModel
 from perception.exceptions import GroundingError
 from perception.geometric_grounding import GeometricGrounder, analyse_shape
@@ -326,11 +327,7 @@ def observe(category: str, instance: int, seed: int, robot: RobotModel,
     with _spawning(model):
         platform = PyBulletPlatform(SimConfig(), category, instance, seed, q_start=robot.observe)
     try:
-        for _ in range(300):
-            if platform.arm_still(0.02):
-                break
-            platform.step(1.0 / 30.0)
-        frame = platform.capture()
+        frame = capture_settled(platform)
         return observe_object(frame, detect_by_segmentation(frame, category), category)
     finally:
         platform.close()

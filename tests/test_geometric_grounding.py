@@ -300,16 +300,13 @@ def test_simulated_scenes(category: str, instance: int, seed: int) -> None:
     from behaviours.perceive import detect_by_segmentation
     from executive.config import SimConfig
     from executive.sim.platform import PyBulletPlatform
+    from executive.sim.snapshot import capture_settled
     from motion.robot import RobotModel
 
     platform = PyBulletPlatform(SimConfig(), category, instance, seed,
                                 q_start=RobotModel().observe)
     try:
-        for _ in range(300):
-            if platform.arm_still(0.02):
-                break
-            platform.step(1.0 / 30.0)
-        frame = platform.capture()
+        frame = capture_settled(platform)
     finally:
         platform.close()
     obs = observe_object(frame, detect_by_segmentation(frame, category), category)

@@ -10,20 +10,9 @@ from scipy.spatial.transform import Rotation
 
 from perception.handover_metric import HandoverGraspSuccess, handover_grasp_success
 from perception.types import Grasp
+from tests.test_grasp_selection import pose
 
 X = np.array([1.0, 0.0, 0.0])
-
-
-def pose(position, approach) -> np.ndarray:
-    """4x4 pose at ``position`` whose z axis is ``approach``."""
-    z = np.asarray(approach, float) / np.linalg.norm(approach)
-    helper = X if abs(z @ X) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = np.cross(helper, z)
-    x /= np.linalg.norm(x)
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
-    T[:3, 3] = position
-    return T
 
 
 def handle(n=500, seed=0) -> np.ndarray:

@@ -239,15 +239,12 @@ def test_pybullet_frame_depth_only_matches_the_instance_mask(name: str) -> None:
     from behaviours.perceive import detect_by_segmentation
     from executive.config import SimConfig
     from executive.sim.platform import PyBulletPlatform
+    from executive.sim.snapshot import capture_settled
     from motion.robot import RobotModel
 
     platform = PyBulletPlatform(SimConfig(), name, 0, 0, q_start=RobotModel().observe)
     try:
-        for _ in range(300):
-            if platform.arm_still(0.02):
-                break
-            platform.step(1.0 / 30.0)
-        frame = platform.capture()
+        frame = capture_settled(platform)
     finally:
         platform.close()
     truth = detect_by_segmentation(frame, name)

@@ -7,7 +7,7 @@ from executive.config import SimConfig
 from executive.sim.platform import PyBulletPlatform
 from motion.robot import RobotModel
 from perception.pointcloud import observe_object
-from perception.types import ObjectObservation
+from perception.types import ObjectObservation, RGBDFrame
 
 _SETTLE_TIMEOUT = 5.0  # simulated s for the arm to come to rest at the observation pose
 
@@ -26,11 +26,21 @@ def observe_scene(category: str, instance: int = 0, seed: int = 0,
     robot = RobotModel()
     with PyBulletPlatform(sim or SimConfig(), category, instance, seed,
                           q_start=robot.observe) as platform:
-        t0 = platform.now()
-        while not platform.arm_still(0.02):
-            if platform.now() - t0 > _SETTLE_TIMEOUT:
-                raise RuntimeError("the arm did not settle at the observation pose")
-            platform.step(1.0 / 30.0)
-        frame = platform.capture()
-        mask = detect_by_segmentation(frame, category)
-        return observe_object(frame, mask, category)
+        frame = capture_settled(platform)
+    return observe_object(frame, detect_by_segmentation(frame, category), category)
+
+
+def capture_settled(platform: PyBulletPlatform) -> RGBDFrame:
+    """Step ``platform`` until the arm is at rest (as perceive waits), then capture a frame.
+
+    Raises
+    ------
+    RuntimeError
+        When the arm is not still within 5 simulated seconds.
+    """
+    t0 = platform.now()
+    while not platform.arm_still(0.02):
+        if platform.now() - t0 > _SETTLE_TIMEOUT:
+            raise RuntimeError("the arm did not settle at the observation pose")
+        platform.step(1.0 / 30.0)
+    return platform.capture()
