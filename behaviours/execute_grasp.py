@@ -10,6 +10,7 @@ from py_trees.common import Status
 from behaviours.common import HandoverLeaf
 from motion.grasp_plan import GraspPlanOptions, plan_lift
 from motion.robot import RobotModel
+from motion.trajectory import JointTrajectory
 
 _PHASES = ("open", "to_pre", "approach", "close", "lift")
 
@@ -30,7 +31,7 @@ class ExecuteGrasp(HandoverLeaf):
         self.robot: RobotModel = kwargs["robot"]
 
     def initialise(self) -> None:
-        self._lift = None
+        self._lift: JointTrajectory | None = None
         self._phase = 0
         self._started = False
         self._t0 = 0.0
@@ -42,12 +43,13 @@ class ExecuteGrasp(HandoverLeaf):
         elif phase == "close":
             self.platform.gripper_close()
         elif phase == "lift":
-            self._lift = plan.lift
+            lift = plan.lift
             q = self.platform.joint_positions()
             if np.abs(q - plan.lift.positions[0]).max() > self.replan_tolerance:
                 opts = GraspPlanOptions(velocity_scale=self.config.tree.speed_scale)
-                self._lift = plan_lift(self.robot, q, opts)
-            self.platform.execute(self._lift)
+                lift = plan_lift(self.robot, q, opts)
+            self._lift = lift
+            self.platform.execute(lift)
         else:
             self.platform.execute(getattr(plan, phase))
         self._t0 = self.platform.now()
@@ -56,7 +58,8 @@ class ExecuteGrasp(HandoverLeaf):
         elapsed = self.platform.now() - self._t0
         if phase in ("open", "close"):
             return elapsed > 0.3 and not self.platform.gripper_state().moving or elapsed > 2.0
-        traj = self._lift if phase == "lift" else getattr(self.bb.grasp_plan, phase)
+        traj = self._lift if phase == "lift" and self._lift is not None \
+            else getattr(self.bb.grasp_plan, phase)
         limit = traj.duration + self.config.tree.tracking_margin
         if elapsed > limit:
             raise TrackingError(f"the arm did not finish the {phase} move within {limit:.1f} s")
