@@ -1,7 +1,11 @@
-"""IK benchmark: reachable targets from FK of random in-limit configurations.
+"""IK benchmark: reachable targets from FK of random in-limit configurations, ours against
+pybullet's ``calculateInverseKinematics`` on the same targets (plain, and with its null-space
+options: joint limits, ranges and rest pose).
 
-Run from the repository root: ``python benchmarks/ik_bench.py [n_targets]``.
-Prints the success rate at 1e-3 m / 1e-2 rad and the median / 95th-percentile solve time.
+Run from the repository root: ``python benchmarks/ik_bench.py [n_targets]`` (default 1000).
+Prints, for each solver, the share solved to 1e-3 m / 1e-2 rad and the median / 95th-percentile
+solve time. pybullet starts from the observation pose, gets the same target pose of
+``tool_frame`` and 100 iterations; its answer is scored with our forward kinematics.
 """
 
 from __future__ import annotations
@@ -11,33 +15,98 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from executive.sim import quiet_stdout  # noqa: E402
 from motion.ik import solve_ik  # noqa: E402
-from motion.robot import RobotModel  # noqa: E402
+from motion.robot import ARM_JOINTS, URDF_PATH, RobotModel  # noqa: E402
+
+POS_TOL, ROT_TOL = 1e-3, 1e-2  # m, rad
 
 
-def main(n: int = 500, seed: int = 1) -> None:
+def _errors(model: RobotModel, q: np.ndarray, T: np.ndarray) -> tuple[float, float]:
+    A = model.fk(q)
+    dp = float(np.linalg.norm(A[:3, 3] - T[:3, 3]))
+    dr = float(np.linalg.norm(Rotation.from_matrix(A[:3, :3].T @ T[:3, :3]).as_rotvec()))
+    return dp, dr
+
+
+def _pybullet_solver(model: RobotModel):  # type: ignore[no-untyped-def]
+    with quiet_stdout():
+        import pybullet as p
+
+        client = p.connect(p.DIRECT)
+    body = p.loadURDF(str(URDF_PATH), useFixedBase=True, physicsClientId=client)
+    names = {p.getJointInfo(body, j, physicsClientId=client)[1].decode(): j
+             for j in range(p.getNumJoints(body, physicsClientId=client))}
+    tool = next(j for j in range(p.getNumJoints(body, physicsClientId=client))
+                if p.getJointInfo(body, j, physicsClientId=client)[12].decode() == "tool_frame")
+    arm = [names[n] for n in ARM_JOINTS]
+    movable = [j for j in range(p.getNumJoints(body, physicsClientId=client))
+               if p.getJointInfo(body, j, physicsClientId=client)[2] != p.JOINT_FIXED]
+    arm_slots = [movable.index(j) for j in arm]
+    lo = [p.getJointInfo(body, j, physicsClientId=client)[8] for j in movable]
+    hi = [p.getJointInfo(body, j, physicsClientId=client)[9] for j in movable]
+    # continuous joints report lower > upper: give them a full turn either way
+    lo, hi = ([a if a <= b else -2 * np.pi for a, b in zip(lo, hi, strict=True)],
+              [b if a <= b else 2 * np.pi for a, b in zip(lo, hi, strict=True)])
+    rest = [0.0] * len(movable)
+    for slot, angle in zip(arm_slots, model.observe, strict=True):
+        rest[slot] = float(angle)
+    ranges = [b - a for a, b in zip(lo, hi, strict=True)]
+
+    def solve(T: np.ndarray, null_space: bool) -> np.ndarray:
+        for slot, j in enumerate(movable):
+            p.resetJointState(body, j, rest[slot], physicsClientId=client)
+        quat = Rotation.from_matrix(T[:3, :3]).as_quat()
+        extra = dict(lowerLimits=lo, upperLimits=hi, jointRanges=ranges, restPoses=rest) \
+            if null_space else {}
+        sol = p.calculateInverseKinematics(
+            body, tool, T[:3, 3].tolist(), quat.tolist(), maxNumIterations=100,
+            residualThreshold=1e-5, physicsClientId=client, **extra)
+        return np.array([sol[s] for s in arm_slots])
+
+    return solve
+
+
+def _report(name: str, times: list[float], ok: int, n: int) -> None:
+    t = np.array(times) * 1e3
+    print(f"{name:12s} {ok:5d}/{n} = {100.0 * ok / n:5.1f} %   median {np.median(t):.3f} ms, "
+          f"p95 {np.percentile(t, 95):.3f} ms, max {t.max():.1f} ms")
+
+
+def main(n: int = 1000, seed: int = 1) -> None:
     model = RobotModel()
     rng = np.random.default_rng(seed)
     targets = [model.fk(model.random_configuration(rng)) for _ in range(n)]
-    times, ok, restarts, iters = [], 0, [], []
-    for T in targets:
-        t0 = time.perf_counter()
-        r = solve_ik(model, T)
-        times.append(time.perf_counter() - t0)
-        ok += r.success and r.position_error <= 1e-3 and r.rotation_error <= 1e-2
-        restarts.append(r.restarts_used)
-        iters.append(r.iterations)
-    t = np.array(times) * 1e3
-    print(f"targets: {n}")
-    print(f"success (1e-3 m / 1e-2 rad): {ok}/{n} = {100.0 * ok / n:.1f} %")
-    print(f"time per solve: median {np.median(t):.3f} ms, p95 {np.percentile(t, 95):.3f} ms, "
-          f"max {t.max():.1f} ms")
-    print(f"iterations: median {np.median(iters):.0f}; solves needing restarts: "
-          f"{int(np.count_nonzero(restarts))}")
+    pb = _pybullet_solver(model)
+    results: dict[str, tuple[list[float], int]] = {}
+    restarts = 0
+    for name in ("ours", "pybullet", "pybullet+ns"):
+        times, ok = [], 0
+        for T in targets:
+            t0 = time.perf_counter()
+            if name == "ours":
+                r = solve_ik(model, T)
+                q = r.q
+                restarts += r.restarts_used > 0
+            else:
+                q = pb(T, null_space=name.endswith("+ns"))
+            times.append(time.perf_counter() - t0)
+            dp, dr = _errors(model, q, T)
+            ok += dp <= POS_TOL and dr <= ROT_TOL
+        results[name] = (times, ok)
+    print(f"{n} targets from FK of random in-limit configurations (seed {seed}); "
+          f"solved = within {POS_TOL * 1e3:.0f} mm and {ROT_TOL} rad by our FK")
+    for name, (times, ok) in results.items():
+        _report(name, times, ok, n)
+    t_ours = np.median(results["ours"][0])
+    t_pb = np.median(results["pybullet"][0])
+    print(f"ours needed random restarts on {restarts} targets; median time ratio "
+          f"ours / pybullet = {t_ours / t_pb:.2f}")
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 500)
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 1000)
