@@ -15,6 +15,7 @@ import pinocchio as pin
 
 from motion.exceptions import IKError
 from motion.robot import RobotModel
+from perception.validation import as_pose
 
 _ROT_Z_PI = np.diag([-1.0, -1.0, 1.0, 1.0])
 
@@ -94,17 +95,7 @@ def validate_pose(T: np.ndarray, name: str = "T_world_target") -> np.ndarray:
     """Return ``T`` as a float (4, 4) array; raise ValueError if it is not a rigid transform."""
     if isinstance(T, pin.SE3):
         T = T.homogeneous
-    T = np.asarray(T, dtype=float)
-    if T.shape != (4, 4):
-        raise ValueError(f"{name} must be a 4x4 homogeneous transform, got shape {T.shape}")
-    if not np.all(np.isfinite(T)):
-        raise ValueError(f"{name} contains NaN or inf")
-    if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
-        raise ValueError(f"{name} last row must be [0, 0, 0, 1], got {T[3]}")
-    R = T[:3, :3]
-    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0.0:
-        raise ValueError(f"{name} rotation is not orthonormal with det +1")
-    return T
+    return as_pose(T, name)
 
 
 def _pose_errors(T_world_frame: pin.SE3, T_world_target: pin.SE3) -> tuple[float, float]:

@@ -65,7 +65,6 @@ import functools
 import importlib.util
 import io
 import math
-import numbers
 import pickle
 import sys
 import threading
@@ -83,6 +82,7 @@ from perception.exceptions import GraspBackendUnavailableError
 from perception.grasp_sampling import _as_points, _box_min_world_z, voxel_downsample
 from perception.gripper import GEN3_GRIPPER, GripperGeometry
 from perception.types import FloatArray, Grasp
+from perception.validation import as_pose, check_finite, check_float, check_int
 
 INSTALL_HINT = (
     "pip install 'handover-executive[cgn]' && pip install --no-deps cgn-pytorch==0.4.3"
@@ -105,17 +105,8 @@ _OCCLUSION_BIN = 0.004  # angular bin (tan of the angle) of the occlusion test, 
 # ----------------------------------------------------------------------------- options
 
 
-def _check_int(name: str, value: object, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise ValueError(
-            f"ContactGraspNetOptions.{name} must be an integer >= {minimum}, got {value!r}")
-
-
-def _check_float(name: str, value: object, low: float, high: float) -> None:
-    if (isinstance(value, bool) or not isinstance(value, numbers.Real)
-            or not math.isfinite(value) or not low <= float(value) <= high):
-        raise ValueError(
-            f"ContactGraspNetOptions.{name} must be a number in [{low}, {high}], got {value!r}")
+_check_int = functools.partial(check_int, "ContactGraspNetOptions")
+_check_float = functools.partial(check_float, "ContactGraspNetOptions")
 
 
 @dataclass(frozen=True)
@@ -221,23 +212,6 @@ class ContactGraspNetStats:
 
 
 # ----------------------------------------------------------------------------- geometry
-
-
-def _as_pose(value: object, name: str) -> FloatArray:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a (4, 4) array of numbers: {exc}") from exc
-    if arr.shape != (4, 4):
-        raise ValueError(f"{name} must have shape (4, 4), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} contains NaN or infinite values")
-    if not np.allclose(arr[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
-        raise ValueError(f"{name}'s last row must be [0, 0, 0, 1], got {arr[3].tolist()}")
-    rot = arr[:3, :3]
-    if not np.allclose(rot.T @ rot, np.eye(3), atol=1e-6) or np.linalg.det(rot) < 0.0:
-        raise ValueError(f"{name}'s upper-left 3x3 block is not a rotation")
-    return arr
 
 
 def panda_contacts(T_base: FloatArray, widths: FloatArray,  # noqa: N803
@@ -566,11 +540,8 @@ class ContactGraspNet:
         t0 = time.perf_counter()
         opts = self.options
         cloud = _as_points(cloud_world, "cloud_world", MIN_CLOUD_POINTS)
-        T_wc = _as_pose(T_world_camera, "T_world_camera")  # noqa: N806
-        if (isinstance(support_height, bool) or not isinstance(support_height, numbers.Real)
-                or not math.isfinite(support_height)):
-            raise ValueError(f"support_height must be a finite number, got {support_height!r}")
-        support = float(support_height)
+        T_wc = as_pose(T_world_camera, "T_world_camera")  # noqa: N806
+        support = check_finite("support_height", support_height)
         stats = ContactGraspNetStats(n_input_points=cloud.shape[0])
 
         rng = np.random.default_rng(opts.seed)

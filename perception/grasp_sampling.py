@@ -59,8 +59,8 @@ object is assumed to rest on (or above) the support plane.
 
 from __future__ import annotations
 
+import functools
 import math
-import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -69,6 +69,7 @@ from scipy.spatial import cKDTree
 from perception.exceptions import NoGraspError
 from perception.gripper import GEN3_GRIPPER, GripperGeometry
 from perception.types import FloatArray, Grasp
+from perception.validation import check_finite, check_float, check_int
 
 MIN_CLOUD_POINTS = 30
 """Fewest input points ``sample_grasps`` accepts."""
@@ -93,18 +94,8 @@ REJECT_REASONS = (
 )
 
 
-def _check_int(name: str, value: object, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise ValueError(f"SamplerOptions.{name} must be an integer >= {minimum}, got {value!r}")
-
-
-def _check_float(name: str, value: object, low: float, high: float = math.inf,
-                 low_open: bool = False) -> None:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise ValueError(f"SamplerOptions.{name} must be a finite number, got {value!r}")
-    if value < low or value > high or (low_open and value == low):
-        bound = f"({low}, {high}]" if low_open else f"[{low}, {high}]"
-        raise ValueError(f"SamplerOptions.{name} must be in {bound}, got {value!r}")
+_check_int = functools.partial(check_int, "SamplerOptions")
+_check_float = functools.partial(check_float, "SamplerOptions")
 
 
 @dataclass(frozen=True)
@@ -652,10 +643,7 @@ def sample_grasps_with_stats(cloud_world: FloatArray, viewpoint_world: FloatArra
         raise ValueError(f"options must be a SamplerOptions or None, got {type(opts).__name__}")
     cloud = _as_points(cloud_world, "cloud_world", MIN_CLOUD_POINTS)
     viewpoint = _as_vec3(viewpoint_world, "viewpoint_world")
-    if (isinstance(support_z, bool) or not isinstance(support_z, numbers.Real)
-            or not math.isfinite(support_z)):
-        raise ValueError(f"support_z must be a finite number, got {support_z!r}")
-    support_z = float(support_z)
+    support_z = check_finite("support_z", support_z)
 
     stats = SamplingStats(n_input_points=cloud.shape[0])
     points = voxel_downsample(cloud, opts.voxel)
