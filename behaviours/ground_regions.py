@@ -31,6 +31,9 @@ from perception.visual_prompt import draw_visual_prompt
 _REPLY_CHARS = 500  # of a VLM's raw reply kept in the record
 
 
+OFFLINE_GROUNDERS = ("oracle", "geometric")
+
+
 def make_grounder(name: str) -> Grounder:
     """The offline grounders by name: ``oracle`` or ``geometric``."""
     if name == "oracle":
@@ -39,7 +42,7 @@ def make_grounder(name: str) -> Grounder:
         from perception.geometric_grounding import GeometricGrounder
 
         return GeometricGrounder()
-    raise ValueError(f"unknown offline grounder {name!r} (known: oracle, geometric)")
+    raise ValueError(f"unknown offline grounder {name!r} (known: {', '.join(OFFLINE_GROUNDERS)})")
 
 
 def _describe(regions: Regions) -> str:
@@ -71,8 +74,9 @@ class GroundWith(HandoverLeaf):
 
     def __init__(self, name: str, grounder: str) -> None:
         super().__init__(name)
-        if grounder not in ("oracle", "geometric"):
-            raise ValueError(f"unknown offline grounder {grounder!r} (known: oracle, geometric)")
+        if grounder not in OFFLINE_GROUNDERS:
+            raise ValueError(f"unknown offline grounder {grounder!r} "
+                             f"(known: {', '.join(OFFLINE_GROUNDERS)})")
         self.grounder_name = grounder
         self._grounder: Grounder | None = None
 
@@ -121,8 +125,8 @@ class QueryVLM(AsyncLeaf):
     def setup(self, **kwargs: Any) -> None:
         super().setup(**kwargs)
         vlm = self.config.vlm
-        if not vlm.configured:
-            return  # fails on its first tick with a clear reason
+        if not vlm.configured:  # the tree only holds this leaf when a VLM is configured
+            raise ValueError(f"{self.name} needs a VLM base URL (vlm.base_url)")
         from perception.vlm_client import VLMClient, VLMOptions
 
         options = VLMOptions(
@@ -140,8 +144,6 @@ class QueryVLM(AsyncLeaf):
     def job(self) -> Coroutine[Any, Any, Any]:
         from perception.vlm_grounding import ask_regions
 
-        if self._client is None:
-            raise RuntimeError("no VLM is configured (set a VLM base URL)")
         self._attempt = sum(1 for a in self.bb.grounding_attempts if a["grounder"] == "vlm") + 1
         prompt = self.bb.prompt
         deadline = self._t0 + self.config.vlm.timeout
@@ -162,13 +164,6 @@ class QueryVLM(AsyncLeaf):
             record["reply"] = text[:_REPLY_CHARS]
         record.update(extra)
         self.bb.grounding_attempts.append(record)
-
-    def step(self) -> Status:
-        if self._client is None:
-            self._attempt = 1
-            self._record(False, "no VLM is configured")
-            return self.fail("no VLM is configured")
-        return super().step()
 
     def failed(self, exc: BaseException) -> Status:
         reason = f"{type(exc).__name__}: {exc}"

@@ -41,12 +41,13 @@ def _check_cgn() -> None:
     """Fail before any simulation when Contact-GraspNet's packages are missing."""
     import importlib.util
 
+    from perception.contact_graspnet import INSTALL_HINT
+
     missing = [m for m in ("torch", "torch_geometric", "cgn_pytorch")
                if importlib.util.find_spec(m) is None]
     if missing:
-        raise typer.BadParameter(
-            f"--grasps cgn needs {', '.join(missing)}: pip install -e '.[cgn]' && "
-            "pip install --no-deps cgn-pytorch==0.4.3", param_hint="--grasps")
+        raise typer.BadParameter(f"--grasps cgn needs {', '.join(missing)}: {INSTALL_HINT}",
+                                 param_hint="--grasps")
 
 
 def _check_out_path(path: Path | None, hint: str) -> None:
