@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Iterator
 from typing import Literal
 
 import torch
@@ -110,6 +111,22 @@ def _sq_dist(q: Tensor, p: Tensor) -> Tensor:
 def _chunk_rows(n: int) -> int:
     """Queries per chunk against ``n`` points."""
     return max(1, _CHUNK_ELEMENTS // max(n, 1))
+
+
+def _query_blocks(x: Tensor, y: Tensor, batch_x: Tensor | None, batch_y: Tensor | None,
+                  batch_size: int | None) -> Iterator[tuple[int, Tensor, int, Tensor]]:
+    """Per example, the rows of ``x`` and blocks of its query rows of ``y``, small enough for
+    one dense distance matrix: ``(x0, x rows, c0, y rows)`` with ``x0``/``c0`` the offsets of
+    the first row of each in ``x``/``y``. Examples with no ``x`` or no ``y`` rows are skipped."""
+    px, py = _paired_segments(x, y, batch_x, batch_y, batch_size)
+    for b in range(px.numel() - 1):
+        x0, x1 = int(px[b]), int(px[b + 1])
+        y0, y1 = int(py[b]), int(py[b + 1])
+        if x1 == x0 or y1 == y0:
+            continue
+        step = _chunk_rows(x1 - x0)
+        for c0 in range(y0, y1, step):
+            yield x0, x[x0:x1], c0, y[c0:min(y1, c0 + step)]
 
 
 def _smallest_k(d2: Tensor, k: int) -> Tensor:
@@ -228,42 +245,33 @@ def radius(x: Tensor, y: Tensor, r: float, batch_x: Tensor | None = None,
     if order not in ("nearest", "index"):
         raise ValueError(f"order must be 'nearest' or 'index', got {order!r}")
     cap = int(max_num_neighbors)
-    px, py = _paired_segments(x, y, batch_x, batch_y, batch_size)
     rows: list[Tensor] = []
     cols: list[Tensor] = []
     dists: list[Tensor] = []
     r2 = rr * rr
-    for b in range(px.numel() - 1):
-        x0, x1 = int(px[b]), int(px[b + 1])
-        y0, y1 = int(py[b]), int(py[b + 1])
-        if x1 == x0 or y1 == y0:
-            continue
-        pts = x[x0:x1]
-        step = _chunk_rows(x1 - x0)
-        for c0 in range(y0, y1, step):
-            q = y[c0:min(y1, c0 + step)]
-            d2 = _sq_dist(q, pts)
-            inside = d2 < r2
-            many = inside.sum(dim=1) > cap
-            # Queries with at most ``cap`` points in range keep them all (ascending index).
-            qi, xi = (inside & ~many[:, None]).nonzero(as_tuple=True)
-            parts = [(qi, xi, d2[qi, xi])]
-            if bool(many.any()):
-                qm = many.nonzero(as_tuple=True)[0]
-                if order == "index":
-                    sub = inside[qm]
-                    qj, xj = (sub & (torch.cumsum(sub, dim=1) <= cap)).nonzero(as_tuple=True)
-                    qj = qm[qj]
-                else:
-                    # More than ``cap`` in range: the ``cap`` nearest are all in range.
-                    cand = _smallest_k(d2[qm], cap)
-                    qj = qm.view(-1, 1).expand_as(cand).reshape(-1)
-                    xj = cand.reshape(-1)
-                parts.append((qj, xj, d2[qj, xj]))
-            for q_idx, x_idx, dd in parts:
-                rows.append(q_idx + c0)
-                cols.append(x_idx + x0)
-                dists.append(dd)
+    for x0, pts, c0, q in _query_blocks(x, y, batch_x, batch_y, batch_size):
+        d2 = _sq_dist(q, pts)
+        inside = d2 < r2
+        many = inside.sum(dim=1) > cap
+        # Queries with at most ``cap`` points in range keep them all (ascending index).
+        qi, xi = (inside & ~many[:, None]).nonzero(as_tuple=True)
+        parts = [(qi, xi, d2[qi, xi])]
+        if bool(many.any()):
+            qm = many.nonzero(as_tuple=True)[0]
+            if order == "index":
+                sub = inside[qm]
+                qj, xj = (sub & (torch.cumsum(sub, dim=1) <= cap)).nonzero(as_tuple=True)
+                qj = qm[qj]
+            else:
+                # More than ``cap`` in range: the ``cap`` nearest are all in range.
+                cand = _smallest_k(d2[qm], cap)
+                qj = qm.view(-1, 1).expand_as(cand).reshape(-1)
+                xj = cand.reshape(-1)
+            parts.append((qj, xj, d2[qj, xj]))
+        for q_idx, x_idx, dd in parts:
+            rows.append(q_idx + c0)
+            cols.append(x_idx + x0)
+            dists.append(dd)
     if not rows:
         return torch.zeros(2, 0, dtype=torch.long, device=x.device)
     row, col, dist = torch.cat(rows), torch.cat(cols), torch.cat(dists)
@@ -302,21 +310,12 @@ def knn(x: Tensor, y: Tensor, k: int, batch_x: Tensor | None = None,
     y = _check_points("y", y)
     if isinstance(k, bool) or int(k) < 1:
         raise ValueError(f"k must be an integer >= 1, got {k!r}")
-    px, py = _paired_segments(x, y, batch_x, batch_y, batch_size)
     rows, cols = [], []
-    for b in range(px.numel() - 1):
-        x0, x1 = int(px[b]), int(px[b + 1])
-        y0, y1 = int(py[b]), int(py[b + 1])
-        if x1 == x0 or y1 == y0:
-            continue
-        pts = x[x0:x1]
-        kk = min(int(k), x1 - x0)
-        step = _chunk_rows(x1 - x0)
-        for c0 in range(y0, y1, step):
-            q = y[c0:min(y1, c0 + step)]
-            cand = _smallest_k(_sq_dist(q, pts), kk)
-            rows.append(torch.arange(c0, c0 + q.shape[0], device=q.device).repeat_interleave(kk))
-            cols.append(cand.reshape(-1) + x0)
+    for x0, pts, c0, q in _query_blocks(x, y, batch_x, batch_y, batch_size):
+        kk = min(int(k), pts.shape[0])
+        cand = _smallest_k(_sq_dist(q, pts), kk)
+        rows.append(torch.arange(c0, c0 + q.shape[0], device=q.device).repeat_interleave(kk))
+        cols.append(cand.reshape(-1) + x0)
     if not rows:
         return torch.zeros(2, 0, dtype=torch.long, device=x.device)
     return torch.stack([torch.cat(rows), torch.cat(cols)]).to(x.device)
