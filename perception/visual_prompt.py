@@ -100,16 +100,13 @@ def draw_visual_prompt(
     cells = grid_cells(box, n)
     img = np.ascontiguousarray(rgb.copy())
     c0, r0, c1, r1 = box
-    for k in range(n + 1):
-        x = min(int(round(c0 + (c1 - c0) * k / n)), c1 - 1)
-        y = min(int(round(r0 + (r1 - r0) * k / n)), r1 - 1)
-        cv2.line(img, (x, r0), (x, r1 - 1), (0, 0, 0), 2)
-        cv2.line(img, (c0, y), (c1 - 1, y), (0, 0, 0), 2)
-    for k in range(n + 1):
-        x = min(int(round(c0 + (c1 - c0) * k / n)), c1 - 1)
-        y = min(int(round(r0 + (r1 - r0) * k / n)), r1 - 1)
-        cv2.line(img, (x, r0), (x, r1 - 1), _LINE, 1)
-        cv2.line(img, (c0, y), (c1 - 1, y), _LINE, 1)
+    xs = [min(int(round(c0 + (c1 - c0) * k / n)), c1 - 1) for k in range(n + 1)]
+    ys = [min(int(round(r0 + (r1 - r0) * k / n)), r1 - 1) for k in range(n + 1)]
+    # every dark halo first, so no halo covers a light line drawn before it
+    for colour, thickness in (((0, 0, 0), 2), (_LINE, 1)):
+        for x, y in zip(xs, ys, strict=True):
+            cv2.line(img, (x, r0), (x, r1 - 1), colour, thickness)
+            cv2.line(img, (c0, y), (c1 - 1, y), colour, thickness)
     scale, thick = label_scale((c1 - c0) / n, (r1 - r0) / n, len(str(n * n)))
     for idx, (a, b, _, _) in enumerate(cells, start=1):
         text = str(idx)
