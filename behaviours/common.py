@@ -20,7 +20,10 @@ from py_trees.common import Access, Status
 
 from executive.config import SessionConfig
 from executive.platform import Platform
+from motion.collision import CollisionScene
 from motion.grasp_plan import GraspPlan
+from motion.speed_zone import SpeedZone
+from perception.pointcloud import filled_object_cloud
 from perception.types import FloatArray, ObjectObservation
 
 NAMESPACE = "/handover"
@@ -39,7 +42,8 @@ KEYS: dict[str, str] = {
     "grasp_plan": "GraspPlan: the chosen grasp and its three trajectories",
     "grasp_attempts": "list[dict]: every grasp tried, with why it failed",
     "person": "HumanKeypoints: the latest tracked person",
-    "target": "HandoverTarget: the handover pose",
+    "target": "HandoverTarget: the handover pose (moved with the hand during deliver)",
+    "delivery": "dict: re-targets made during deliver, goals skipped and why, largest shift",
     "release": "dict: baseline, peak pull and when the gripper opened",
     "failure": "str: the reason of the last failing step",
 }
@@ -47,11 +51,8 @@ KEYS: dict[str, str] = {
 def held_points_tool(observation: ObjectObservation, plan: GraspPlan) -> FloatArray:
     """The object's cloud in the tool frame of the grasp that holds it, m, with the unseen
     underside filled in: each point is also dropped onto the surface it rested on."""
-    cloud = observation.cloud_world
-    under = cloud.copy()
-    under[:, 2] = observation.support_height
     T_grasp_world = np.linalg.inv(plan.T_world_grasp)
-    return np.vstack([cloud, under]) @ T_grasp_world[:3, :3].T + T_grasp_world[:3, 3]
+    return filled_object_cloud(observation) @ T_grasp_world[:3, :3].T + T_grasp_world[:3, 3]
 
 
 _EXECUTOR = cf.ThreadPoolExecutor(max_workers=2, thread_name_prefix="handover-leaf")
@@ -116,6 +117,8 @@ class HandoverLeaf(py_trees.behaviour.Behaviour):
             raise ValueError(f"{self.name}: setup needs platform= and config=")
         self._platform = platform
         self._config = config
+        self._scene: CollisionScene | None = kwargs.get("scene")
+        self._zone: SpeedZone | None = kwargs.get("zone")
 
     @property
     def platform(self) -> Platform:
@@ -128,6 +131,20 @@ class HandoverLeaf(py_trees.behaviour.Behaviour):
         if self._config is None:
             raise RuntimeError(f"{self.name} was ticked before setup()")
         return self._config
+
+    @property
+    def scene(self) -> CollisionScene:
+        """The obstacles every planned path is checked against (shared by the leaves)."""
+        if self._scene is None:
+            raise RuntimeError(f"{self.name}: setup needs scene= to plan motion")
+        return self._scene
+
+    @property
+    def zone(self) -> SpeedZone:
+        """The reduced-speed zone around the person, for every planned move."""
+        if self._zone is None:
+            raise RuntimeError(f"{self.name}: setup needs zone= to plan motion")
+        return self._zone
 
     def fail(self, reason: str) -> Status:
         self.feedback_message = reason

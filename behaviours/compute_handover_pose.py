@@ -9,7 +9,7 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import AsyncLeaf, held_points_tool
-from motion.clearance import clears_table
+from motion.grasp_plan import CARRY_IGNORE
 from motion.ik import IKOptions, solve_ik
 from motion.robot import RobotModel
 from perception.handover_pose import compute_handover_target
@@ -37,12 +37,11 @@ class ComputeHandoverPose(AsyncLeaf):
         floor = self.bb.observation.support_height
         robot = self.robot
         ik_opts = IKOptions(restarts=2)
-
-        table_top = self.table_top
+        scene = self.scene
 
         def reach(T: FloatArray) -> FloatArray | None:
             res = solve_ik(robot, T, q_seed=q_seed, options=ik_opts)
-            if not res.success or not clears_table(robot, res.q, table_top):
+            if not res.success or scene.first_contact(res.q, CARRY_IGNORE) is not None:
                 return None
             return res.q
 

@@ -1,59 +1,181 @@
-"""Deliver: carry the held object to the handover pose; stop if the person leaves."""
+"""Deliver: carry the held object to the handover pose, following the person's hand.
+
+The carry is a collision-checked TOPP-RA trajectory to the pose computed for the person. When
+the person's wrist moves more than ``motion.retarget_threshold`` from where it was when that
+pose was computed, the goal moves with it: the tool pose is shifted by the wrist's
+displacement, converted to joints by IK seeded with the current goal, and the arm switches to
+ruckig's online re-targeting from the state it is being commanded (smooth across the switch
+and every later jump). Each new goal's ruckig path is collision-checked before it is used; a
+goal that cannot be served is skipped and the last good one kept.
+
+Near the person the joint limits of the streamed motion are scaled every tick so the tool
+stays under the reduced speed (`SpeedZone.joint_scale`). The arm comes to a smooth stop, and
+the step fails, when the person is lost for ``LOST_PERSON_TIMEOUT`` s or comes closer than the
+minimum separation to the arm or the object (the receiving hand and its forearm excepted).
+"""
 
 from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 from py_trees.common import Status
 
-from behaviours.common import HandoverLeaf, held_points_tool
+from behaviours.common import HandoverLeaf
 from behaviours.execute_grasp import VerifyHeld
-from motion.grasp_plan import plan_carry
+from motion.collision import PERSON_HAND, PERSON_PARTS
+from motion.exceptions import MotionError
+from motion.grasp_plan import CARRY_IGNORE, plan_carry
+from motion.ik import IKOptions, solve_ik
+from motion.retarget import JointRetargeter, RetargetOptions, plan_retarget_trajectory
 from motion.robot import RobotModel
+from perception.types import FloatArray, HumanKeypoints
 
 LOST_PERSON_TIMEOUT = 1.0  # s without the person before delivery stops
-TABLE_CLEARANCE = 0.02  # m between the held object and the table along the carry path
+MAX_SHIFT = 0.35  # m: a hand further from where the pose was computed is not followed
+# the receiving hand and the forearm behind it reach for the object: the rest of the body
+# must keep the minimum separation
+_BODY = tuple(p for p in PERSON_PARTS if p not in (PERSON_HAND, "person forearm"))
 
 
 class Deliver(HandoverLeaf):
-    reads = ("target", "observation", "grasp_plan")
+    reads = ("target", "observation", "grasp_plan", "person")
+    writes = ("target", "delivery")
 
     def setup(self, **kwargs: Any) -> None:
         super().setup(**kwargs)
         self.robot: RobotModel = kwargs["robot"]
-        self.table_top: float = float(kwargs.get("table_top", 0.0))
 
     def initialise(self) -> None:
         self._started = False
         self._last_seen = 0.0
+        self._retargeter: JointRetargeter | None = None
+        self._stopping: str | None = None
+        self._shift = np.zeros(3)
+        self._goal_q: FloatArray | None = None
+        self._log: dict[str, Any] = {"retargets": 0, "skipped": [], "peak_shift_m": 0.0}
 
+    # ------------------------------------------------------------------ helpers
+    def _make_retargeter(self) -> JointRetargeter:
+        q, qd, qdd = self.platform.setpoint()
+        r = JointRetargeter(self.robot.v_max, self.robot.a_max, self.platform.control_period,
+                            RetargetOptions(velocity_scale=self.config.tree.speed_scale))
+        r.reset(q, qd, qdd)
+        return r
+
+    def _smooth_stop(self, reason: str) -> None:
+        if self._stopping is not None:
+            return
+        self._stopping = reason
+        if self._retargeter is None:
+            self._retargeter = self._make_retargeter()
+            self._retargeter.stop()
+            self.platform.servo(self._retargeter)
+        else:
+            self._retargeter.stop()
+
+    def _follow(self, person: HumanKeypoints) -> None:
+        """Move the goal with the person's wrist, when it moved enough and can be served."""
+        wrist0 = self.bb.person.wrist
+        shift = np.asarray(person.wrist, float) - wrist0
+        if np.linalg.norm(shift - self._shift) < self.config.motion.retarget_threshold:
+            return
+        if np.linalg.norm(shift) > MAX_SHIFT:
+            self._skip(f"the hand moved {np.linalg.norm(shift):.2f} m, beyond {MAX_SHIFT} m")
+            return
+        T = self._T0.copy()
+        T[:3, 3] += shift
+        assert self._goal_q is not None
+        ik = solve_ik(self.robot, T, q_seed=self._goal_q, options=IKOptions(restarts=2))
+        if not ik.success:
+            self._skip("the moved goal is out of reach")
+            return
+        q, qd, qdd = self.platform.setpoint()
+        # the reduced speed near the person stretches the move: plan (and time) it with it
+        scale = self._speed_scale(q)
+        opts = RetargetOptions(velocity_scale=self.config.tree.speed_scale * scale)
+        try:
+            path = plan_retarget_trajectory(q, qd, qdd, ik.q, self.robot.v_max,
+                                            self.robot.a_max, opts, self.platform.control_period)
+            self.scene.check_trajectory(path, "the re-targeted carry", ignore=CARRY_IGNORE)
+        except MotionError as exc:
+            self._skip(str(exc))
+            return
+        if self._retargeter is None:
+            self._retargeter = self._make_retargeter()
+            self._retargeter.set_target(ik.q)
+            self.platform.servo(self._retargeter)
+        else:
+            self._retargeter.set_target(ik.q)
+        target = self.bb.target
+        target.T_world_tool = T
+        target.q_robot = ik.q
+        target.hand_point = target.hand_point + (shift - self._shift)
+        self._shift = shift
+        self._goal_q = ik.q
+        self._deadline = self.platform.now() + path.duration + self.config.tree.tracking_margin
+        self._log["retargets"] += 1
+        self._log["peak_shift_m"] = max(self._log["peak_shift_m"], float(np.linalg.norm(shift)))
+
+    def _speed_scale(self, q: FloatArray) -> float:
+        """Fraction of the (speed-scaled) joint limits that keeps the tool under the reduced
+        speed at ``q`` whichever way it moves (1 away from the person)."""
+        v = self.robot.v_max * self.config.tree.speed_scale
+        return max(self.zone.joint_scale(q, v), 0.02)
+
+    def _skip(self, reason: str) -> None:
+        if not self._log["skipped"] or self._log["skipped"][-1] != reason:
+            self._log["skipped"].append(reason)
+
+    # ------------------------------------------------------------------ tick
     def step(self) -> Status:
         now = self.platform.now()
         if not self._started:
-            traj = plan_carry(self.robot, self.platform.joint_positions(),
-                              self.bb.target.q_robot,
-                              held_points_tool(self.bb.observation, self.bb.grasp_plan),
-                              self.bb.observation.support_height + TABLE_CLEARANCE,
-                              self.config.tree.speed_scale)
+            target = self.bb.target
+            traj = plan_carry(self.robot, self.platform.joint_positions(), target.q_robot,
+                              self.scene, self.config.tree.speed_scale, speed_limit=self.zone)
             self.platform.execute(traj)
             self._started = True
             self._last_seen = now
+            self._T0 = np.array(target.T_world_tool, float)
+            self._goal_q = np.array(target.q_robot, float)
             self._deadline = now + traj.duration + self.config.tree.tracking_margin
-        if self.platform.people():
+        self.bb.delivery = self._log
+
+        if self._stopping is not None:
+            if self.platform.trajectory_done():
+                self.platform.stop()
+                return self.fail(self._stopping)
+            self.feedback_message = f"stopping: {self._stopping}"
+            return Status.RUNNING
+
+        people = self.platform.people()
+        q_now = self.platform.joint_positions()
+        if people:
             self._last_seen = now
+            self.scene.set_person(people[0])
+            d, part, body = self.scene.distance(q_now, _BODY)
+            if d < self.zone.options.min_separation:
+                self._smooth_stop(f"the {body} came within {d:.3f} m of the {part}")
+                return Status.RUNNING
+            self._follow(people[0])
         elif now - self._last_seen > LOST_PERSON_TIMEOUT:
-            self.platform.stop()
-            return self.fail("the person left during delivery")
+            self._smooth_stop("the person left during delivery")
+            return Status.RUNNING
         if self.platform.gripper_state().width < VerifyHeld.min_width:
             self.platform.stop()
             return self.fail("the object slipped out of the gripper during delivery")
+        if self._retargeter is not None:
+            self._retargeter.set_speed_limit(self._speed_scale(q_now))
         if self.platform.trajectory_done():
             self.feedback_message = "at the handover pose"
             return Status.SUCCESS
         if now > self._deadline:
             self.platform.stop()
             return self.fail("the arm did not reach the handover pose in time")
-        self.feedback_message = "moving to the handover pose"
+        self.feedback_message = "moving to the handover pose" + (
+            f" (following the hand, {self._log['retargets']} re-targets)"
+            if self._retargeter is not None else "")
         return Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:

@@ -8,7 +8,7 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
-from motion.grasp_plan import GraspPlanOptions, plan_lift
+from motion.grasp_plan import TARGET, GraspPlanOptions, plan_lift
 from motion.robot import RobotModel
 from motion.trajectory import JointTrajectory
 
@@ -47,7 +47,7 @@ class ExecuteGrasp(HandoverLeaf):
             q = self.platform.joint_positions()
             if np.abs(q - plan.lift.positions[0]).max() > self.replan_tolerance:
                 opts = GraspPlanOptions(velocity_scale=self.config.tree.speed_scale)
-                lift = plan_lift(self.robot, q, opts)
+                lift = plan_lift(self.robot, q, self.scene, opts, speed_limit=self.zone)
             self._lift = lift
             self.platform.execute(lift)
         else:
@@ -91,7 +91,7 @@ class ExecuteGrasp(HandoverLeaf):
 class VerifyHeld(HandoverLeaf):
     """The object is held when the closed fingers stopped apart (not on each other)."""
 
-    reads = ("grasp_attempts",)
+    reads = ("grasp_attempts", "grasp_plan")
     writes = ("grasp_attempts",)
 
     min_width = 0.003  # m: below this the fingers closed on nothing
@@ -102,5 +102,9 @@ class VerifyHeld(HandoverLeaf):
             self.platform.gripper_open()
             self.bb.grasp_attempts.append({"stage": "verify", "reason": "closed on nothing"})
             return self.fail(f"the fingers closed to {state.width * 1000:.1f} mm: nothing held")
+        plan = self.bb.grasp_plan
+        if TARGET in self.scene.obstacles:
+            # the object now moves with the arm; it is checked as part of it
+            self.scene.pick(TARGET, plan.T_world_grasp)
         self.feedback_message = f"held at {state.width * 1000:.1f} mm"
         return Status.SUCCESS

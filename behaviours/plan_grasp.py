@@ -38,7 +38,7 @@ class PlanGrasp(HandoverLeaf):
         opts = GraspPlanOptions(velocity_scale=self.config.tree.speed_scale)
         try:
             plan = plan_grasp(self.robot, self.platform.joint_positions(), grasp.T_world_grasp,
-                              opts)
+                              self.scene, opts, speed_limit=self.zone)
         except MotionError as exc:
             self.bb.grasp_attempts.append({"rank": cursor, "stage": "plan", "reason": str(exc)})
             self.feedback_message = f"grasp {cursor} rejected: {exc}"

@@ -70,11 +70,13 @@ class ReleaseOnPull(HandoverLeaf):
                 # pulled clean out of the fingers (the person may be away with it already):
                 # nothing is held, so opening is safe and keeps the fingers off it
                 self.platform.gripper_open()
+                self.scene.detach()
                 self._phase, self._open_t0, self._pulled_out = "opening", now, True
             elif pull > cfg.threshold and at_object:
                 self._pull_since = now if self._pull_since is None else self._pull_since
                 if now - self._pull_since >= cfg.hold_time:
                     self.platform.gripper_open()
+                    self.scene.detach()
                     self._phase = "opening"
                     self._open_t0 = now
             else:

@@ -8,10 +8,13 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
+from motion.collision import GRIPPER, PERSON_HAND, CollisionError
 from motion.exceptions import MotionError
 from motion.grasp_plan import plan_joint_move
 from motion.robot import RobotModel
 from motion.trajectory import TrajectoryOptions, cartesian_line, time_optimal
+
+_BACK_OFF_IGNORE = (("*", PERSON_HAND), *((f, "*") for f in GRIPPER))
 
 
 class Retreat(HandoverLeaf):
@@ -27,6 +30,7 @@ class Retreat(HandoverLeaf):
 
     def initialise(self) -> None:
         self._moves: list[str] = ["back", "home"]
+        self._tried: set[str] = set()
         self._active = False
 
     def step(self) -> Status:
@@ -59,10 +63,38 @@ class Retreat(HandoverLeaf):
             T_back[:3, 3] -= self.back_off * T[:3, 2]
             try:
                 path = cartesian_line(self.robot, q, T, T_back, 6)
+                # the fingers leave the person's hand (or the object they let go of)
+                self.scene.check_path(path, "the back-off", ignore=_BACK_OFF_IGNORE)
             except MotionError:
                 return None  # no straight way back: go home directly
             return time_optimal(path, self.robot.v_max, self.robot.a_max,
-                                TrajectoryOptions(velocity_scale=0.3))
+                                TrajectoryOptions(velocity_scale=0.3), speed_limit=self.zone)
+        if move == "up":
+            T = self.robot.fk(q, "tool_frame")
+            T_up = T.copy()
+            T_up[2, 3] += 0.10
+            try:
+                path = cartesian_line(self.robot, q, T, T_up, 6)
+                self.scene.check_path(path, "the rise", ignore=(("*", PERSON_HAND),))
+            except MotionError as exc:
+                raise MotionError(f"no collision-free way home ({self._home_error}); "
+                                  f"rising first: {exc}") from None
+            return time_optimal(path, self.robot.v_max, self.robot.a_max,
+                                TrajectoryOptions(velocity_scale=0.3), speed_limit=self.zone)
         if np.abs(q - self.robot.observe).max() < 0.02:
             return None
-        return plan_joint_move(self.robot, q, self.robot.observe, self.config.tree.speed_scale)
+        try:
+            return self._home(q)
+        except CollisionError as exc:
+            if "up" in self._tried:
+                raise
+            self._home_error = str(exc)
+            # blocked straight home (low over the table): rise first, then go home
+            self._tried.add("up")
+            self._moves.insert(0, "up")
+            return self._plan("up")
+
+    def _home(self, q: np.ndarray) -> Any:
+        return plan_joint_move(self.robot, q, self.robot.observe, self.scene,
+                               self.config.tree.speed_scale, speed_limit=self.zone,
+                               what="the return to the observation pose")

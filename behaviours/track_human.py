@@ -22,6 +22,7 @@ class TrackHuman(HandoverLeaf):
         for person in self.platform.people():
             if min(person.upper_arm_length, person.forearm_length) >= MIN_SEGMENT:
                 self.bb.person = person
+                self.scene.set_person(person)
                 self.feedback_message = (
                     f"arm {person.upper_arm_length:.2f} + {person.forearm_length:.2f} m"
                 )

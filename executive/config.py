@@ -6,7 +6,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-PersonBehaviour = Literal["cooperative", "never_pull", "walk_away", "absent"]
+PersonBehaviour = Literal["cooperative", "never_pull", "walk_away", "moves_hand", "absent"]
 # oracle: simulation ground truth; vlm: the paper's VLM, falling back to geometric;
 # geometric: shape only, offline; auto: vlm when a VLM is configured, else geometric.
 GrounderName = Literal["oracle", "vlm", "geometric", "auto"]
@@ -32,6 +32,9 @@ class PersonConfig(_Model):
     passive_grip: float = Field(10.0, gt=0.0, description="... while not pulling, N")
     passive_hold: float = Field(1.0, gt=0.0, description="a never_pull hand's holding force, N")
     walk_away_after: float = Field(2.0, ge=0.0, description="s after the object is lifted")
+    hand_shift: tuple[float, float, float] = Field(
+        (0.0, -0.2, 0.0), description="moves_hand: where the waiting hand moves, m (world)")
+    move_hand_after: float = Field(1.0, ge=0.0, description="moves_hand: s after the lift")
     standoff: float = Field(1.05, ge=0.7, le=1.6, description="torso centre x, m")
     shoulder_height: float = Field(0.60, ge=0.3, le=0.9, description="above the table top, m")
     upper_arm: float = Field(0.30, ge=0.2, le=0.4, description="m")
@@ -74,6 +77,19 @@ class TreeConfig(_Model):
     tracking_margin: float = Field(3.0, gt=0.0, description="s past a trajectory's end")
 
 
+class MotionConfig(_Model):
+    """Collision margins, and speed and separation near the person (ISO 10218-1)."""
+
+    collision_margin: float = Field(0.01, ge=0.0, le=0.2, description="arm to obstacles, m")
+    held_margin: float = Field(0.02, ge=0.0, le=0.2, description="held object to obstacles, m")
+    reduced_speed: float = Field(0.25, gt=0.0, le=2.0, description="tool near the person, m/s")
+    zone_radius: float = Field(0.5, ge=0.0, le=3.0, description="reduced speed within, m")
+    min_separation: float = Field(0.05, ge=0.0, le=1.0,
+                                  description="to the person but the receiving hand, m")
+    retarget_threshold: float = Field(0.02, gt=0.0, le=0.5,
+                                      description="hand motion that moves the goal, m")
+
+
 class VLMConfig(_Model):
     """The vision-language model asked for the regions (OpenAI-compatible chat completions).
 
@@ -109,6 +125,7 @@ class SessionConfig(_Model):
     sim: SimConfig = SimConfig()
     release: ReleaseConfig = ReleaseConfig()
     tree: TreeConfig = TreeConfig()
+    motion: MotionConfig = MotionConfig()
 
     @model_validator(mode="after")
     def _vlm_needs_url(self) -> SessionConfig:

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from executive.monitor import SpeedSeparationMonitor
+from motion.retarget import JointRetargeter
 from motion.trajectory import JointTrajectory
 from perception.types import FloatArray, HumanKeypoints, RGBDFrame
 
@@ -39,6 +41,9 @@ class GripperState:
 class Platform(ABC):
     """Abstract robot platform. All poses and clouds are in the world (robot base) frame."""
 
+    monitor: SpeedSeparationMonitor | None = None
+    """Fed on every control step with measured speed and distances, where the platform can."""
+
     # --- clock -------------------------------------------------------------------------------
     @abstractmethod
     def now(self) -> float:
@@ -63,8 +68,25 @@ class Platform(ABC):
         configuration (within 0.05 rad), or PlatformError is raised and nothing moves."""
 
     @abstractmethod
+    def servo(self, retargeter: JointRetargeter) -> None:
+        """Stream ``retargeter``: call its `update` once every control cycle and follow the
+        state it returns, until the next `execute`, `servo` or `stop`. Its ``dt`` must be
+        `control_period`; it must have been reset to `setpoint` (PlatformError otherwise)."""
+
+    @property
+    @abstractmethod
+    def control_period(self) -> float:
+        """Period of the arm's control loop, s (the servo rate)."""
+
+    @abstractmethod
+    def setpoint(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The joint state being commanded now (position, velocity, acceleration), the start
+        of a smooth change of plan."""
+
+    @abstractmethod
     def trajectory_done(self) -> bool:
-        """True once the last trajectory's final point has been reached (or none was given)."""
+        """True once the last trajectory's final point has been reached (or none was given),
+        or a streamed retargeter has finished and the arm is still."""
 
     @abstractmethod
     def stop(self) -> None:

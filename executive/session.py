@@ -15,8 +15,11 @@ from py_trees.common import Status
 
 from behaviours.common import NAMESPACE, wait_for_jobs
 from executive.config import SessionConfig
+from executive.monitor import SpeedSeparationLimits
 from executive.platform import Platform
+from motion.collision import CollisionOptions, CollisionScene
 from motion.robot import RobotModel
+from motion.speed_zone import SpeedZone, SpeedZoneOptions
 from trees.handover import STEPS, create_tree
 
 
@@ -50,18 +53,30 @@ class SessionResult:
     grounder: str | None = None  # the grounder whose regions were used
     grasp_source: dict[str, Any] | None = None  # the grasp back end used, and why
     grounding_attempts: list[dict[str, Any]] = field(default_factory=list)
+    delivery: dict[str, Any] | None = None  # re-targets during deliver
+    # speed and separation near the person, measured every control step
+    safety: dict[str, Any] | None = None
     # the visual prompt shown to the grounder, RGB (H, W, 3); kept out of the JSON
     prompt_image: np.ndarray | None = field(default=None, repr=False)
+    # per-control-step states of the monitor (t, q, tool speed, distances); kept out of JSON
+    motion_states: dict[str, np.ndarray] | None = field(default=None, repr=False)
 
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
         out.pop("prompt_image")
+        out.pop("motion_states")
         out["steps"] = {
             name: {"status": r.status, "duration_s": r.duration, "start_s": r.start,
                    "wall_s": r.wall, "message": r.message}
             for name, r in self.steps.items()
         }
         return out
+
+
+def speed_zone_options(config: SessionConfig) -> SpeedZoneOptions:
+    m = config.motion
+    return SpeedZoneOptions(reduced_speed=m.reduced_speed, radius=m.zone_radius,
+                            min_separation=m.min_separation)
 
 
 def _blackboard_value(key: str) -> Any:
@@ -82,7 +97,11 @@ class Session:
         py_trees.blackboard.Blackboard.clear()
         self.root = create_tree(config)
         self.tree = py_trees.trees.BehaviourTree(self.root)
-        self.tree.setup(platform=platform, config=config, robot=robot, table_top=table_top)
+        self.scene = CollisionScene(robot, CollisionOptions(
+            margin=config.motion.collision_margin, held_margin=config.motion.held_margin))
+        self.zone = SpeedZone(robot, self.scene, speed_zone_options(config))
+        self.tree.setup(platform=platform, config=config, robot=robot, table_top=table_top,
+                        scene=self.scene, zone=self.zone)
         writer = py_trees.blackboard.Client(name="session", namespace=NAMESPACE)
         writer.register_key("object_name", access=py_trees.common.Access.WRITE)
         writer.object_name = config.object
@@ -179,6 +198,10 @@ class Session:
             grasp_source=_blackboard_value("grasp_source"),
             grounding_attempts=list(_blackboard_value("grounding_attempts") or []),
             prompt_image=None if prompt is None else prompt.image,
+            delivery=_blackboard_value("delivery"),
+            safety=None if self.platform.monitor is None else self.platform.monitor.summary(),
+            motion_states=None if self.platform.monitor is None
+            else self.platform.monitor.states(),
         )
 
 
@@ -200,8 +223,10 @@ def run_simulated(config: SessionConfig, record: Path | None = None) -> SessionR
     from executive.sim.platform import TABLE_TOP, PyBulletPlatform
 
     robot = RobotModel()
+    m = config.motion
+    limits = SpeedSeparationLimits(m.reduced_speed, m.zone_radius, m.min_separation)
     platform = PyBulletPlatform(config.sim, config.object, config.instance, config.seed,
-                                q_start=robot.observe)
+                                q_start=robot.observe, monitor_limits=limits)
     try:
         result = Session(config, platform, robot, TABLE_TOP).run()
     finally:

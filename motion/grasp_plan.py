@@ -1,4 +1,14 @@
-"""Plan one grasp: pre-grasp, straight approach along the grasp's approach axis, vertical lift."""
+"""Plan one grasp (pre-grasp, straight approach along the grasp's approach axis, vertical lift)
+and the carry of a held object, every path checked against a `CollisionScene`.
+
+What each check leaves out, and why:
+
+- the approach and the lift do not check the fingers against the object being grasped (they
+  close on it) nor against the table (the grasp generators keep the fingertips above the
+  support at the grasp pose, and both moves keep the fingers at or above that height);
+- the lift does not check the held object against the table it rests on at the start;
+- the carry does not check the person's receiving hand, which comes to the object.
+"""
 
 from __future__ import annotations
 
@@ -6,12 +16,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion.clearance import LINK_RADIUS, min_link_height
+from motion.collision import FINGERS, HELD, PERSON_HAND, TABLE, CollisionError, CollisionScene
 from motion.exceptions import IKError, PlanningError
 from motion.ik import IKOptions, solve_ik
 from motion.robot import RobotModel
-from motion.trajectory import JointTrajectory, TrajectoryOptions, cartesian_line, time_optimal
+from motion.trajectory import (
+    JointTrajectory,
+    ToolSpeedLimit,
+    TrajectoryOptions,
+    cartesian_line,
+    time_optimal,
+)
 from perception.types import FloatArray
+
+TARGET = "object"
+"""Name of the object to grasp in the collision scene, before it is picked."""
+_APPROACH_IGNORE = tuple((f, TARGET) for f in FINGERS) + tuple((f, TABLE) for f in FINGERS)
+_LIFT_IGNORE = ((HELD, TABLE), *((f, TABLE) for f in FINGERS))
+CARRY_IGNORE = (("*", PERSON_HAND),)
 
 _FLIP_Z = np.diag([-1.0, -1.0, 1.0, 1.0])  # a parallel gripper is symmetric about its approach
 
@@ -60,18 +82,24 @@ def plan_grasp(
     model: RobotModel,
     q_start: FloatArray,
     T_world_grasp: FloatArray,
+    scene: CollisionScene,
     options: GraspPlanOptions | None = None,
     ik_options: IKOptions | None = None,
+    speed_limit: ToolSpeedLimit | None = None,
 ) -> GraspPlan:
     """Plan the pre-grasp move, the straight approach and the lift for one grasp.
 
     Tries the grasp and its 180-degree twin about the approach axis and keeps the one whose
-    pre-grasp needs the least joint motion from ``q_start``.
+    pre-grasp needs the least joint motion from ``q_start``. The scene must hold the object
+    as the point cloud named `TARGET`; the lift is checked with it in the gripper.
 
     Raises
     ------
+    CollisionError
+        When the best variant's paths collide (the message names the pair).
     PlanningError
-        When neither variant has IK solutions and continuous straight-line paths.
+        When neither variant has IK solutions, continuous straight-line paths and
+        collision-free moves.
     """
     opts = options or GraspPlanOptions()
     ik_opts = ik_options or IKOptions()
@@ -80,7 +108,7 @@ def plan_grasp(
     best_cost = np.inf
     for T in (T_world_grasp, T_world_grasp @ _FLIP_Z):
         try:
-            plan = _plan_variant(model, q_start, T, opts, ik_opts)
+            plan = _plan_variant(model, q_start, T, scene, opts, ik_opts, speed_limit)
         except (IKError, PlanningError) as exc:
             errors.append(str(exc))
             continue
@@ -96,8 +124,10 @@ def _plan_variant(
     model: RobotModel,
     q_start: FloatArray,
     T_grasp: FloatArray,
+    scene: CollisionScene,
     opts: GraspPlanOptions,
     ik_opts: IKOptions,
+    speed_limit: ToolSpeedLimit | None,
 ) -> GraspPlan:
     T_pre = _pre_pose(T_grasp, opts.pre_grasp_distance)
     pre = solve_ik(model, T_pre, q_seed=q_start, options=ik_opts)
@@ -108,92 +138,107 @@ def _plan_variant(
         )
     fast = TrajectoryOptions(velocity_scale=opts.velocity_scale)
     slow = TrajectoryOptions(velocity_scale=opts.approach_velocity_scale)
-    to_pre = time_optimal(np.vstack([q_start, pre.q]), model.v_max, model.a_max, fast)
+    to_pre = time_optimal(np.vstack([q_start, pre.q]), model.v_max, model.a_max, fast,
+                          speed_limit=speed_limit)
+    scene.check_trajectory(to_pre, "the move to the pre-grasp")
     # IK wraps continuous joints to (-pi, pi] but the move to them is unwrapped: chain each
     # segment from where the previous one really ends, or the next would start 2 pi away
     q_pre = to_pre.positions[-1].copy()
     approach = cartesian_line(model, q_pre, T_pre, T_grasp, opts.line_steps)
+    scene.check_path(approach, "the approach", ignore=_APPROACH_IGNORE)
     lift = cartesian_line(model, approach[-1], T_grasp, _lift_pose(T_grasp, opts.lift_height),
                           opts.line_steps)
+    with scene.carrying(TARGET, T_grasp):
+        scene.check_path(lift, "the lift", ignore=_LIFT_IGNORE)
     return GraspPlan(
         T_world_grasp=T_grasp,
         q_pre=q_pre,
         q_grasp=approach[-1],
         q_lift=lift[-1],
         to_pre=to_pre,
-        approach=time_optimal(approach, model.v_max, model.a_max, slow),
-        lift=time_optimal(lift, model.v_max, model.a_max, slow),
+        approach=time_optimal(approach, model.v_max, model.a_max, slow,
+                              speed_limit=speed_limit),
+        lift=time_optimal(lift, model.v_max, model.a_max, slow, speed_limit=speed_limit),
     )
 
 
 def plan_lift(
-    model: RobotModel, q_now: FloatArray, options: GraspPlanOptions | None = None
+    model: RobotModel,
+    q_now: FloatArray,
+    scene: CollisionScene,
+    options: GraspPlanOptions | None = None,
+    speed_limit: ToolSpeedLimit | None = None,
 ) -> JointTrajectory:
     """A vertical lift of ``options.lift_height`` (m) from where the arm is now.
 
     Used when the arm ends its approach off the planned configuration (the fingers met the
-    object or the table), so the planned lift would not start at the arm.
+    object or the table), so the planned lift would not start at the arm. Checked with the
+    scene's `TARGET` in the gripper at the tool's pose now.
     """
     opts = options or GraspPlanOptions()
     T_now = model.fk(q_now)
     path = cartesian_line(model, q_now, T_now, _lift_pose(T_now, opts.lift_height),
                           opts.line_steps)
+    if TARGET in scene.obstacles:
+        with scene.carrying(TARGET, T_now):
+            scene.check_path(path, "the lift", ignore=_LIFT_IGNORE)
+    else:
+        scene.check_path(path, "the lift", ignore=_LIFT_IGNORE)
     return time_optimal(path, model.v_max, model.a_max,
-                        TrajectoryOptions(velocity_scale=opts.approach_velocity_scale))
+                        TrajectoryOptions(velocity_scale=opts.approach_velocity_scale),
+                        speed_limit=speed_limit)
 
 
 def plan_joint_move(
-    model: RobotModel, q_start: FloatArray, q_goal: FloatArray, velocity_scale: float = 0.6
+    model: RobotModel,
+    q_start: FloatArray,
+    q_goal: FloatArray,
+    scene: CollisionScene,
+    velocity_scale: float = 0.6,
+    speed_limit: ToolSpeedLimit | None = None,
+    what: str = "the joint move",
 ) -> JointTrajectory:
-    """Time-optimal straight joint-space move between two configurations."""
-    return time_optimal(np.vstack([q_start, q_goal]), model.v_max, model.a_max,
-                        TrajectoryOptions(velocity_scale=velocity_scale))
-
-
-def lowest_point_along(
-    model: RobotModel, path: FloatArray, points_tool: FloatArray, stride: int = 4
-) -> float:
-    """Lowest world z (m) along a joint path of the held points (tool frame) and of the arm's
-    joint origins less their link radius."""
-    low = np.inf
-    for q in (*path[::stride], path[-1]):
-        T = model.fk(q, "tool_frame")
-        low = min(low, float((points_tool @ T[:3, :3].T)[:, 2].min() + T[2, 3]),
-                  min_link_height(model, q) - LINK_RADIUS)
-    return low
+    """Time-optimal straight joint-space move between two configurations, collision-checked
+    (the person's hand excepted)."""
+    traj = time_optimal(np.vstack([q_start, q_goal]), model.v_max, model.a_max,
+                        TrajectoryOptions(velocity_scale=velocity_scale),
+                        speed_limit=speed_limit)
+    scene.check_trajectory(traj, what, ignore=CARRY_IGNORE)
+    return traj
 
 
 def plan_carry(
     model: RobotModel,
     q_start: FloatArray,
     q_goal: FloatArray,
-    points_tool: FloatArray,
-    floor_z: float,
+    scene: CollisionScene,
     velocity_scale: float = 0.6,
     rises: tuple[float, ...] = (0.10, 0.20, 0.30),
+    speed_limit: ToolSpeedLimit | None = None,
 ) -> JointTrajectory:
-    """A time-optimal move carrying an object whose points (tool frame, m) stay above
-    ``floor_z`` (world, m): straight in joint space if that clears, else through a raised
-    via pose half-way between the start and goal tool poses.
+    """A time-optimal, collision-free move carrying the held object: straight in joint space
+    if that is free, else through a raised via pose half-way between the start and goal tool
+    poses.
 
     Raises
     ------
     PlanningError
-        When no tried path keeps the object above the floor.
+        When no tried path is free; the message names each path's offending pair.
     """
     from scipy.spatial.transform import Rotation, Slerp
 
+
     opts = TrajectoryOptions(velocity_scale=velocity_scale)
-    pts = np.asarray(points_tool, float)
-    if len(pts) > 300:
-        pts = pts[np.linspace(0, len(pts) - 1, 300).astype(int)]
-    direct = time_optimal(np.vstack([q_start, q_goal]), model.v_max, model.a_max, opts)
-    low = lowest_point_along(model, direct.positions, pts)
-    if low >= floor_z:
+    reasons: list[str] = []
+    direct = time_optimal(np.vstack([q_start, q_goal]), model.v_max, model.a_max, opts,
+                          speed_limit=speed_limit)
+    try:
+        scene.check_trajectory(direct, "the direct carry", ignore=CARRY_IGNORE)
         return direct
+    except CollisionError as exc:
+        reasons.append(str(exc))
     T_s, T_g = model.fk(q_start), model.fk(q_goal)
     mid = Slerp([0.0, 1.0], Rotation.from_matrix([T_s[:3, :3], T_g[:3, :3]]))(0.5)
-    lows = [low]
     for rise in rises:
         T_via = np.eye(4)
         T_via[:3, :3] = mid.as_matrix()
@@ -201,13 +246,13 @@ def plan_carry(
         T_via[2, 3] = max(T_s[2, 3], T_g[2, 3]) + rise
         ik = solve_ik(model, T_via, q_seed=(q_start + q_goal) / 2)
         if not ik.success:
+            reasons.append(f"the via pose {rise:.2f} m up is unreachable")
             continue
-        traj = time_optimal(np.vstack([q_start, ik.q, q_goal]), model.v_max, model.a_max, opts)
-        low = lowest_point_along(model, traj.positions, pts)
-        if low >= floor_z:
+        traj = time_optimal(np.vstack([q_start, ik.q, q_goal]), model.v_max, model.a_max, opts,
+                            speed_limit=speed_limit)
+        try:
+            scene.check_trajectory(traj, f"the carry raised {rise:.2f} m", ignore=CARRY_IGNORE)
             return traj
-        lows.append(low)
-    raise PlanningError(
-        f"every carry path takes the object down to z = {max(lows):.3f} m "
-        f"(floor {floor_z:.3f} m)"
-    )
+        except CollisionError as exc:
+            reasons.append(str(exc))
+    raise PlanningError("no collision-free carry: " + "; ".join(reasons))

@@ -4,10 +4,15 @@ The error is the SE(3) logarithm of the pose error, expressed in the frame itsel
 in the tangent space with `pin.integrate`, so continuous joints wrap as they should. Limited joints
 are clamped after every step, and a null-space term pulls the redundant degree of freedom towards
 `RobotModel.home`. When a start fails, seeded random restarts from in-limit configurations follow.
+
+With ``free_axis`` the rotation about the target's z axis (the gripper's approach axis) is left
+free: the task drops to five dimensions (position and the direction of z) and the redundancy
+grows to two degrees of freedom, both pulled towards home by the same null-space term.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,7 +42,8 @@ class IKOptions:
     tol_position
         Success threshold on the position error [m].
     tol_rotation
-        Success threshold on the rotation error (angle of the residual rotation) [rad].
+        Success threshold on the rotation error [rad]: the angle of the residual rotation, or
+        with ``free_axis`` the angle between the frame's and the target's z axes.
     restarts
         Random restarts tried after the first start fails.
     seed
@@ -76,7 +82,8 @@ class IKResult:
     position_error
         Distance between the frame origin and the target [m].
     rotation_error
-        Angle of the residual rotation [rad].
+        Angle of the residual rotation [rad]; with ``free_axis``, the angle between the frame's
+        and the target's z axes [rad].
     iterations
         Iterations used over all starts.
     restarts_used
@@ -98,10 +105,34 @@ def validate_pose(T: np.ndarray, name: str = "T_world_target") -> np.ndarray:
     return as_pose(T, name)
 
 
-def _pose_errors(T_world_frame: pin.SE3, T_world_target: pin.SE3) -> tuple[float, float]:
+def _pose_errors(
+    T_world_frame: pin.SE3, T_world_target: pin.SE3, free_axis: bool = False
+) -> tuple[float, float]:
     dp = float(np.linalg.norm(T_world_frame.translation - T_world_target.translation))
+    if free_axis:
+        # arccos(clip(z_f . z_t)), as atan2 of the target's z in frame axes: arccos cannot
+        # resolve angles below ~1e-8 rad, where its argument rounds to 1.
+        u = T_world_frame.rotation.T @ T_world_target.rotation[:, 2]
+        return dp, math.atan2(math.hypot(u[0], u[1]), u[2])
     dr = float(np.linalg.norm(pin.log3(T_world_frame.rotation.T @ T_world_target.rotation)))
     return dp, dr
+
+
+def _untwist(T_frame_target: pin.SE3) -> pin.SE3:
+    """``T_frame_target`` turned about the target's z axis until no twist about z is left.
+
+    The result is the shortest rotation taking the frame's z axis onto the target's (a swing
+    about an axis in the frame's xy plane), with the same translation. Its log has no z
+    component, so dropping that row of the task loses nothing. The log of the raw target would
+    also carry the free twist into the linear part of ``log6`` (and jump at a twist of pi):
+    that converges too, but takes ~50 % more iterations on the benchmark.
+    """
+    u = T_frame_target.rotation[:, 2]  # target z in frame axes
+    s = math.hypot(u[0], u[1])
+    angle = math.atan2(s, u[2])
+    # Axis e_z x u / |e_z x u|; any xy axis will do when the z axes are (anti)parallel.
+    axis = np.array([-u[1], u[0], 0.0]) / s if s > 1e-12 else np.array([1.0, 0.0, 0.0])
+    return pin.SE3(pin.exp3(angle * axis), T_frame_target.translation)
 
 
 def _descend(
@@ -112,11 +143,17 @@ def _descend(
     qp_home: np.ndarray,
     posture_weight: float,
     opts: IKOptions,
+    free_axis: bool = False,
 ) -> tuple[np.ndarray, float, float, int, bool]:
-    """One damped least-squares descent from ``qp`` (Pinocchio layout)."""
+    """One damped least-squares descent from ``qp`` (Pinocchio layout).
+
+    With ``free_axis`` the task is five-dimensional: the row of angular error about the frame's
+    z axis is dropped (in LOCAL coordinates that is the axis left free).
+    """
     m, d = model.pin_model, model.pin_data
-    lam = opts.damping * np.eye(6)
-    tiny = 1e-10 * np.eye(6)
+    k = 5 if free_axis else 6  # task rows: (v, w) in LOCAL, less w_z when free
+    lam = opts.damping * np.eye(k)
+    tiny = 1e-10 * np.eye(k)
     best = (qp.copy(), np.inf, np.inf)
     best_cost = np.inf
     it = 0
@@ -125,7 +162,7 @@ def _descend(
         pin.computeJointJacobians(m, d, qp)
         T_world_frame = pin.updateFramePlacement(m, d, fid)
         J = pin.getFrameJacobian(m, d, fid, pin.LOCAL)
-        dp, dr = _pose_errors(T_world_frame, target)
+        dp, dr = _pose_errors(T_world_frame, target, free_axis)
         cost = dp + 0.1 * dr
         if cost < best_cost:
             best_cost = cost
@@ -133,9 +170,11 @@ def _descend(
         if dp <= opts.tol_position and dr <= opts.tol_rotation:
             return qp, dp, dr, it, True
         T_frame_target = T_world_frame.actInv(target)
-        err = pin.log6(T_frame_target).vector
+        if free_axis:
+            T_frame_target = _untwist(T_frame_target)
+        err = pin.log6(T_frame_target).vector[:k]
         # Chain rule through log6 makes the step exact to first order even far from the target.
-        Jt = pin.Jlog6(T_frame_target) @ J
+        Jt = (pin.Jlog6(T_frame_target) @ J)[:k]
         JJt = Jt @ Jt.T
         v = Jt.T @ np.linalg.solve(JJt + lam, err)
         if posture_weight > 0.0:
@@ -158,6 +197,7 @@ def _solve_single(
     q_seed: np.ndarray,
     frame: str,
     opts: IKOptions,
+    free_axis: bool = False,
 ) -> IKResult:
     fid = model.frame_id(frame)
     target = pin.SE3(T_world_target[:3, :3].copy(), T_world_target[:3, 3].copy())
@@ -169,7 +209,9 @@ def _solve_single(
     for attempt in range(opts.restarts + 1):
         q0 = q_seed if attempt == 0 else model.random_configuration(rng, margin=0.05)
         w = opts.posture_weight if attempt > 0 or opts.posture_on_seed else 0.0
-        qp, dp, dr, its, ok = _descend(model, fid, target, model.to_pin(q0), qp_home, w, opts)
+        qp, dp, dr, its, ok = _descend(
+            model, fid, target, model.to_pin(q0), qp_home, w, opts, free_axis
+        )
         total += its
         if ok:
             return IKResult(model.from_pin(qp), True, dp, dr, total, attempt)
@@ -188,6 +230,7 @@ def solve_ik(
     frame: str = "tool_frame",
     options: IKOptions | None = None,
     symmetric_about_z: bool = False,
+    free_axis: bool = False,
 ) -> IKResult:
     """Solve for joint angles that put ``frame`` at ``T_world_target``.
 
@@ -207,6 +250,12 @@ def solve_ik(
         Also try the target turned 180 deg about its own z axis (a parallel gripper grasps
         equally well both ways) and return the better solution: a successful one first, then
         the one nearer ``q_seed`` in joint space, else the smaller residual.
+    free_axis
+        Leave the rotation about the target's own z axis (the approach axis) free: success is
+        the position within ``tol_position`` and the frame's z axis within ``tol_rotation`` of
+        the target's. The frame's x axis ends up wherever the solver leaves it, so read the
+        pose actually reached from ``model.fk(result.q, frame)``. Free rotation includes the
+        180 deg twin, so ``symmetric_about_z`` is ignored then (one solve).
 
     Returns
     -------
@@ -225,8 +274,8 @@ def solve_ik(
     if seed.shape != (7,) or not np.all(np.isfinite(seed)):
         raise ValueError(f"q_seed must be 7 finite joint angles, got {seed!r}")
     model.frame_id(frame)  # unknown frame -> ValueError before any work
-    result = _solve_single(model, T, seed, frame, opts)
-    if not symmetric_about_z:
+    result = _solve_single(model, T, seed, frame, opts, free_axis)
+    if free_axis or not symmetric_about_z:
         return result
     flipped = _solve_single(model, T @ _ROT_Z_PI, seed, frame, opts)
     return _better(model, result, flipped, seed)
@@ -254,9 +303,12 @@ def solve_ik_or_raise(
     frame: str = "tool_frame",
     options: IKOptions | None = None,
     symmetric_about_z: bool = False,
+    free_axis: bool = False,
 ) -> IKResult:
     """`solve_ik`, raising `IKError` (naming the frame and residuals) when it fails."""
-    result = solve_ik(model, T_world_target, q_seed, frame, options, symmetric_about_z)
+    result = solve_ik(
+        model, T_world_target, q_seed, frame, options, symmetric_about_z, free_axis=free_axis
+    )
     if not result.success:
         p = validate_pose(T_world_target)[:3, 3]
         raise IKError(

@@ -8,6 +8,7 @@ limits. `cartesian_line` turns a straight tool motion into joint waypoints by ch
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import toppra
@@ -86,6 +87,19 @@ class JointTrajectory:
         qd = (1.0 - w) * self.velocities[i] + w * self.velocities[i + 1]
         return q, qd
 
+    def sample_state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration at ``t`` [s] (interpolated as `sample`; at
+        rest outside the time range)."""
+        ts = self.times
+        q, qd = self.sample(t)
+        if t <= ts[0] or t >= ts[-1] or ts.shape[0] == 1:
+            return q, np.zeros_like(qd) if t >= ts[-1] else qd, np.zeros_like(qd)
+        i = int(np.searchsorted(ts, t, side="right")) - 1
+        dt = ts[i + 1] - ts[i]
+        w = 0.0 if dt <= 0.0 else (t - ts[i]) / dt
+        qdd = (1.0 - w) * self.accelerations[i] + w * self.accelerations[i + 1]
+        return q, qd, qdd
+
 
 @dataclass
 class TrajectoryOptions:
@@ -110,6 +124,18 @@ class TrajectoryOptions:
     sample_dt: float = 1.0 / 240.0
 
 
+class ToolSpeedLimit(Protocol):
+    """A configuration-dependent limit on the tool's speed (e.g. `motion.speed_zone.SpeedZone`)."""
+
+    def speed_cap(self, q: np.ndarray) -> float:
+        """Largest tool speed allowed at ``q`` [m/s]; inf for none."""
+        ...
+
+    def tool_speed(self, q: np.ndarray, qd: np.ndarray) -> float:
+        """Tool speed [m/s] at ``q`` moving with joint velocities ``qd`` [rad/s]."""
+        ...
+
+
 def unwrap_continuous(waypoints: np.ndarray, continuous: np.ndarray) -> np.ndarray:
     """Shift continuous joints by multiples of 2 pi so each step takes the short way round."""
     wp = np.array(waypoints, dtype=float)
@@ -130,6 +156,7 @@ def time_optimal(
     a_max: np.ndarray,
     options: TrajectoryOptions | None = None,
     continuous: np.ndarray | None = None,
+    speed_limit: ToolSpeedLimit | None = None,
 ) -> JointTrajectory:
     """Fastest trajectory through ``waypoints`` that starts and ends at rest.
 
@@ -147,6 +174,11 @@ def time_optimal(
         Mask (n,) of continuous joints, unwrapped between consecutive waypoints so that e.g.
         3.1 -> -3.1 moves 0.08 rad, not 6.2 rad. Defaults to `GEN3_CONTINUOUS` when n = 7,
         else no joint.
+    speed_limit
+        Optional limit on the tool's speed along the path (the reduced speed near a person).
+        TOPP-RA sees it as a path-dependent joint velocity limit: at path parameter s with
+        tangent q'(s), the tool moves |J q'(s)| per unit of s-dot, so s-dot <= cap / |J q'|,
+        which the per-joint bounds |q'_i| * cap / |J q'| express exactly.
 
     Returns
     -------
@@ -203,6 +235,9 @@ def time_optimal(
             toppra.constraint.JointVelocityConstraint(np.column_stack([-v, v])),
             toppra.constraint.JointAccelerationConstraint(np.column_stack([-a, a])),
         ]
+        if speed_limit is not None:
+            constraints.append(toppra.constraint.JointVelocityConstraintVarying(
+                _tool_speed_bounds(path, v, speed_limit)))
         # ParametrizeConstAccel: the default spline parametrizer overshoots a_max by ~8 %.
         instance = toppra.algorithm.TOPPRA(
             constraints, path, gridpoints=gridpoints, parametrizer="ParametrizeConstAccel"
@@ -228,6 +263,8 @@ def time_optimal(
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd)) and np.all(np.isfinite(qdd))):
             raise PlanningError("toppra returned a trajectory with NaN samples")
         excess = max(float(np.max(np.abs(qd) / v)), float(np.sqrt(np.max(np.abs(qdd) / a))))
+        if speed_limit is not None:
+            excess = max(excess, _tool_speed_excess(q, qd, speed_limit))
         if excess <= 1.0:
             break
         r *= excess * (1.0 + 1e-9)
@@ -236,6 +273,32 @@ def time_optimal(
     q[0], q[-1] = wp[0], wp[-1]
     qd[0], qd[-1] = 0.0, 0.0
     return JointTrajectory(times, q, qd, qdd)
+
+
+def _tool_speed_bounds(path: toppra.SplineInterpolator, v: np.ndarray,
+                       limit: ToolSpeedLimit):  # type: ignore[no-untyped-def]
+    def bounds(s: float) -> np.ndarray:
+        q = np.asarray(path(s), dtype=float)
+        dq = np.asarray(path(s, 1), dtype=float)
+        lim = v.copy()
+        cap = limit.speed_cap(q)
+        if np.isfinite(cap):
+            per_sdot = limit.tool_speed(q, dq)
+            if per_sdot > 1e-12:
+                lim = np.minimum(v, np.maximum(np.abs(dq) * (cap / per_sdot), 1e-12))
+        return np.column_stack([-lim, lim])
+
+    return bounds
+
+
+def _tool_speed_excess(q: np.ndarray, qd: np.ndarray, limit: ToolSpeedLimit) -> float:
+    """Largest tool speed over its cap among the samples, as a ratio (0 when none is capped)."""
+    worst = 0.0
+    for qi, qdi in zip(q, qd, strict=True):
+        cap = limit.speed_cap(qi)
+        if np.isfinite(cap):
+            worst = max(worst, limit.tool_speed(qi, qdi) / cap)
+    return worst
 
 
 def cartesian_line(
@@ -268,7 +331,7 @@ def cartesian_line(
     max_joint_step
         Largest allowed change of any joint between consecutive waypoints [rad].
     ik_options
-        IK options; defaults to `IKOptions(restarts=0)`.
+        IK options; defaults to no restarts and 0.5 mm / 5 mrad per step.
 
     Returns
     -------
@@ -291,7 +354,9 @@ def cartesian_line(
         raise ValueError(f"q_start must be 7 finite joint angles, got {q_start!r}")
     if n_steps < 1:
         raise ValueError(f"n_steps must be >= 1, got {n_steps}")
-    opts = ik_options or IKOptions(restarts=0)
+    # 0.5 mm per step is precise enough for a path, and spares near-singular steps that
+    # converge slowly from failing at 0.1 mm
+    opts = ik_options or IKOptions(restarts=0, tol_position=5e-4, tol_rotation=5e-3)
 
     T_actual = model.fk(q0, frame)
     dp = np.linalg.norm(T_actual[:3, 3] - T0[:3, 3])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -101,3 +102,69 @@ def observe_object(
         support_height=estimate_support_height(frame, mask),
         frame=frame,
     )
+
+
+def filled_object_cloud(observation: ObjectObservation) -> FloatArray:
+    """The object's world-frame cloud with the unseen underside filled in (m): every point is
+    also dropped onto the surface the object rests on, so the cloud bounds its volume."""
+    under = observation.cloud_world.copy()
+    under[:, 2] = observation.support_height
+    return np.vstack([observation.cloud_world, under])
+
+
+def obstacle_cloud(
+    frame: RGBDFrame,
+    exclude: NDArray[np.bool_],
+    support_height: float,
+    min_height: float = 0.01,
+    dilate_px: int = 4,
+    voxel: float = 0.01,
+) -> FloatArray:
+    """Everything the camera sees above the support but the object: other objects (and the
+    robot's own fingers, if in view), as a world-frame cloud (m) thinned to one point per
+    ``voxel`` cube. `solid_columns` then fills what is under them.
+
+    ``exclude`` (the object's mask) is grown by ``dilate_px`` pixels first, so depth from the
+    object's silhouette edge is not mistaken for a neighbour. Returns shape (0, 3) when the
+    view holds nothing else.
+    """
+    if exclude.shape != frame.depth.shape:
+        raise ValueError(f"mask shape {exclude.shape} differs from the frame's "
+                         f"{frame.depth.shape}")
+    if dilate_px > 0:
+        kernel = np.ones((2 * dilate_px + 1, 2 * dilate_px + 1), np.uint8)
+        grown = cv2.dilate(exclude.astype(np.uint8), kernel).astype(bool)
+    else:
+        grown = exclude
+    pts_c, _ = backproject(frame.depth, frame.intrinsics.K, ~grown)
+    if len(pts_c) == 0:
+        return np.zeros((0, 3))
+    pts = transform_points(frame.T_world_camera, pts_c)
+    pts = pts[pts[:, 2] > support_height + min_height]
+    if len(pts) == 0:
+        return np.zeros((0, 3))
+    keys = np.floor(pts / voxel).astype(np.int64)
+    _, first = np.unique(keys, axis=0, return_index=True)
+    return pts[np.sort(first)]
+
+
+def solid_columns(points: FloatArray, support_height: float, voxel: float = 0.01) -> FloatArray:
+    """Fill what a single view cannot see under a surface: for each ``voxel`` square of the
+    support, points every ``voxel`` from the support up to the highest point seen there
+    (world frame, m). Conservative for collision checking: overhangs become solid."""
+    pts = np.asarray(points, float)
+    if len(pts) == 0:
+        return np.zeros((0, 3))
+    if voxel <= 0:
+        raise ValueError(f"voxel must be > 0 m, got {voxel}")
+    keys = np.floor(pts[:, :2] / voxel).astype(np.int64)
+    uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
+    top = np.full(len(uniq), -np.inf)
+    np.maximum.at(top, inverse.ravel(), pts[:, 2])
+    heights = np.maximum(top - support_height, 0.0)
+    counts = np.floor(heights / voxel).astype(np.int64) + 2
+    col = np.repeat(np.arange(len(uniq)), counts)
+    step = np.concatenate([np.arange(c) for c in counts]).astype(float)
+    z = np.minimum(support_height + step * voxel, top[col])
+    xy = (uniq[col] + 0.5) * voxel
+    return np.column_stack([xy, z])

@@ -139,12 +139,15 @@ class GraspRanking:
 
 @dataclass(frozen=True)
 class HumanKeypoints:
-    """Right-arm keypoints of the receiving person, world frame, m."""
+    """Right-arm keypoints of the receiving person, world frame, m; the left shoulder and the
+    head when the estimator gives them (they place the torso in the collision model)."""
 
     shoulder: FloatArray
     elbow: FloatArray
     wrist: FloatArray
     stamp: float
+    left_shoulder: FloatArray | None = None
+    head: FloatArray | None = None
 
     @property
     def upper_arm_length(self) -> float:

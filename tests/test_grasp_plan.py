@@ -1,10 +1,13 @@
-"""Grasp plans: the three segments join up, reach the grasp, and lift straight up."""
+"""Grasp plans: the three segments join up, reach the grasp, lift straight up, and every path
+is collision-checked (the offending pair named)."""
 
 import numpy as np
 import pytest
 
+from motion.collision import CollisionScene
 from motion.exceptions import PlanningError
-from motion.grasp_plan import GraspPlanOptions, plan_carry, plan_grasp
+from motion.grasp_plan import TARGET, GraspPlanOptions, plan_carry, plan_grasp
+from motion.ik import solve_ik
 from motion.robot import RobotModel
 
 MODEL = RobotModel()
@@ -19,11 +22,25 @@ def _top_down_grasp(x: float, y: float, z: float, yaw: float = 0.0) -> np.ndarra
     return T
 
 
+def _block(centre: tuple[float, float, float], half: tuple[float, float, float],
+           step: float = 0.005) -> np.ndarray:
+    axes = [np.arange(c - h, c + h + 1e-9, step) for c, h in zip(centre, half, strict=True)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def _scene(target: tuple[float, float] = (0.55, 0.05), height: float = 0.08) -> CollisionScene:
+    """A table at z = 0 and a 3 cm wide block standing at ``target``."""
+    scene = CollisionScene(MODEL)
+    scene.set_table(0.0)
+    scene.set_cloud(TARGET, _block((*target, height / 2), (0.015, 0.015, height / 2)))
+    return scene
+
+
 @pytest.mark.parametrize("j3", [np.pi - 0.01, -np.pi + 0.01, 3 * np.pi - 0.02])
 def test_segments_join_even_when_a_continuous_joint_starts_near_pi(j3: float) -> None:
     q0 = MODEL.observe.copy()
     q0[2] = j3  # continuous joint_3, possibly unwrapped past +-pi as the arm reports it
-    plan = plan_grasp(MODEL, q0, _top_down_grasp(0.55, 0.05, 0.06))
+    plan = plan_grasp(MODEL, q0, _top_down_grasp(0.55, 0.05, 0.06), _scene())
     assert np.allclose(plan.to_pre.positions[0], q0)
     assert np.allclose(plan.to_pre.positions[-1], plan.approach.positions[0], atol=1e-9)
     assert np.allclose(plan.approach.positions[-1], plan.lift.positions[0], atol=1e-9)
@@ -34,8 +51,8 @@ def test_segments_join_even_when_a_continuous_joint_starts_near_pi(j3: float) ->
 
 def test_the_plan_reaches_the_grasp_and_lifts_vertically() -> None:
     opts = GraspPlanOptions(pre_grasp_distance=0.08, lift_height=0.10)
-    T = _top_down_grasp(0.5, -0.1, 0.05, yaw=0.4)
-    plan = plan_grasp(MODEL, MODEL.observe, T, opts)
+    T = _top_down_grasp(0.5, -0.1, 0.065, yaw=0.4)
+    plan = plan_grasp(MODEL, MODEL.observe, T, _scene((0.5, -0.1)), opts)
     T_pre = MODEL.fk(plan.approach.positions[0])
     T_grasp = MODEL.fk(plan.approach.positions[-1])
     T_lift = MODEL.fk(plan.lift.positions[-1])
@@ -49,18 +66,59 @@ def test_the_plan_reaches_the_grasp_and_lifts_vertically() -> None:
 
 def test_an_unreachable_grasp_raises() -> None:
     with pytest.raises(PlanningError, match="no variant"):
-        plan_grasp(MODEL, MODEL.observe, _top_down_grasp(2.0, 0.0, 0.05))
+        plan_grasp(MODEL, MODEL.observe, _top_down_grasp(2.0, 0.0, 0.05), _scene())
 
 
-def test_carry_keeps_the_held_points_above_the_floor() -> None:
-    plan = plan_grasp(MODEL, MODEL.observe, _top_down_grasp(0.5, 0.0, 0.05))
+def test_a_grasp_whose_palm_would_hit_the_table_is_rejected_naming_the_pair() -> None:
+    # the fingers are not checked against the table at the grasp (the generators keep them
+    # above it), but the palm face, 4.5 cm behind the pads, would sink 5 mm into it
+    T = _top_down_grasp(0.45, -0.1, -0.05)
+    with pytest.raises(PlanningError, match="gripper_base_link against table"):
+        plan_grasp(MODEL, MODEL.observe, T, _scene(height=0.02))
+
+
+def test_an_object_in_the_way_of_the_approach_is_named() -> None:
+    scene = _scene()
+    # a second object right where the pre-grasp puts the wrist
+    scene.set_cloud("other objects", _block((0.55, 0.05, 0.20), (0.04, 0.04, 0.03)))
+    with pytest.raises(PlanningError, match="against other objects"):
+        plan_grasp(MODEL, MODEL.observe, _top_down_grasp(0.55, 0.05, 0.06), scene)
+
+
+def _side_grasp(x: float, y: float, z: float) -> np.ndarray:
+    """Approach along +x (world), closing along y."""
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    T[:3, 3] = [x, y, z]
+    return T
+
+
+def test_the_lift_is_checked_with_the_object_in_the_gripper() -> None:
+    scene = _scene(height=0.12)
+    T = _side_grasp(0.55, 0.05, 0.07)
+    # start just behind the pre-grasp, so the straight joint move there cannot sweep the
+    # fingers over the object
+    T_start = T.copy()
+    T_start[:3, 3] += [-0.14, 0.0, 0.03]
+    q0 = solve_ik(MODEL, T_start).q
+    plan_grasp(MODEL, q0, T, scene)  # free without the obstacle
+    # a small object hanging just above the grasped one: only the lift runs into it
+    scene.set_cloud("other objects", _block((0.55, 0.05, 0.19), (0.015, 0.015, 0.01)))
+    with pytest.raises(PlanningError, match="the lift collides: held object against other"):
+        plan_grasp(MODEL, q0, T, scene)
+    # the check leaves the scene as it was: the object is still an obstacle, nothing held
+    assert TARGET in scene.obstacles and not scene.holding
+
+
+def test_carry_keeps_the_held_object_off_the_table_and_avoids_obstacles() -> None:
+    scene = _scene((0.5, 0.0))
+    plan = plan_grasp(MODEL, MODEL.observe, _top_down_grasp(0.5, 0.0, 0.065), scene)
+    scene.pick(TARGET, plan.T_world_grasp)
     q_goal = MODEL.observe
-    cube = np.array([[x, y, z] for x in (-0.03, 0.03) for y in (-0.03, 0.03)
-                     for z in (0.0, 0.08)])  # tool frame, m: an object below the fingers
-    traj = plan_carry(MODEL, plan.lift.positions[-1], q_goal, cube, floor_z=0.02)
+    traj = plan_carry(MODEL, plan.lift.positions[-1], q_goal, scene)
     assert np.allclose(traj.positions[0], plan.lift.positions[-1])
-    for q in traj.positions[::5]:
-        T = MODEL.fk(q)
-        assert ((cube @ T[:3, :3].T)[:, 2] + T[2, 3]).min() >= 0.02 - 1e-6
-    with pytest.raises(PlanningError, match="carry"):
-        plan_carry(MODEL, plan.lift.positions[-1], q_goal, cube, floor_z=5.0)
+    scene.check_trajectory(traj)  # independently: free
+    # a wall across the whole way: every carry collides, and the reason names the pair
+    scene.set_cloud("other objects", _block((0.45, 0.0, 0.25), (0.01, 0.5, 0.25), 0.01))
+    with pytest.raises(PlanningError, match="no collision-free carry.*against other objects"):
+        plan_carry(MODEL, plan.lift.positions[-1], q_goal, scene)

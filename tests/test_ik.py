@@ -1,4 +1,5 @@
-"""solve_ik: round trips, limits, the symmetric-gripper variant, and input validation."""
+"""solve_ik: round trips, limits, the symmetric-gripper and free-axis variants, and input
+validation."""
 
 from __future__ import annotations
 
@@ -32,6 +33,16 @@ def _rot_z(angle: float) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     T[:2, :2] = [[c, -s], [s, c]]
     return T
+
+
+def _z_errors(
+    model: RobotModel, q: np.ndarray, T: np.ndarray, frame: str = "tool_frame"
+) -> tuple[float, float]:
+    """Position error [m] and angle between the z axes [rad] of ``frame`` at ``q`` and ``T``."""
+    T_q = model.fk(q, frame)
+    dp = float(np.linalg.norm(T_q[:3, 3] - T[:3, 3]))
+    dz = float(np.arctan2(np.linalg.norm(np.cross(T_q[:3, 2], T[:3, 2])), T_q[:3, 2] @ T[:3, 2]))
+    return dp, dz
 
 
 @pytest.mark.parametrize("frame", ["tool_frame", "end_effector_link", "camera_color_frame"])
@@ -106,6 +117,56 @@ def test_symmetric_about_z(model: RobotModel) -> None:
     assert abs(abs(T_sym[:3, 0] @ T_flip[:3, 0]) - 1.0) < 1e-3
 
 
+@pytest.mark.parametrize("frame", ["tool_frame", "camera_color_frame"])
+def test_free_axis_round_trip(model: RobotModel, frame: str) -> None:
+    rng = np.random.default_rng(13)
+    for _ in range(30):
+        # Turned about its own z, the target is still reached by q_true when z is free.
+        T = model.fk(model.random_configuration(rng), frame) @ _rot_z(rng.uniform(-np.pi, np.pi))
+        r = solve_ik(model, T, frame=frame, free_axis=True)
+        assert r.success
+        assert model.within_limits(r.q)
+        dp, dz = _z_errors(model, r.q, T, frame)
+        assert dp <= 1e-4 and dz <= 1e-3
+        assert r.position_error == pytest.approx(dp, abs=1e-9)
+        assert r.rotation_error == pytest.approx(dz, abs=1e-9)
+
+
+def test_free_axis_keeps_a_solving_seed(model: RobotModel) -> None:
+    rng = np.random.default_rng(14)
+    q_true = model.random_configuration(rng, margin=0.3)
+    T = model.fk(q_true) @ _rot_z(2.0)
+    r = solve_ik(model, T, q_seed=q_true, free_axis=True)
+    # The seed already has the target's position and z axis: nothing to do.
+    assert r.success and r.iterations == 1 and r.restarts_used == 0
+    np.testing.assert_allclose(model.wrap(r.q - q_true), 0.0, atol=1e-12)
+    # Full orientation has to turn the tool by 2 rad about z to reach the same target.
+    r_full = solve_ik(model, T, q_seed=q_true)
+    assert r_full.success
+    assert _errors(model, r_full.q, T, "tool_frame")[1] <= 1e-3
+
+
+def test_free_axis_ignores_symmetric(model: RobotModel) -> None:
+    rng = np.random.default_rng(15)
+    T = model.fk(model.random_configuration(rng)) @ _rot_z(1.0)
+    a = solve_ik(model, T, free_axis=True)
+    b = solve_ik(model, T, free_axis=True, symmetric_about_z=True)
+    assert a.success
+    np.testing.assert_array_equal(a.q, b.q)
+    assert a.iterations == b.iterations
+
+
+def test_free_axis_unreachable_raises_ik_error(model: RobotModel) -> None:
+    T = np.eye(4)
+    T[:3, 3] = [2.0, 0.0, 0.5]
+    opts = IKOptions(restarts=1, max_iterations=30)
+    r = solve_ik(model, T, options=opts, free_axis=True)
+    assert not r.success and r.position_error > 0.5
+    assert r.rotation_error == pytest.approx(_z_errors(model, r.q, T)[1], abs=1e-9)
+    with pytest.raises(IKError, match="residual"):
+        solve_ik_or_raise(model, T, options=opts, free_axis=True)
+
+
 def test_deterministic_with_seed(model: RobotModel) -> None:
     T = np.eye(4)
     T[:3, 3] = [1.5, 0.0, 0.3]
@@ -130,14 +191,17 @@ def test_malformed_target_raises(model: RobotModel, bad: np.ndarray) -> None:
         solve_ik(model, bad)
 
 
-def test_bad_seed_and_frame_raise(model: RobotModel) -> None:
+@pytest.mark.parametrize("free_axis", [False, True])
+def test_bad_seed_and_frame_raise(model: RobotModel, free_axis: bool) -> None:
     T = model.fk(model.home)
     with pytest.raises(ValueError, match="q_seed"):
-        solve_ik(model, T, q_seed=np.zeros(6))
+        solve_ik(model, T, q_seed=np.zeros(6), free_axis=free_axis)
     with pytest.raises(ValueError, match="q_seed"):
-        solve_ik(model, T, q_seed=np.full(7, np.nan))
+        solve_ik(model, T, q_seed=np.full(7, np.nan), free_axis=free_axis)
     with pytest.raises(ValueError, match="unknown frame"):
-        solve_ik(model, T, frame="nope")
+        solve_ik(model, T, frame="nope", free_axis=free_axis)
+    with pytest.raises(ValueError, match="T_world_target"):
+        solve_ik_or_raise(model, np.diag([-1.0, 1.0, 1.0, 1.0]), free_axis=free_axis)
 
 
 # Targets exactly on a joint limit are left to the benchmark (IK can miss a few there); the
@@ -162,3 +226,25 @@ def test_reachable_targets_are_solved(u: list[float], symmetric: bool) -> None:
     if not symmetric:
         dr = np.linalg.norm(pin.log3(T_q[:3, :3].T @ T[:3, :3]))
         assert dr <= 1e-3
+
+
+@settings(max_examples=25, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.lists(st.floats(0.0, 1.0, allow_nan=False), min_size=7, max_size=7),
+    st.floats(-np.pi, np.pi, allow_nan=False),
+)
+def test_reachable_targets_turned_about_z_are_solved_with_free_axis(
+    u: list[float], angle: float
+) -> None:
+    model = _MODEL
+    lo = np.where(model.continuous, -np.pi, model.q_lower + 0.05)
+    hi = np.where(model.continuous, np.pi, model.q_upper - 0.05)
+    q_true = lo + np.asarray(u) * (hi - lo)
+    T = model.fk(q_true) @ _rot_z(angle)
+    r = solve_ik(model, T, free_axis=True)
+    assert r.success
+    assert model.within_limits(r.q)
+    T_q = model.fk(r.q)
+    np.testing.assert_allclose(T_q[:3, 3], T[:3, 3], atol=1e-4)
+    assert T_q[:3, 2] @ T[:3, 2] >= np.cos(1e-3)

@@ -13,6 +13,8 @@ from behaviours.common import NAMESPACE
 from behaviours.release_on_pull import ReleaseOnPull
 from executive.config import SessionConfig
 from executive.platform import GripperState, Wrench
+from motion.collision import CollisionScene
+from motion.robot import RobotModel
 from perception.types import HumanKeypoints
 
 HAND_POINT = np.array([0.7, 0.1, 0.2])
@@ -55,6 +57,9 @@ class _Platform:
         self.opened_at = self.t
 
 
+_SCENE = CollisionScene(RobotModel())
+
+
 def _run(script: object, seconds: float = 20.0) -> tuple[Status, _Platform, ReleaseOnPull]:
     py_trees.blackboard.Blackboard.clear()
     writer = py_trees.blackboard.Client(name="test", namespace=NAMESPACE)
@@ -62,7 +67,7 @@ def _run(script: object, seconds: float = 20.0) -> tuple[Status, _Platform, Rele
     writer.target = SimpleNamespace(hand_point=HAND_POINT)
     platform = _Platform(script)
     leaf = ReleaseOnPull("Release on pull")
-    leaf.setup(platform=platform, config=SessionConfig())
+    leaf.setup(platform=platform, config=SessionConfig(), scene=_SCENE)
     status = Status.RUNNING
     while platform.t < seconds:
         leaf.tick_once()

@@ -79,9 +79,11 @@ class SimulatedPerson:
         self._pull_dir = np.array([1.0, 0.0, 0.0])
         self._pull_start = np.zeros(3)
         self._gone_at: float | None = None
+        self._move_at: float | None = None
         self.pulled = False
         self.ever_held = False
         self.bodies: list[int] = []
+        self.parts = {}
         if self.state is PersonState.ABSENT:
             self.hand = -1
             return
@@ -94,7 +96,9 @@ class SimulatedPerson:
                                        physicsClientId=client)
         head_v = p.createVisualShape(p.GEOM_SPHERE, radius=0.1, rgbaColor=[0.9, 0.75, 0.6, 1],
                                      physicsClientId=client)
-        self.head = p.createMultiBody(0, -1, head_v,
+        # head and arm segments have shapes only for distance queries: they touch nothing
+        head_c = p.createCollisionShape(p.GEOM_SPHERE, radius=0.1, physicsClientId=client)
+        self.head = p.createMultiBody(0, head_c, head_v,
                                       basePosition=(torso_c + [0, 0, 0.45]).tolist(),
                                       physicsClientId=client)
         self.rest_hand = self.shoulder + np.array([-0.12, 0.02, -(cfg.upper_arm + cfg.forearm)])
@@ -118,8 +122,18 @@ class SimulatedPerson:
                                      length=length, rgbaColor=[0.9, 0.75, 0.6, 1],
                                      physicsClientId=client)
                  for i, length in enumerate((cfg.upper_arm, cfg.forearm))]
-        self._segments = [p.createMultiBody(0, -1, v, physicsClientId=client) for v in seg_v]
+        seg_c = [p.createCollisionShape(p.GEOM_CAPSULE, radius=0.04 if i == 0 else 0.035,
+                                        height=length, physicsClientId=client)
+                 for i, length in enumerate((cfg.upper_arm, cfg.forearm))]
+        self._segments = [p.createMultiBody(0, c, v, physicsClientId=client)
+                          for c, v in zip(seg_c, seg_v, strict=True)]
+        for body in (self.head, *self._segments):
+            p.setCollisionFilterGroupMask(body, -1, 0, 0, physicsClientId=client)
         self.bodies = [self.torso, self.head, self.hand, *self._segments]
+        self.parts: dict[str, int] = {"torso": self.torso, "head": self.head,
+                                      "upper arm": self._segments[0],
+                                      "forearm": self._segments[1], "hand": self.hand}
+        """pybullet bodies of the person's parts, by name (for distance measurements)."""
         self._update_segments()
 
     # ------------------------------------------------------------------------------------------
@@ -139,7 +153,10 @@ class SimulatedPerson:
         palm = self.hand_position()
         wrist = self._wrist(palm)
         elbow = elbow_position(self.shoulder, wrist, self.config.upper_arm, self.config.forearm)
-        return HumanKeypoints(shoulder=self.shoulder.copy(), elbow=elbow, wrist=wrist, stamp=stamp)
+        left = self.shoulder + np.array([0.0, -0.36, 0.0])
+        head = self.shoulder + np.array([0.07, -0.18, 0.2])
+        return HumanKeypoints(shoulder=self.shoulder.copy(), elbow=elbow, wrist=wrist, stamp=stamp,
+                              left_shoulder=left, head=head)
 
     def holds(self) -> bool:
         return self._grip_cid is not None
@@ -229,6 +246,16 @@ class SimulatedPerson:
         cfg = self.config
         probe = self._probe
         if self.state is PersonState.WAITING and probe is not None:
+            if cfg.behaviour == "moves_hand" and probe.lifted():
+                # the waiting hand moves aside while the object is on its way
+                self._move_at = self._move_at or now + cfg.move_hand_after
+                if now >= self._move_at:
+                    goal = self.rest_hand + np.asarray(cfg.hand_shift, float)
+                    lead = goal - self._target
+                    n = float(np.linalg.norm(lead))
+                    if n > 1e-9:
+                        self._drive_to(self._target + lead / n * min(n, cfg.reach_speed * dt),
+                                       60.0)
             if cfg.behaviour == "walk_away" and probe.lifted():
                 self._gone_at = self._gone_at or now + cfg.walk_away_after
                 if now >= self._gone_at:

@@ -11,10 +11,12 @@ import numpy as np
 import pybullet as p
 
 from executive.config import SimConfig
+from executive.monitor import SpeedSeparationLimits, SpeedSeparationMonitor
 from executive.platform import GripperState, Platform, PlatformError, Wrench
 from executive.sim import quiet_stdout
 from executive.sim.objects import SpawnedObject, human_region_centroid, make_object, spawn_object
 from executive.sim.person import ObjectProbe, PersonState, SimulatedPerson
+from motion.retarget import JointRetargeter
 from motion.robot import ARM_JOINTS, FINGER_JOINTS, URDF_PATH
 from motion.trajectory import JointTrajectory
 from perception.types import (
@@ -61,6 +63,7 @@ class PyBulletPlatform(Platform):
         seed: int,
         q_start: FloatArray,
         workdir: Path | None = None,
+        monitor_limits: SpeedSeparationLimits | None = None,
     ) -> None:
         self.config = config
         self.rng = np.random.default_rng(seed)
@@ -87,11 +90,13 @@ class PyBulletPlatform(Platform):
         self.person.offer(ObjectProbe(self.object.body_id, self._human_point, self._lifted))
         self._bias = np.asarray(config.wrench_bias, dtype=float)
         self._traj: JointTrajectory | None = None
+        self._servo: JointRetargeter | None = None
         self._traj_t0 = 0.0
         self._hold_q = np.asarray(q_start, dtype=float).copy()
         self._gripper_closing = False
         self.peak_tool_speed = 0.0
         self.peak_wrench_change = 0.0
+        self.monitor = SpeedSeparationMonitor(monitor_limits or SpeedSeparationLimits())
 
     # --- world building ------------------------------------------------------------------------
     def _build_table(self) -> None:
@@ -118,6 +123,7 @@ class PyBulletPlatform(Platform):
             joints[info[1].decode()] = j
             links[info[12].decode()] = j
         self._arm = [joints[n] for n in ARM_JOINTS]
+        self._link_names = {j: name for name, j in links.items()}
         self._fingers = [joints[n] for n in FINGER_JOINTS]
         self._finger_links = set(self._fingers)
         self._mount = joints["gripper_mount"]
@@ -165,12 +171,47 @@ class PyBulletPlatform(Platform):
             self.person.update(self._t, self.config.time_step)
             p.stepSimulation(physicsClientId=self.client)
             self._t += self.config.time_step
+            self._measure()
+
+    def _measure(self) -> None:
+        """Ground truth for the speed and separation monitor, every control step."""
+        c = self.client
         ls = p.getLinkState(self.robot, self._tool_link, computeLinkVelocity=1,
-                            physicsClientId=self.client)
-        self.peak_tool_speed = max(self.peak_tool_speed, float(np.linalg.norm(ls[6])))
+                            physicsClientId=c)
+        speed = float(np.linalg.norm(ls[6]))
+        self.peak_tool_speed = max(self.peak_tool_speed, speed)
+        reach = self.monitor.limits.radius + 0.1
+        # the object counts as part of the arm until the person holds it
+        bodies = [self.robot] if self.person.holds() else [self.robot, self.object.body_id]
+        d_any = d_body = np.inf
+        for name, part in self.person.parts.items():
+            for b in bodies:
+                pts = p.getClosestPoints(b, part, reach, physicsClientId=c)
+                if not pts:
+                    continue
+                d = min(pt[8] for pt in pts)
+                d_any = min(d_any, d)
+                if name not in ("hand", "forearm"):
+                    d_body = min(d_body, d)
+        self.monitor.observe(self._t, self.joint_positions(), speed, d_any, d_body)
+        for pt in p.getContactPoints(self.robot, self.table, physicsClientId=c):
+            if pt[3] not in self._finger_links:
+                self.monitor.contact(self._t, f"arm link {self._link_names[pt[3]]} "
+                                              f"touched the table")
+        if self.person.parts:
+            for b, what in ((self.robot, "the arm"), (self.object.body_id, "the object")):
+                if b == self.object.body_id and self.person.holds():
+                    continue
+                if p.getContactPoints(b, self.person.torso, physicsClientId=c):
+                    self.monitor.contact(self._t, f"{what} touched the person's torso")
 
     def _control(self) -> None:
-        if self._traj is not None:
+        if self._servo is not None:
+            st = self._servo.update()
+            self._command_arm(st.position, st.velocity)
+            if st.finished:
+                self._hold_q = st.position
+        elif self._traj is not None:
             q, qd = self._traj.sample(self._t - self._traj_t0)
             if self._t - self._traj_t0 >= self._traj.duration:
                 self._hold_q = q
@@ -202,9 +243,34 @@ class PyBulletPlatform(Platform):
             raise PlatformError(
                 f"trajectory starts {err.max():.3f} rad from the arm (joint_{worst})")
         self._traj = trajectory
+        self._servo = None
         self._traj_t0 = self._t
 
+    @property
+    def control_period(self) -> float:
+        return self.config.time_step
+
+    def servo(self, retargeter: JointRetargeter) -> None:
+        if abs(retargeter.dt - self.control_period) > 1e-12:
+            raise PlatformError(f"the retargeter runs at dt = {retargeter.dt} s, the control "
+                                f"loop at {self.control_period} s")
+        err = np.abs(retargeter.state.position - self.joint_positions())
+        if err.max() > 0.05:
+            raise PlatformError(f"the retargeter starts {err.max():.3f} rad from the arm")
+        self._servo = retargeter
+        self._traj = None
+
+    def setpoint(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        if self._servo is not None:
+            st = self._servo.state
+            return st.position.copy(), st.velocity.copy(), st.acceleration.copy()
+        if self._traj is not None:
+            return self._traj.sample_state(self._t - self._traj_t0)
+        return self._hold_q.copy(), np.zeros(7), np.zeros(7)
+
     def trajectory_done(self) -> bool:
+        if self._servo is not None:
+            return bool(self._servo.state.finished and self.arm_still(0.05))
         if self._traj is None:
             return True
         if self._t - self._traj_t0 < self._traj.duration:
@@ -215,6 +281,7 @@ class PyBulletPlatform(Platform):
     def stop(self) -> None:
         self._hold_q = self.joint_positions()
         self._traj = None
+        self._servo = None
         self._command_arm(self._hold_q, np.zeros(7))
 
     # --- gripper -------------------------------------------------------------------------------

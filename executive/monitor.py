@@ -1,0 +1,126 @@
+"""Speed and separation monitoring: what the arm actually did near the person.
+
+The platform feeds `SpeedSeparationMonitor.observe` on every control step with measured
+figures (in simulation: pybullet's own link velocities and closest points, not the planner's
+model). The monitor keeps the worst figures, every violation, and the per-step states, so a
+session reports them and tests check them after the fact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from perception.types import FloatArray
+
+
+@dataclass(frozen=True)
+class SpeedSeparationLimits:
+    """ISO 10218-1-style limits [m/s, m]."""
+
+    reduced_speed: float = 0.25
+    radius: float = 0.5
+    min_separation: float = 0.05
+
+
+@dataclass
+class Violation:
+    t: float
+    kind: str  # "speed" | "separation" | "contact"
+    value: float
+    detail: str
+
+
+@dataclass
+class SpeedSeparationMonitor:
+    """Worst tool speed near the person, closest approach, violations and the state log.
+
+    Parameters
+    ----------
+    limits
+        The limits checked.
+    log_states
+        Keep every step's state (time, joints, tool speed, distances) for later checks.
+    """
+
+    limits: SpeedSeparationLimits = field(default_factory=SpeedSeparationLimits)
+    log_states: bool = True
+    peak_speed_near_person: float = 0.0
+    peak_speed: float = 0.0
+    min_person_distance: float = np.inf
+    min_body_distance: float = np.inf
+    steps: int = 0
+    violations: list[Violation] = field(default_factory=list)
+    _rows: list[tuple[float, ...]] = field(default_factory=list, repr=False)
+    _speeding: bool = field(default=False, repr=False)
+    _close: bool = field(default=False, repr=False)
+
+    def observe(self, t: float, q: FloatArray, tool_speed: float, person_distance: float,
+                body_distance: float) -> None:
+        """One control step.
+
+        Parameters
+        ----------
+        t
+            Time [s].
+        q
+            Arm joint angles [rad].
+        tool_speed
+            Linear speed of the tool frame [m/s].
+        person_distance
+            Closest distance from the arm or the object it holds to any part of the person
+            [m]; inf without a person.
+        body_distance
+            The same to the person but the receiving hand and its forearm [m].
+        """
+        lim = self.limits
+        self.steps += 1
+        self.peak_speed = max(self.peak_speed, tool_speed)
+        self.min_person_distance = min(self.min_person_distance, person_distance)
+        self.min_body_distance = min(self.min_body_distance, body_distance)
+        near = person_distance < lim.radius
+        if near:
+            self.peak_speed_near_person = max(self.peak_speed_near_person, tool_speed)
+        speeding = near and tool_speed > lim.reduced_speed
+        if speeding and not self._speeding:  # one record per episode of speeding
+            self.violations.append(Violation(t, "speed", tool_speed,
+                                             f"{tool_speed:.3f} m/s at {person_distance:.3f} m"))
+        self._speeding = speeding
+        close = body_distance < lim.min_separation
+        if close and not self._close:
+            self.violations.append(Violation(t, "separation", body_distance,
+                                             f"{body_distance:.3f} m from the person's body"))
+        self._close = close
+        if self.log_states:
+            self._rows.append((t, *np.asarray(q, float), tool_speed, person_distance,
+                               body_distance))
+
+    def contact(self, t: float, detail: str) -> None:
+        """An unplanned contact (the arm or the held object touching the table or person)."""
+        if not any(v.kind == "contact" and v.detail == detail for v in self.violations):
+            self.violations.append(Violation(t, "contact", 0.0, detail))
+
+    def states(self) -> dict[str, FloatArray]:
+        """The logged states: ``t`` (K,), ``q`` (K, 7), ``tool_speed``, ``person_distance``,
+        ``body_distance`` (K,)."""
+        a = np.array(self._rows, dtype=float).reshape(-1, 11)
+        return {"t": a[:, 0], "q": a[:, 1:8], "tool_speed": a[:, 8],
+                "person_distance": a[:, 9], "body_distance": a[:, 10]}
+
+    def summary(self) -> dict[str, Any]:
+        def finite(x: float) -> float | None:
+            return float(x) if np.isfinite(x) else None
+
+        return {
+            "limits": {"reduced_speed_m_s": self.limits.reduced_speed,
+                       "radius_m": self.limits.radius,
+                       "min_separation_m": self.limits.min_separation},
+            "peak_tool_speed_near_person_m_s": self.peak_speed_near_person,
+            "peak_tool_speed_m_s": self.peak_speed,
+            "min_person_distance_m": finite(self.min_person_distance),
+            "min_body_distance_m": finite(self.min_body_distance),
+            "control_steps": self.steps,
+            "violations": [v.__dict__ for v in self.violations],
+        }
