@@ -8,10 +8,11 @@ ruckig's online re-targeting from the state it is being commanded (smooth across
 and every later jump). Each new goal's ruckig path is collision-checked before it is used; a
 goal that cannot be served is skipped and the last good one kept.
 
-Near the person the joint limits of the streamed motion are scaled every tick so the tool
-stays under the reduced speed (`SpeedZone.joint_scale`). The arm comes to a smooth stop, and
-the step fails, when the person is lost for ``LOST_PERSON_TIMEOUT`` s or comes closer than the
-minimum separation to the arm or the object (the receiving hand and its forearm excepted).
+Each re-targeted move is slowed until the tool keeps the reduced speed wherever it is near
+the person (`motion.speed_zone.retarget_within_zone`), and streamed with those limits. The
+arm comes to a smooth stop, and the step fails, when the person is lost for
+``LOST_PERSON_TIMEOUT`` s or their body comes closer than the minimum separation to the arm or
+the object (the receiving hand and its forearm excepted).
 """
 
 from __future__ import annotations
@@ -23,19 +24,21 @@ from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
 from behaviours.execute_grasp import VerifyHeld
-from motion.collision import PERSON_HAND, PERSON_PARTS
+from motion.collision import PERSON_BODY, CollisionError
 from motion.exceptions import MotionError
 from motion.grasp_plan import CARRY_IGNORE, plan_carry
 from motion.ik import IKOptions, solve_ik
-from motion.retarget import JointRetargeter, RetargetOptions, plan_retarget_trajectory
+from motion.retarget import JointRetargeter, RetargetOptions
 from motion.robot import RobotModel
+from motion.speed_zone import retarget_within_zone
 from perception.types import FloatArray, HumanKeypoints
 
 LOST_PERSON_TIMEOUT = 1.0  # s without the person before delivery stops
 MAX_SHIFT = 0.35  # m: a hand further from where the pose was computed is not followed
 # the receiving hand and the forearm behind it reach for the object: the rest of the body
 # must keep the minimum separation
-_BODY = tuple(p for p in PERSON_PARTS if p not in (PERSON_HAND, "person forearm"))
+_BODY = PERSON_BODY
+
 
 
 class Deliver(HandoverLeaf):
@@ -53,13 +56,15 @@ class Deliver(HandoverLeaf):
         self._stopping: str | None = None
         self._shift = np.zeros(3)
         self._goal_q: FloatArray | None = None
-        self._log: dict[str, Any] = {"retargets": 0, "skipped": [], "peak_shift_m": 0.0}
+        self._log: dict[str, Any] = {"retargets": 0, "skipped": {}, "peak_shift_m": 0.0}
 
     # ------------------------------------------------------------------ helpers
-    def _make_retargeter(self) -> JointRetargeter:
+    def _make_retargeter(self, options: RetargetOptions | None = None) -> JointRetargeter:
+        """A retargeter starting from the commanded state, so the switch is smooth."""
         q, qd, qdd = self.platform.setpoint()
+        opts = options or RetargetOptions(velocity_scale=self.config.tree.speed_scale)
         r = JointRetargeter(self.robot.v_max, self.robot.a_max, self.platform.control_period,
-                            RetargetOptions(velocity_scale=self.config.tree.speed_scale))
+                            opts)
         r.reset(q, qd, qdd)
         return r
 
@@ -78,6 +83,8 @@ class Deliver(HandoverLeaf):
         """Move the goal with the person's wrist, when it moved enough and can be served."""
         wrist0 = self.bb.person.wrist
         shift = np.asarray(person.wrist, float) - wrist0
+        # never lower the offer below the height chosen with the table's clearance
+        shift[2] = max(shift[2], 0.0)
         if np.linalg.norm(shift - self._shift) < self.config.motion.retarget_threshold:
             return
         if np.linalg.norm(shift) > MAX_SHIFT:
@@ -91,22 +98,20 @@ class Deliver(HandoverLeaf):
             self._skip("the moved goal is out of reach")
             return
         q, qd, qdd = self.platform.setpoint()
-        # the reduced speed near the person stretches the move: plan (and time) it with it
-        scale = self._speed_scale(q)
-        opts = RetargetOptions(velocity_scale=self.config.tree.speed_scale * scale)
         try:
-            path = plan_retarget_trajectory(q, qd, qdd, ik.q, self.robot.v_max,
-                                            self.robot.a_max, opts, self.platform.control_period)
+            # slowed until the tool keeps the reduced speed, then checked: what is streamed
+            # is exactly this trajectory until the next re-target
+            path, opts = retarget_within_zone(
+                self.zone, q, qd, qdd, ik.q, self.robot.v_max, self.robot.a_max,
+                RetargetOptions(velocity_scale=self.config.tree.speed_scale),
+                self.platform.control_period)
             self.scene.check_trajectory(path, "the re-targeted carry", ignore=CARRY_IGNORE)
         except MotionError as exc:
-            self._skip(str(exc))
+            self._skip(exc)
             return
-        if self._retargeter is None:
-            self._retargeter = self._make_retargeter()
-            self._retargeter.set_target(ik.q)
-            self.platform.servo(self._retargeter)
-        else:
-            self._retargeter.set_target(ik.q)
+        self._retargeter = self._make_retargeter(opts)
+        self._retargeter.set_target(ik.q)
+        self.platform.servo(self._retargeter)
         target = self.bb.target
         target.T_world_tool = T
         target.q_robot = ik.q
@@ -117,15 +122,14 @@ class Deliver(HandoverLeaf):
         self._log["retargets"] += 1
         self._log["peak_shift_m"] = max(self._log["peak_shift_m"], float(np.linalg.norm(shift)))
 
-    def _speed_scale(self, q: FloatArray) -> float:
-        """Fraction of the (speed-scaled) joint limits that keeps the tool under the reduced
-        speed at ``q`` whichever way it moves (1 away from the person)."""
-        v = self.robot.v_max * self.config.tree.speed_scale
-        return max(self.zone.joint_scale(q, v), 0.02)
-
-    def _skip(self, reason: str) -> None:
-        if not self._log["skipped"] or self._log["skipped"][-1] != reason:
-            self._log["skipped"].append(reason)
+    def _skip(self, reason: str | Exception) -> None:
+        """Count a goal that could not be served, by kind (collision pairs by their names)."""
+        if isinstance(reason, CollisionError):
+            key = f"collides: {reason.contact}"
+        else:
+            key = str(reason)
+        skipped = self._log["skipped"]
+        skipped[key] = skipped.get(key, 0) + 1
 
     # ------------------------------------------------------------------ tick
     def step(self) -> Status:
@@ -165,8 +169,6 @@ class Deliver(HandoverLeaf):
         if self.platform.gripper_state().width < VerifyHeld.min_width:
             self.platform.stop()
             return self.fail("the object slipped out of the gripper during delivery")
-        if self._retargeter is not None:
-            self._retargeter.set_speed_limit(self._speed_scale(q_now))
         if self.platform.trajectory_done():
             self.feedback_message = "at the handover pose"
             return Status.SUCCESS

@@ -8,7 +8,8 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
-from motion.grasp_plan import TARGET, GraspPlanOptions, plan_lift
+from motion.grasp_plan import GraspPlanOptions, plan_lift
+from motion.planning_scene import TARGET
 from motion.robot import RobotModel
 from motion.trajectory import JointTrajectory
 

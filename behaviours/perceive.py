@@ -6,10 +6,10 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
-from motion.grasp_plan import TARGET
+from motion.planning_scene import populate_scene
 from perception.exceptions import ObjectNotFoundError
-from perception.pointcloud import observe_object, obstacle_cloud, solid_columns
-from perception.types import ObjectObservation, RGBDFrame
+from perception.pointcloud import observe_object
+from perception.types import RGBDFrame
 
 
 def detect_by_segmentation(frame: RGBDFrame, name: str) -> np.ndarray:
@@ -37,25 +37,9 @@ class Perceive(HandoverLeaf):
         obs = observe_object(frame, mask, self.bb.object_name)
         self.bb.frame = frame
         self.bb.observation = obs
-        others = self._build_scene(frame, mask, obs)
+        people = self.platform.people()
+        others = populate_scene(self.scene, obs, self.platform.joint_positions(),
+                                people[0] if people else None)
         self.feedback_message = (f"{len(obs.cloud_world)} points, box {obs.bbox}, "
                                  f"{others} obstacle points")
         return Status.SUCCESS
-
-    def _build_scene(self, frame: RGBDFrame, mask: np.ndarray, obs: ObjectObservation) -> int:
-        """The collision scene from this frame: table, object, anything else seen, and the
-        person if one is tracked already."""
-        scene = self.scene
-        scene.clear()
-        base = self.platform.camera_pose()  # a table centred under the view
-        scene.set_table(obs.support_height, (float(base[0, 3]), float(base[1, 3])))
-        scene.set_cloud(TARGET, solid_columns(obs.cloud_world, obs.support_height))
-        seen = scene.outside_robot(obstacle_cloud(frame, mask, obs.support_height),
-                                   self.platform.joint_positions())
-        if len(seen):
-            scene.set_cloud("other objects", solid_columns(seen, obs.support_height))
-        others = len(seen)
-        people = self.platform.people()
-        if people:
-            scene.set_person(people[0])
-        return others

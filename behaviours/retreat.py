@@ -8,13 +8,15 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
-from motion.collision import GRIPPER, PERSON_HAND, CollisionError
-from motion.exceptions import MotionError
-from motion.grasp_plan import plan_joint_move
+from motion.collision import GRIPPER, HELD, PERSON_HAND
+from motion.exceptions import MotionError, PlanningError
+from motion.grasp_plan import plan_carry
 from motion.robot import RobotModel
 from motion.trajectory import TrajectoryOptions, cartesian_line, time_optimal
 
-_BACK_OFF_IGNORE = (("*", PERSON_HAND), *((f, "*") for f in GRIPPER))
+# the receiving hand and its forearm may still be at the object: moving away from them is safe
+_AWAY = (("*", PERSON_HAND), (HELD, "person forearm"), *((f, "person forearm") for f in GRIPPER))
+_BACK_OFF_IGNORE = (*_AWAY, *((f, "*") for f in GRIPPER))
 
 
 class Retreat(HandoverLeaf):
@@ -75,7 +77,7 @@ class Retreat(HandoverLeaf):
             T_up[2, 3] += 0.10
             try:
                 path = cartesian_line(self.robot, q, T, T_up, 6)
-                self.scene.check_path(path, "the rise", ignore=(("*", PERSON_HAND),))
+                self.scene.check_path(path, "the rise", ignore=_AWAY)
             except MotionError as exc:
                 raise MotionError(f"no collision-free way home ({self._home_error}); "
                                   f"rising first: {exc}") from None
@@ -85,7 +87,7 @@ class Retreat(HandoverLeaf):
             return None
         try:
             return self._home(q)
-        except CollisionError as exc:
+        except PlanningError as exc:
             if "up" in self._tried:
                 raise
             self._home_error = str(exc)
@@ -95,6 +97,7 @@ class Retreat(HandoverLeaf):
             return self._plan("up")
 
     def _home(self, q: np.ndarray) -> Any:
-        return plan_joint_move(self.robot, q, self.robot.observe, self.scene,
-                               self.config.tree.speed_scale, speed_limit=self.zone,
-                               what="the return to the observation pose")
+        # straight in joint space if free, else through a raised via pose
+        return plan_carry(self.robot, q, self.robot.observe, self.scene,
+                          self.config.tree.speed_scale, speed_limit=self.zone, ignore=_AWAY,
+                          what="return to the observation pose")

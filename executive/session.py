@@ -98,7 +98,8 @@ class Session:
         self.root = create_tree(config)
         self.tree = py_trees.trees.BehaviourTree(self.root)
         self.scene = CollisionScene(robot, CollisionOptions(
-            margin=config.motion.collision_margin, held_margin=config.motion.held_margin))
+            margin=config.motion.collision_margin, held_margin=config.motion.held_margin,
+            body_margin=config.motion.min_separation + 0.02))
         self.zone = SpeedZone(robot, self.scene, speed_zone_options(config))
         self.tree.setup(platform=platform, config=config, robot=robot, table_top=table_top,
                         scene=self.scene, zone=self.zone)

@@ -34,6 +34,8 @@ TABLE = "table"
 HELD = "held object"
 PERSON_HAND = "person hand"
 PERSON_PARTS = ("person torso", "person head", "person upper arm", "person forearm", PERSON_HAND)
+PERSON_BODY = ("person torso", "person head", "person upper arm")
+"""The parts of the person the arm must keep its distance from (all but the receiving arm)."""
 FINGERS = ("finger_left_link", "finger_right_link")
 GRIPPER = ("gripper_base_link", *FINGERS)
 # Links bolted to the table: they touch it by design.
@@ -55,6 +57,10 @@ class CollisionOptions:
         Clearance demanded between the arm and every obstacle [m].
     held_margin
         Clearance demanded between the held object and every obstacle [m].
+    body_margin
+        Clearance demanded between the arm or the held object and the person's torso, head
+        and upper arm [m]: at least the minimum separation the arm keeps at run time, or a
+        plan could take it where it must stop.
     self_margin
         Clearance demanded between the held object and the arm's own upper links [m].
     octree_resolution
@@ -68,13 +74,14 @@ class CollisionOptions:
 
     margin: float = 0.01
     held_margin: float = 0.02
+    body_margin: float = 0.07
     self_margin: float = 0.005
     octree_resolution: float = 0.005
     path_step: float = 0.02
     table_extent: float = 3.0
 
     def __post_init__(self) -> None:
-        for name in ("margin", "held_margin", "self_margin"):
+        for name in ("margin", "held_margin", "body_margin", "self_margin"):
             if not np.isfinite(getattr(self, name)) or getattr(self, name) < 0.0:
                 raise ValueError(f"{name} must be >= 0 m, got {getattr(self, name)}")
         for name in ("octree_resolution", "path_step", "table_extent"):
@@ -390,11 +397,14 @@ class CollisionScene:
                 if name == TABLE and self._robot_parts[i] in _MOUNTED:
                     continue
                 gm.addCollisionPair(pin.CollisionPair(i, oid))
-                pairs.append((self._robot_parts[i], name, self.options.margin))
+                margin = self.options.body_margin if name in PERSON_BODY else self.options.margin
+                pairs.append((self._robot_parts[i], name, margin))
         if held_id >= 0:
             for oid, name in zip(obstacle_ids, names, strict=True):
                 gm.addCollisionPair(pin.CollisionPair(held_id, oid))
-                pairs.append((HELD, name, self.options.held_margin))
+                margin = (self.options.body_margin if name in PERSON_BODY
+                          else self.options.held_margin)
+                pairs.append((HELD, name, margin))
             for i in range(n_arm):
                 if self._robot_parts[i] in _HELD_SELF:
                     gm.addCollisionPair(pin.CollisionPair(i, held_id))
@@ -475,8 +485,10 @@ class CollisionScene:
     def check_path(self, path: FloatArray, what: str = "path", ignore: Ignore = ()) -> None:
         """Check joint waypoints (K, 7) [rad] and the straight joint segments between them.
 
-        Segments are subdivided so that no joint moves more than ``options.path_step``
-        between checked configurations.
+        Configurations are checked every ``options.path_step`` of joint motion: straight
+        joint segments between the waypoints kept are subdivided to it, and waypoints closer
+        than it (the samples of a trajectory) are skipped. ``Contact.index`` counts checked
+        configurations.
 
         Raises
         ------
@@ -491,6 +503,16 @@ class CollisionScene:
         if self._dirty:
             self._build()
         active = self._active(ignore)
+        step = self.options.path_step
+        # a sampled trajectory is far denser than needed: keep a configuration whenever a
+        # joint has moved a step since the last one kept (straight segments in between)
+        keep = [0]
+        for i in range(1, len(P) - 1):
+            if np.max(np.abs(P[i] - P[keep[-1]])) >= step:
+                keep.append(i)
+        if len(P) > 1:
+            keep.append(len(P) - 1)
+        P = P[keep]
         dense = [P[:1]]
         for a, b in zip(P[:-1], P[1:], strict=True):
             n = max(1, int(np.ceil(np.max(np.abs(b - a)) / self.options.path_step)))

@@ -7,7 +7,8 @@ What each check leaves out, and why:
   close on it) nor against the table (the grasp generators keep the fingertips above the
   support at the grasp pose, and both moves keep the fingers at or above that height);
 - the lift does not check the held object against the table it rests on at the start;
-- the carry does not check the person's receiving hand, which comes to the object.
+- the carry does not check the person's receiving hand, which comes to the object, nor the
+  held object against the forearm behind that hand.
 """
 
 from __future__ import annotations
@@ -16,9 +17,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion.collision import FINGERS, HELD, PERSON_HAND, TABLE, CollisionError, CollisionScene
+from motion.collision import (
+    FINGERS,
+    HELD,
+    PERSON_HAND,
+    TABLE,
+    CollisionError,
+    CollisionScene,
+    Ignore,
+)
 from motion.exceptions import IKError, PlanningError
 from motion.ik import IKOptions, solve_ik
+from motion.planning_scene import TARGET
 from motion.robot import RobotModel
 from motion.trajectory import (
     JointTrajectory,
@@ -29,11 +39,10 @@ from motion.trajectory import (
 )
 from perception.types import FloatArray
 
-TARGET = "object"
-"""Name of the object to grasp in the collision scene, before it is picked."""
 _APPROACH_IGNORE = tuple((f, TARGET) for f in FINGERS) + tuple((f, TABLE) for f in FINGERS)
 _LIFT_IGNORE = ((HELD, TABLE), *((f, TABLE) for f in FINGERS))
-CARRY_IGNORE = (("*", PERSON_HAND),)
+# the receiving hand, and the forearm behind it, come to the held object
+CARRY_IGNORE = (("*", PERSON_HAND), (HELD, "person forearm"))
 
 _FLIP_Z = np.diag([-1.0, -1.0, 1.0, 1.0])  # a parallel gripper is symmetric about its approach
 
@@ -189,24 +198,6 @@ def plan_lift(
                         speed_limit=speed_limit)
 
 
-def plan_joint_move(
-    model: RobotModel,
-    q_start: FloatArray,
-    q_goal: FloatArray,
-    scene: CollisionScene,
-    velocity_scale: float = 0.6,
-    speed_limit: ToolSpeedLimit | None = None,
-    what: str = "the joint move",
-) -> JointTrajectory:
-    """Time-optimal straight joint-space move between two configurations, collision-checked
-    (the person's hand excepted)."""
-    traj = time_optimal(np.vstack([q_start, q_goal]), model.v_max, model.a_max,
-                        TrajectoryOptions(velocity_scale=velocity_scale),
-                        speed_limit=speed_limit)
-    scene.check_trajectory(traj, what, ignore=CARRY_IGNORE)
-    return traj
-
-
 def plan_carry(
     model: RobotModel,
     q_start: FloatArray,
@@ -215,6 +206,8 @@ def plan_carry(
     velocity_scale: float = 0.6,
     rises: tuple[float, ...] = (0.10, 0.20, 0.30),
     speed_limit: ToolSpeedLimit | None = None,
+    ignore: Ignore = CARRY_IGNORE,
+    what: str = "carry",
 ) -> JointTrajectory:
     """A time-optimal, collision-free move carrying the held object: straight in joint space
     if that is free, else through a raised via pose half-way between the start and goal tool
@@ -233,26 +226,34 @@ def plan_carry(
     direct = time_optimal(np.vstack([q_start, q_goal]), model.v_max, model.a_max, opts,
                           speed_limit=speed_limit)
     try:
-        scene.check_trajectory(direct, "the direct carry", ignore=CARRY_IGNORE)
+        scene.check_trajectory(direct, f"the direct {what}", ignore=ignore)
         return direct
     except CollisionError as exc:
         reasons.append(str(exc))
     T_s, T_g = model.fk(q_start), model.fk(q_goal)
-    mid = Slerp([0.0, 1.0], Rotation.from_matrix([T_s[:3, :3], T_g[:3, :3]]))(0.5)
+    mid = Slerp([0.0, 1.0], Rotation.from_matrix([T_s[:3, :3], T_g[:3, :3]]))(0.5).as_matrix()
     for rise in rises:
-        T_via = np.eye(4)
-        T_via[:3, :3] = mid.as_matrix()
-        T_via[:3, 3] = (T_s[:3, 3] + T_g[:3, 3]) / 2
-        T_via[2, 3] = max(T_s[2, 3], T_g[2, 3]) + rise
-        ik = solve_ik(model, T_via, q_seed=(q_start + q_goal) / 2)
-        if not ik.success:
+        position = (T_s[:3, 3] + T_g[:3, 3]) / 2
+        position[2] = max(T_s[2, 3], T_g[2, 3]) + rise
+        # the half-way orientation can point the tool somewhere the arm cannot follow:
+        # the start's and the goal's are tried too, each free to turn about its approach
+        q_via = None
+        for R in (mid, T_s[:3, :3], T_g[:3, :3]):
+            T_via = np.eye(4)
+            T_via[:3, :3] = R
+            T_via[:3, 3] = position
+            ik = solve_ik(model, T_via, q_seed=(q_start + q_goal) / 2, free_axis=True)
+            if ik.success:
+                q_via = ik.q
+                break
+        if q_via is None:
             reasons.append(f"the via pose {rise:.2f} m up is unreachable")
             continue
-        traj = time_optimal(np.vstack([q_start, ik.q, q_goal]), model.v_max, model.a_max, opts,
+        traj = time_optimal(np.vstack([q_start, q_via, q_goal]), model.v_max, model.a_max, opts,
                             speed_limit=speed_limit)
         try:
-            scene.check_trajectory(traj, f"the carry raised {rise:.2f} m", ignore=CARRY_IGNORE)
+            scene.check_trajectory(traj, f"the {what} raised {rise:.2f} m", ignore=ignore)
             return traj
         except CollisionError as exc:
             reasons.append(str(exc))
-    raise PlanningError("no collision-free carry: " + "; ".join(reasons))
+    raise PlanningError(f"no collision-free {what}: " + "; ".join(reasons))

@@ -3,19 +3,27 @@
 `SpeedZone` says, for a configuration, how fast the tool may move: the reduced speed when any
 part of the arm or of the held object is within ``radius`` of the person's model in the
 `CollisionScene`, no limit elsewhere. `motion.trajectory.time_optimal` turns that into a
-path-dependent joint velocity limit for TOPP-RA; the online re-targeting scales its joint
-limits with `SpeedZone.joint_scale`.
+path-dependent joint velocity limit for TOPP-RA; `retarget_within_zone` slows a ruckig
+re-target until it keeps the limit, and `SpeedZone.joint_scale` bounds any direction.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from motion.collision import PERSON_HAND, PERSON_PARTS, CollisionScene
+from motion.exceptions import PlanningError
+from motion.retarget import RetargetOptions, plan_retarget_trajectory
 from motion.robot import RobotModel
+from motion.trajectory import JointTrajectory
 from perception.types import FloatArray
+
+LIPSCHITZ = 1.5
+"""Largest distance any point of the arm or a held object moves per radian of joint motion
+[m/rad], summed over the joints: the Gen3 reaches 0.9 m, the tool frame sits 0.12 m beyond the
+flange and held objects add at most about 0.4 m."""
 
 
 @dataclass(frozen=True)
@@ -94,6 +102,30 @@ class SpeedZone:
         o = self.options
         return o.reduced_speed * o.planning_fraction if self.in_zone(q) else np.inf
 
+    def speed_caps(self, qs: FloatArray) -> FloatArray:
+        """`speed_cap` along a path of configurations (K, 7) [rad], in m/s.
+
+        A point of the arm or the object moves at most ``LIPSCHITZ`` m per radian of total
+        joint motion, so while the last distance computed is further than that bound from the
+        zone's edge, the configurations in between are on the same side of it and are not
+        computed: a path away from the edge costs a few distance queries, not one per sample.
+        """
+        Q = np.asarray(qs, float)
+        o = self.options
+        edge = o.radius + o.zone_margin
+        caps = np.empty(len(Q))
+        capped = o.reduced_speed * o.planning_fraction
+        d_ref, q_ref = np.nan, Q[0] if len(Q) else None
+        for i, q in enumerate(Q):
+            moved = LIPSCHITZ * float(np.abs(q - q_ref).sum()) if q_ref is not None else np.inf
+            if not np.isfinite(d_ref) or abs(d_ref - edge) <= moved:
+                d_ref, q_ref = self.person_distance(q), q
+                if not np.isfinite(d_ref):  # no person: no limit anywhere
+                    caps[:] = np.inf
+                    return caps
+            caps[i] = capped if d_ref < edge else np.inf
+        return caps
+
     def tool_speed(self, q: FloatArray, qd: FloatArray) -> float:
         """Linear speed of the frame [m/s] for joint velocities ``qd`` [rad/s]."""
         J = self.model.frame_jacobian(q, self.frame)[:3]
@@ -111,3 +143,47 @@ class SpeedZone:
         J = self.model.frame_jacobian(q, self.frame)[:3]
         bound = float(np.linalg.norm(J, axis=0) @ np.asarray(v_max, float))
         return float(min(1.0, cap / max(bound, 1e-9)))
+
+
+def retarget_within_zone(
+    zone: SpeedZone,
+    q0: FloatArray,
+    qd0: FloatArray,
+    qdd0: FloatArray,
+    q_goal: FloatArray,
+    v_max: FloatArray,
+    a_max: FloatArray,
+    options: RetargetOptions,
+    dt: float,
+    iterations: int = 4,
+) -> tuple[JointTrajectory, RetargetOptions]:
+    """Ruckig's trajectory from a state to ``q_goal``, slowed until the tool keeps the zone's
+    cap wherever the path is in the zone.
+
+    Scaling velocity limits by k and accelerations by k^2 is an exact time scaling for a move
+    from rest; from a moving start it is close to one, so the result is re-checked each time.
+
+    Returns
+    -------
+    (trajectory, options)
+        The trajectory and the options that produced it (stream with the same options).
+
+    Raises
+    ------
+    PlanningError
+        When ``iterations`` slow-downs still leave the tool over the cap.
+    """
+    opts = options
+    worst = np.inf
+    for _ in range(iterations):
+        traj = plan_retarget_trajectory(q0, qd0, qdd0, q_goal, v_max, a_max, opts, dt)
+        caps = zone.speed_caps(traj.positions)
+        worst = 0.0
+        for i in np.flatnonzero(np.isfinite(caps)):
+            worst = max(worst, zone.tool_speed(traj.positions[i], traj.velocities[i]) / caps[i])
+        if worst <= 1.0:
+            return traj, opts
+        k = 0.97 / worst
+        opts = replace(opts, velocity_scale=opts.velocity_scale * k,
+                       acceleration_scale=min(1.0, opts.acceleration_scale * k * k))
+    raise PlanningError(f"the re-targeted move stays {worst:.2f}x over the reduced speed")

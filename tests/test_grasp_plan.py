@@ -6,8 +6,9 @@ import pytest
 
 from motion.collision import CollisionScene
 from motion.exceptions import PlanningError
-from motion.grasp_plan import TARGET, GraspPlanOptions, plan_carry, plan_grasp
+from motion.grasp_plan import GraspPlanOptions, plan_carry, plan_grasp
 from motion.ik import solve_ik
+from motion.planning_scene import TARGET
 from motion.robot import RobotModel
 
 MODEL = RobotModel()

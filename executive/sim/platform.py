@@ -93,6 +93,7 @@ class PyBulletPlatform(Platform):
         self._servo: JointRetargeter | None = None
         self._traj_t0 = 0.0
         self._hold_q = np.asarray(q_start, dtype=float).copy()
+        self._last_command = (self._hold_q.copy(), np.zeros(7), np.zeros(7))
         self._gripper_closing = False
         self.peak_tool_speed = 0.0
         self.peak_wrench_change = 0.0
@@ -208,15 +209,18 @@ class PyBulletPlatform(Platform):
     def _control(self) -> None:
         if self._servo is not None:
             st = self._servo.update()
-            self._command_arm(st.position, st.velocity)
+            self._last_command = (st.position, st.velocity, st.acceleration)
             if st.finished:
                 self._hold_q = st.position
         elif self._traj is not None:
-            q, qd = self._traj.sample(self._t - self._traj_t0)
+            q, qd, qdd = self._traj.sample_state(self._t - self._traj_t0)
             if self._t - self._traj_t0 >= self._traj.duration:
                 self._hold_q = q
-                qd = np.zeros(7)
-            self._command_arm(q, qd)
+                qd, qdd = np.zeros(7), np.zeros(7)
+            self._last_command = (q, qd, qdd)
+        else:
+            return
+        self._command_arm(self._last_command[0], self._last_command[1])
 
     def _command_arm(self, q: FloatArray, qd: FloatArray) -> None:
         p.setJointMotorControlArray(self.robot, self._arm, p.POSITION_CONTROL,
@@ -261,12 +265,11 @@ class PyBulletPlatform(Platform):
         self._traj = None
 
     def setpoint(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        if self._servo is not None:
-            st = self._servo.state
-            return st.position.copy(), st.velocity.copy(), st.acceleration.copy()
-        if self._traj is not None:
-            return self._traj.sample_state(self._t - self._traj_t0)
-        return self._hold_q.copy(), np.zeros(7), np.zeros(7)
+        # the state last sent to the arm: a retargeter reset to it continues one cycle on
+        if self._traj is None and self._servo is None:
+            return self._hold_q.copy(), np.zeros(7), np.zeros(7)
+        q, qd, qdd = self._last_command
+        return q.copy(), qd.copy(), qdd.copy()
 
     def trajectory_done(self) -> bool:
         if self._servo is not None:

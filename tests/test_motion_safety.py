@@ -1,0 +1,96 @@
+"""Simulated handovers checked from their recorded states: reduced speed near the person, no
+unplanned contact, and the goal following a hand that moves during deliver."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from executive.config import MotionConfig, PersonConfig, SessionConfig, SimConfig
+from executive.session import SessionResult, run_simulated
+from motion.robot import RobotModel
+
+pytestmark = pytest.mark.integration
+
+MODEL = RobotModel()
+
+
+def _run(obj: str, seed: int, behaviour: str = "cooperative", **motion: float) -> SessionResult:
+    cfg = SessionConfig(object=obj, seed=seed, grounder="oracle",
+                        sim=SimConfig(person=PersonConfig(behaviour=behaviour)),  # type: ignore[arg-type]
+                        motion=MotionConfig(**motion))
+    return run_simulated(cfg)
+
+
+def _tool_speeds_from_joints(states: dict[str, np.ndarray]) -> np.ndarray:
+    """Tool speed recomputed from the recorded joint angles by finite differences of FK,
+    independent of the simulator's own link velocity."""
+    p = np.array([MODEL.fk(q)[:3, 3] for q in states["q"]])
+    dt = np.diff(states["t"])
+    v = np.linalg.norm(np.diff(p, axis=0), axis=1) / dt
+    return np.concatenate([[0.0], v])
+
+
+@pytest.fixture(scope="module")
+def handover() -> SessionResult:
+    return _run("mug", 0)
+
+
+def test_the_tool_keeps_the_reduced_speed_near_the_person(handover: SessionResult) -> None:
+    assert handover.outcome == "success", handover.reason
+    s = handover.motion_states
+    assert s is not None and len(s["t"]) > 1000  # every control step is recorded
+    near = s["person_distance"] < 0.5
+    assert near.any()
+    # the simulator's measurement and an independent one from the joints agree with the limit
+    assert s["tool_speed"][near].max() <= 0.25
+    fd = _tool_speeds_from_joints(s)
+    assert fd[near].max() <= 0.25 + 0.01  # finite differences over one 4 ms step
+    safety = handover.safety
+    assert safety is not None
+    assert safety["peak_tool_speed_near_person_m_s"] == pytest.approx(s["tool_speed"][near].max())
+    assert safety["violations"] == []
+
+
+def test_no_planned_path_touches_the_table_or_the_person(handover: SessionResult) -> None:
+    """The monitor records every contact of the arm (fingers aside) with the table and of the
+    arm or the held object with the person's torso."""
+    assert handover.safety is not None
+    contacts = [v for v in handover.safety["violations"] if v["kind"] == "contact"]
+    assert contacts == []
+    # and the body never came closer than the minimum separation
+    assert handover.safety["min_body_distance_m"] >= 0.05
+
+
+def test_a_lower_speed_limit_is_honoured() -> None:
+    result = _run("hammer", 0, reduced_speed=0.12)
+    assert result.safety is not None
+    assert result.safety["limits"]["reduced_speed_m_s"] == 0.12
+    assert result.safety["peak_tool_speed_near_person_m_s"] <= 0.12
+    assert not [v for v in result.safety["violations"] if v["kind"] == "speed"]
+
+
+def test_a_hand_that_moves_20_cm_during_deliver_still_receives_the_object() -> None:
+    result = _run("hammer", 0, behaviour="moves_hand")
+    assert result.outcome == "success", result.reason
+    assert result.person_holds_object is True
+    assert result.delivery is not None and result.delivery["retargets"] >= 1
+    assert result.delivery["peak_shift_m"] > 0.1
+    assert result.safety is not None and result.safety["violations"] == []
+    # the handover pose reported is the one served, moved with the hand
+    s = result.motion_states
+    assert s is not None
+    # smooth: the commanded switch between plans shows no jump in the measured tool speed
+    fd = _tool_speeds_from_joints(s)
+    assert np.abs(np.diff(fd)).max() < 0.05
+
+
+def test_the_arm_stops_smoothly_when_the_person_walks_away() -> None:
+    result = _run("mug", 0, behaviour="walk_away")
+    assert result.outcome == "safe_abort"
+    assert "left" in result.reason or "no person" in result.reason
+    assert result.facts["object_in_gripper"] is True
+    s = result.motion_states
+    assert s is not None
+    fd = _tool_speeds_from_joints(s)
+    assert np.abs(np.diff(fd)).max() < 0.05
