@@ -1,22 +1,26 @@
-"""Plan grasp: IK and time-optimal trajectories for the best grasp that can be planned.
+"""Plan grasp: IK, collision-checked paths and time-optimal trajectories for the best grasp
+that can be planned.
 
-One grasp is tried per tick so a long ranking never blocks the tree; a grasp that cannot be
-planned is recorded and the next in the ranking is tried.
+One grasp is planned per job, on a worker thread (about 0.1-0.2 s with the collision and
+speed checks), so a long ranking never blocks the tree; a grasp that cannot be planned is
+recorded with why (the colliding pair, an unreachable pre-grasp) and the next in the ranking
+is tried on the next tick.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from py_trees.common import Status
 
-from behaviours.common import HandoverLeaf
+from behaviours.common import AsyncLeaf
 from motion.exceptions import MotionError
-from motion.grasp_plan import GraspPlanOptions, plan_grasp
+from motion.grasp_plan import GraspPlan, GraspPlanOptions, plan_grasp
 from motion.robot import RobotModel
 
 
-class PlanGrasp(HandoverLeaf):
+class PlanGrasp(AsyncLeaf):
     reads = ("ranking",)
     writes = ("grasp_plan", "grasp_cursor", "grasp_attempts")
 
@@ -26,24 +30,35 @@ class PlanGrasp(HandoverLeaf):
 
     def step(self) -> Status:
         # after a failed try the arm may still be braking: plan from where it comes to rest
-        if not self.platform.arm_still(0.02):
+        if self._future is None and not self.platform.arm_still(0.02):
             self.feedback_message = "waiting for the arm to settle"
             return Status.RUNNING
-        ranking = self.bb.ranking
+        if self._future is None and self.bb.grasp_cursor >= len(self.bb.ranking.grasps):
+            return self.fail(f"none of the {len(self.bb.ranking.grasps)} ranked grasps could "
+                             "be planned")
+        return super().step()
+
+    def job(self) -> Callable[[], GraspPlan]:
         cursor = self.bb.grasp_cursor
-        if cursor >= len(ranking.grasps):
-            return self.fail(f"none of the {len(ranking.grasps)} ranked grasps could be planned")
-        grasp = ranking.grasps[cursor]
+        self._cursor = cursor
         self.bb.grasp_cursor = cursor + 1
+        grasp = self.bb.ranking.grasps[cursor]
         opts = GraspPlanOptions(velocity_scale=self.config.tree.speed_scale)
-        try:
-            plan = plan_grasp(self.robot, self.platform.joint_positions(), grasp.T_world_grasp,
-                              self.scene, opts, speed_limit=self.zone)
-        except MotionError as exc:
-            self.bb.grasp_attempts.append({"rank": cursor, "stage": "plan", "reason": str(exc)})
-            self.feedback_message = f"grasp {cursor} rejected: {exc}"
-            return Status.RUNNING
-        self.bb.grasp_plan = plan
-        self.bb.grasp_attempts.append({"rank": cursor, "stage": "plan", "reason": "planned"})
-        self.feedback_message = f"grasp {cursor} planned"
+        robot, q0, scene, zone = self.robot, self.platform.joint_positions(), self.scene, self.zone
+        self.feedback_message = f"planning grasp {cursor}"
+        return lambda: plan_grasp(robot, q0, grasp.T_world_grasp, scene, opts, speed_limit=zone)
+
+    def done(self, result: Any) -> Status:
+        self.bb.grasp_plan = result
+        self.bb.grasp_attempts.append({"rank": self._cursor, "stage": "plan",
+                                       "reason": "planned"})
+        self.feedback_message = f"grasp {self._cursor} planned"
         return Status.SUCCESS
+
+    def failed(self, exc: BaseException) -> Status:
+        if not isinstance(exc, MotionError):
+            return super().failed(exc)
+        self.bb.grasp_attempts.append({"rank": self._cursor, "stage": "plan",
+                                       "reason": str(exc)})
+        self.feedback_message = f"grasp {self._cursor} rejected: {exc}"
+        return Status.RUNNING

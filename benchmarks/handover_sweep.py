@@ -4,7 +4,11 @@
     python benchmarks/handover_sweep.py --seeds 0,1,2 --grounders geometric --jobs 2
     python benchmarks/handover_sweep.py --grounders geometric --grasps cgn
 
-Prints one line per episode and a table of successes per category and grounder.
+    python benchmarks/handover_sweep.py --person moves_hand
+
+Prints one line per episode (with the peak tool speed within 0.5 m of the person and the speed,
+separation and contact violations the monitor saw) and a table of successes per category and
+grounder.
 """
 
 from __future__ import annotations
@@ -15,15 +19,20 @@ from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor
 
 
-def _episode(args: tuple[str, int, str, str]) -> tuple[str, int, str, str, str, float]:
-    from executive.config import SessionConfig
+def _episode(args: tuple[str, int, str, str, str]) -> tuple[str, int, str, str, str, float,
+                                                          float, int]:
+    from executive.config import PersonConfig, SessionConfig, SimConfig
     from executive.session import run_simulated
 
-    category, seed, grounder, grasps = args
+    category, seed, grounder, grasps, person = args
     t0 = time.perf_counter()
-    result = run_simulated(SessionConfig(object=category, seed=seed, grasps=grasps,  # type: ignore[arg-type]
-                                         grounder=grounder))  # type: ignore[arg-type]
-    return category, seed, grounder, result.outcome, result.reason, time.perf_counter() - t0
+    result = run_simulated(SessionConfig(
+        object=category, seed=seed, grasps=grasps, grounder=grounder,  # type: ignore[arg-type]
+        sim=SimConfig(person=PersonConfig(behaviour=person))))  # type: ignore[arg-type]
+    safety = result.safety or {}
+    return (category, seed, grounder, result.outcome, result.reason, time.perf_counter() - t0,
+            float(safety.get("peak_tool_speed_near_person_m_s", 0.0)),
+            len(safety.get("violations", [])))
 
 
 def main() -> None:
@@ -34,19 +43,23 @@ def main() -> None:
     parser.add_argument("--seeds", default="0")
     parser.add_argument("--grounders", default="oracle,geometric")
     parser.add_argument("--grasps", default="sampler", help="grasp back end: sampler | cgn")
+    parser.add_argument("--person", default="cooperative", help="simulated person behaviour")
     parser.add_argument("--jobs", type=int, default=2)
     a = parser.parse_args()
     objects = a.objects.split(",")
     seeds = [int(s) for s in a.seeds.split(",")]
     grounders = a.grounders.split(",")
-    runs = [(o, s, g, a.grasps) for o in objects for s in seeds for g in grounders]
+    runs = [(o, s, g, a.grasps, a.person) for o in objects for s in seeds for g in grounders]
     wins: dict[tuple[str, str], int] = defaultdict(int)
+    peak, violations = 0.0, 0
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=a.jobs) as pool:
-        for cat, seed, grounder, outcome, reason, wall in pool.map(_episode, runs):
+        for cat, seed, grounder, outcome, reason, wall, v_near, n_viol in pool.map(
+                _episode, runs):
             wins[(cat, grounder)] += outcome == "success"
+            peak, violations = max(peak, v_near), violations + n_viol
             print(f"{cat:12s} seed {seed:<3d} {grounder:10s} {outcome:10s} {wall:5.1f} s  "
-                  f"{reason[:80]}", flush=True)
+                  f"v<0.5m {v_near:.3f} m/s  {n_viol} viol.  {reason[:70]}", flush=True)
     print(f"\n{'category':12s} " + " ".join(f"{g:>10s}" for g in grounders))
     for cat in objects:
         print(f"{cat:12s} " + " ".join(f"{wins[(cat, g)]:>7d}/{len(seeds):<2d}"
@@ -54,7 +67,9 @@ def main() -> None:
     totals = " ".join(f"{sum(wins[(c, g)] for c in objects):>6d}/{len(objects) * len(seeds):<3d}"
                       for g in grounders)
     print(f"{'all':12s} {totals}")
-    print(f"{len(runs)} episodes in {time.perf_counter() - t0:.0f} s wall ({a.jobs} processes)")
+    print(f"{len(runs)} episodes in {time.perf_counter() - t0:.0f} s wall ({a.jobs} processes); "
+          f"peak tool speed within 0.5 m of the person {peak:.3f} m/s; "
+          f"{violations} monitor violations")
 
 
 if __name__ == "__main__":
