@@ -23,7 +23,6 @@ class ComputeHandoverPose(AsyncLeaf):
     def setup(self, **kwargs: Any) -> None:
         super().setup(**kwargs)
         self.robot: RobotModel = kwargs["robot"]
-        self.table_top: float = float(kwargs.get("table_top", 0.0))
 
     def job(self) -> Callable[[], Any]:
         person = self.bb.person

@@ -6,7 +6,10 @@ drifting wrench estimate does not matter. The default threshold, 6 N above the b
 about 1 N on a real wrist estimate, the ~2 N the receiving hand's grasp alone adds, the ~0.7 N of
 residual arm acceleration) and below the 10-15 N a person uses to take an object; published
 handover controllers use 5 to 15 N. The gripper also opens only while the person's wrist is
-next to the object, so a bump with nobody there does not drop it.
+next to the object, so a bump with nobody there does not drop it. Once open, the arm stays
+still until the person's wrist has carried the object ``CLEAR_DISTANCE`` away (at most
+``CLEAR_TIMEOUT``): retreating while the object is still between the fingers knocks it, and the
+arm, about.
 """
 
 from __future__ import annotations
@@ -16,6 +19,9 @@ from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
 from behaviours.execute_grasp import VerifyHeld
+
+CLEAR_DISTANCE = 0.10  # m the person's wrist moves away with the object before the arm does
+CLEAR_TIMEOUT = 2.0  # s: the arm moves off after this anyway (the person may stand still)
 
 
 class ReleaseOnPull(HandoverLeaf):
@@ -32,13 +38,15 @@ class ReleaseOnPull(HandoverLeaf):
         self._peak = 0.0
         self._pulled_out = False
         self._person_came = False  # the person's wrist was at the object while watching
+        self._wrist0: np.ndarray | None = None
+        self._clear_t0 = 0.0
 
     def step(self) -> Status:
         cfg = self.config.release
         now = self.platform.now()
         if self._t0 is None:
             self._t0 = now
-        if now - self._t0 > cfg.timeout and self._phase != "opening":
+        if now - self._t0 > cfg.timeout and self._phase not in ("opening", "clearing"):
             self.bb.release = {"opened": False, "peak_pull": self._peak}
             return self.fail(f"no pull within {cfg.timeout:.0f} s: keeping the object")
         if self._phase == "settle":
@@ -83,19 +91,34 @@ class ReleaseOnPull(HandoverLeaf):
                 self._pull_since = None
             self.feedback_message = f"pull {pull:.1f} N (threshold {cfg.threshold:.1f} N)"
             return Status.RUNNING
-        # opening
-        opened_for = now - self._open_t0
-        if opened_for > 0.3 and not self.platform.gripper_state().moving or opened_for > 1.5:
+        if self._phase == "opening":
+            opened_for = now - self._open_t0
+            if opened_for > 0.3 and not self.platform.gripper_state().moving or opened_for > 1.5:
+                self._phase, self._clear_t0 = "clearing", now
+                self._wrist0 = self._wrist()
+            self.feedback_message = "opening"
+            return Status.RUNNING
+        # clearing: the arm stays still until the person has carried the object out of the
+        # open fingers (their wrist moved away), so moving off does not knock it against them
+        moved = (np.inf if self._wrist0 is None or self._wrist() is None
+                 else float(np.linalg.norm(self._wrist() - self._wrist0)))
+        if moved >= CLEAR_DISTANCE or now - self._clear_t0 >= CLEAR_TIMEOUT:
             self.bb.release = {
                 "opened": True,
                 "baseline": self._baseline.tolist(),
                 "peak_pull": self._peak,
                 "opened_at": self._open_t0,
                 "pulled_out": self._pulled_out,
+                "cleared_after_s": now - self._clear_t0,
             }
             self.feedback_message = f"released at {self._peak:.1f} N"
             return Status.SUCCESS
+        self.feedback_message = "waiting for the object to leave the fingers"
         return Status.RUNNING
+
+    def _wrist(self) -> np.ndarray | None:
+        people = self.platform.people()
+        return None if not people else np.asarray(people[0].wrist, float)
 
     def _person_at_object(self) -> bool:
         target = self.bb.target

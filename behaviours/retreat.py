@@ -33,6 +33,7 @@ class Retreat(HandoverLeaf):
     def initialise(self) -> None:
         self._moves: list[str] = ["back", "home"]
         self._tried: set[str] = set()
+        self._home_error = ""
         self._active = False
 
     def step(self) -> Status:

@@ -11,6 +11,7 @@ from behaviours.common import AsyncLeaf
 from perception.exceptions import NoGraspError
 from perception.grasp_proposals import GraspProposal, propose_grasps
 from perception.grasp_selection import rank_grasps
+from perception.release_exit import releasable_first
 from perception.types import GraspRanking
 
 
@@ -23,6 +24,7 @@ class SelectGrasp(AsyncLeaf):
         regions = self.bb.regions
         backend, seed, mode = self.config.grasps, self.config.seed, self.config.selection
         floor = self.config.tree.min_grasp_quality
+        prefer_exit = self.config.tree.releasable_first
 
         def work() -> tuple[GraspProposal, GraspRanking]:
             proposal = propose_grasps(obs, backend, seed)
@@ -39,6 +41,12 @@ class SelectGrasp(AsyncLeaf):
                 note = f"no robot-region grasp of quality >= {floor:.2f} ({exc}): all ranked"
                 ranking = rank_grasps(grasps, regions.pc_human, regions.pc_robot, mode=mode,
                                       rng=seed)
+            if prefer_exit:
+                ranking, moved = releasable_first(ranking, regions.pc_human, regions.pc_robot)
+                if moved:
+                    note = (f"{note}; " if note else "") + (
+                        f"{moved} grasps a pull would jam against a finger or the palm ranked "
+                        "last")
             for extra in (proposal.note, note):
                 if extra:
                     ranking.fallback = f"{ranking.fallback}; {extra}" if ranking.fallback \

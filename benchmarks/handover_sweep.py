@@ -20,7 +20,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 
 def _episode(args: tuple[str, int, str, str, str]) -> tuple[str, int, str, str, str, float,
-                                                          float, int]:
+                                                          tuple[float, float], int, int]:
     from executive.config import PersonConfig, SessionConfig, SimConfig
     from executive.session import run_simulated
 
@@ -31,8 +31,10 @@ def _episode(args: tuple[str, int, str, str, str]) -> tuple[str, int, str, str, 
         sim=SimConfig(person=PersonConfig(behaviour=person))))  # type: ignore[arg-type]
     safety = result.safety or {}
     return (category, seed, grounder, result.outcome, result.reason, time.perf_counter() - t0,
-            float(safety.get("peak_tool_speed_near_person_m_s", 0.0)),
-            len(safety.get("violations", [])))
+            (float(safety.get("peak_tool_speed_near_person_m_s", 0.0)),
+             float(safety.get("peak_commanded_speed_near_person_m_s", 0.0))),
+            sum(v["kind"] != "pushed" for v in safety.get("violations", [])),
+            sum(v["kind"] == "pushed" for v in safety.get("violations", [])))
 
 
 def main() -> None:
@@ -51,15 +53,17 @@ def main() -> None:
     grounders = a.grounders.split(",")
     runs = [(o, s, g, a.grasps, a.person) for o in objects for s in seeds for g in grounders]
     wins: dict[tuple[str, str], int] = defaultdict(int)
-    peak, violations = 0.0, 0
+    peak, peak_cmd, violations, pushes = 0.0, 0.0, 0, 0
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=a.jobs) as pool:
-        for cat, seed, grounder, outcome, reason, wall, v_near, n_viol in pool.map(
-                _episode, runs):
+        for cat, seed, grounder, outcome, reason, wall, (v_near, v_cmd), n_viol, n_push in \
+                pool.map(_episode, runs):
             wins[(cat, grounder)] += outcome == "success"
-            peak, violations = max(peak, v_near), violations + n_viol
+            peak, peak_cmd = max(peak, v_near), max(peak_cmd, v_cmd)
+            violations, pushes = violations + n_viol, pushes + n_push
             print(f"{cat:12s} seed {seed:<3d} {grounder:10s} {outcome:10s} {wall:5.1f} s  "
-                  f"v<0.5m {v_near:.3f} m/s  {n_viol} viol.  {reason[:70]}", flush=True)
+                  f"v<0.5m {v_near:.3f} (cmd {v_cmd:.3f}) m/s  {n_viol} viol. {n_push} pushed  "
+                  f"{reason[:50]}", flush=True)
     print(f"\n{'category':12s} " + " ".join(f"{g:>10s}" for g in grounders))
     for cat in objects:
         print(f"{cat:12s} " + " ".join(f"{wins[(cat, g)]:>7d}/{len(seeds):<2d}"
@@ -68,8 +72,10 @@ def main() -> None:
                       for g in grounders)
     print(f"{'all':12s} {totals}")
     print(f"{len(runs)} episodes in {time.perf_counter() - t0:.0f} s wall ({a.jobs} processes); "
-          f"peak tool speed within 0.5 m of the person {peak:.3f} m/s; "
-          f"{violations} monitor violations")
+          f"peak tool speed within 0.5 m of the person {peak:.3f} m/s measured, "
+          f"{peak_cmd:.3f} m/s commanded; "
+          f"{violations} monitor violations (speed commanded, separation, contact), {pushes} "
+          "speed violations of an arm pushed by the object or the person")
 
 
 if __name__ == "__main__":

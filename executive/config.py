@@ -75,6 +75,8 @@ class TreeConfig(_Model):
     speed_scale: float = Field(0.6, gt=0.0, le=1.0, description="of the joint velocity limits")
     min_grasp_quality: float = Field(0.4, ge=0.0, le=1.0, description="sampler quality floor")
     tracking_margin: float = Field(3.0, gt=0.0, description="s past a trajectory's end")
+    releasable_first: bool = Field(
+        True, description="rank last the grasps a person's pull would jam in the open fingers")
 
 
 class MotionConfig(_Model):

@@ -28,7 +28,10 @@ class SpeedSeparationLimits:
 @dataclass
 class Violation:
     t: float
-    kind: str  # "speed" | "separation" | "contact"
+    # "speed": the commanded motion was over the limit (a planning fault); "pushed": the
+    # measured speed was over it while the command was not (external forces moved the arm);
+    # "separation"; "contact"
+    kind: str
     value: float
     detail: str
 
@@ -48,6 +51,7 @@ class SpeedSeparationMonitor:
     limits: SpeedSeparationLimits = field(default_factory=SpeedSeparationLimits)
     log_states: bool = True
     peak_speed_near_person: float = 0.0
+    peak_commanded_near_person: float = 0.0
     peak_speed: float = 0.0
     min_person_distance: float = np.inf
     min_body_distance: float = np.inf
@@ -58,7 +62,7 @@ class SpeedSeparationMonitor:
     _close: bool = field(default=False, repr=False)
 
     def observe(self, t: float, q: FloatArray, tool_speed: float, person_distance: float,
-                body_distance: float) -> None:
+                body_distance: float, commanded_speed: float | None = None) -> None:
         """One control step.
 
         Parameters
@@ -74,6 +78,9 @@ class SpeedSeparationMonitor:
             [m]; inf without a person.
         body_distance
             The same to the person but the receiving hand and its forearm [m].
+        commanded_speed
+            Tool speed of the motion being commanded [m/s], when the platform knows it; tells
+            a planning fault from the arm being pushed.
         """
         lim = self.limits
         self.steps += 1
@@ -81,12 +88,16 @@ class SpeedSeparationMonitor:
         self.min_person_distance = min(self.min_person_distance, person_distance)
         self.min_body_distance = min(self.min_body_distance, body_distance)
         near = person_distance < lim.radius
+        commanded = tool_speed if commanded_speed is None else commanded_speed
         if near:
             self.peak_speed_near_person = max(self.peak_speed_near_person, tool_speed)
+            self.peak_commanded_near_person = max(self.peak_commanded_near_person, commanded)
         speeding = near and tool_speed > lim.reduced_speed
         if speeding and not self._speeding:  # one record per episode of speeding
-            self.violations.append(Violation(t, "speed", tool_speed,
-                                             f"{tool_speed:.3f} m/s at {person_distance:.3f} m"))
+            kind = "speed" if commanded > lim.reduced_speed else "pushed"
+            self.violations.append(Violation(
+                t, kind, tool_speed, f"{tool_speed:.3f} m/s (commanded {commanded:.3f} m/s) "
+                                     f"at {person_distance:.3f} m"))
         self._speeding = speeding
         close = body_distance < lim.min_separation
         if close and not self._close:
@@ -95,7 +106,7 @@ class SpeedSeparationMonitor:
         self._close = close
         if self.log_states:
             self._rows.append((t, *np.asarray(q, float), tool_speed, person_distance,
-                               body_distance))
+                               body_distance, commanded))
 
     def contact(self, t: float, detail: str) -> None:
         """An unplanned contact (the arm or the held object touching the table or person)."""
@@ -104,10 +115,11 @@ class SpeedSeparationMonitor:
 
     def states(self) -> dict[str, FloatArray]:
         """The logged states: ``t`` (K,), ``q`` (K, 7), ``tool_speed``, ``person_distance``,
-        ``body_distance`` (K,)."""
-        a = np.array(self._rows, dtype=float).reshape(-1, 11)
+        ``body_distance``, ``commanded_speed`` (K,)."""
+        a = np.array(self._rows, dtype=float).reshape(-1, 12)
         return {"t": a[:, 0], "q": a[:, 1:8], "tool_speed": a[:, 8],
-                "person_distance": a[:, 9], "body_distance": a[:, 10]}
+                "person_distance": a[:, 9], "body_distance": a[:, 10],
+                "commanded_speed": a[:, 11]}
 
     def summary(self) -> dict[str, Any]:
         def finite(x: float) -> float | None:
@@ -118,6 +130,7 @@ class SpeedSeparationMonitor:
                        "radius_m": self.limits.radius,
                        "min_separation_m": self.limits.min_separation},
             "peak_tool_speed_near_person_m_s": self.peak_speed_near_person,
+            "peak_commanded_speed_near_person_m_s": self.peak_commanded_near_person,
             "peak_tool_speed_m_s": self.peak_speed,
             "min_person_distance_m": finite(self.min_person_distance),
             "min_body_distance_m": finite(self.min_body_distance),

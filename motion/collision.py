@@ -42,9 +42,6 @@ GRIPPER = ("gripper_base_link", *FINGERS)
 _MOUNTED = ("base_link", "shoulder_link")
 # Links the held object can swing into (the wrist links hold it, so they are left out).
 _HELD_SELF = ("base_link", "shoulder_link", "half_arm_1_link", "half_arm_2_link", "forearm_link")
-_ARM_ORDER = ("base_link", "shoulder_link", "half_arm_1_link", "half_arm_2_link", "forearm_link",
-              "spherical_wrist_1_link", "spherical_wrist_2_link", "bracelet_link",
-              "gripper_base_link", "finger_left_link", "finger_right_link")
 
 
 @dataclass(frozen=True)
@@ -269,6 +266,7 @@ class CollisionScene:
         self._obstacles: dict[str, tuple[coal.CollisionGeometry, pin.SE3]] = {}
         self._clouds: dict[str, FloatArray] = {}
         self._held: coal.CollisionGeometry | None = None
+        self._held_points: FloatArray = np.zeros((0, 3))
         self._active_cache: dict[tuple[tuple[str, str], ...], np.ndarray] = {}
         self._dirty = True
         self._build()
@@ -360,12 +358,13 @@ class CollisionScene:
         cloud = self._clouds[name] if name in self._clouds else None
         if cloud is None:
             raise KeyError(f"no point-cloud obstacle named {name!r}; have {self.obstacles}")
-        saved = (self._held, getattr(self, "_held_points", None))
+        saved_held, saved_points = self._held, self._held_points
         self.pick(name, T_world_tool)
         try:
             yield self
         finally:
-            self._held, self._held_points = saved
+            self._held, self._held_points = saved_held, saved_points
+            self._dirty = True
             self.set_cloud(name, cloud)
 
     def detach(self) -> None:
@@ -456,17 +455,17 @@ class CollisionScene:
 
     def _first_hit(self, active: np.ndarray) -> int | None:
         if self._applied is not active:
-            for k, on in enumerate(active):
+            for i, on in enumerate(active):
                 if on:
-                    self._gd.activateCollisionPair(k)
+                    self._gd.activateCollisionPair(i)
                 else:
-                    self._gd.deactivateCollisionPair(k)
+                    self._gd.deactivateCollisionPair(i)
             self._applied = active
         if not pin.computeCollisions(self._gm, self._gd, True):
             return None
-        for k in np.flatnonzero(active):
-            if self._gd.collisionResults[int(k)].isCollision():
-                return int(k)
+        for k in map(int, np.flatnonzero(active)):
+            if self._gd.collisionResults[k].isCollision():
+                return k
         return None
 
     def first_contact(self, q: FloatArray, ignore: Ignore = ()) -> Contact | None:
@@ -556,7 +555,3 @@ class CollisionScene:
                 best = (float(d), part, obstacle)
         return best
 
-
-def robot_parts() -> tuple[str, ...]:
-    """Names of the arm's collision parts, base first."""
-    return _ARM_ORDER

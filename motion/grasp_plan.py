@@ -210,8 +210,8 @@ def plan_carry(
     what: str = "carry",
 ) -> JointTrajectory:
     """A time-optimal, collision-free move carrying the held object: straight in joint space
-    if that is free, else through a raised via pose half-way between the start and goal tool
-    poses.
+    if that is free, else, for each rise in turn, through a raised via pose half-way between
+    the start and goal tool poses, or straight up from the start, across and down to the goal.
 
     Raises
     ------
@@ -232,28 +232,42 @@ def plan_carry(
         reasons.append(str(exc))
     T_s, T_g = model.fk(q_start), model.fk(q_goal)
     mid = Slerp([0.0, 1.0], Rotation.from_matrix([T_s[:3, :3], T_g[:3, :3]]))(0.5).as_matrix()
-    for rise in rises:
-        position = (T_s[:3, 3] + T_g[:3, 3]) / 2
-        position[2] = max(T_s[2, 3], T_g[2, 3]) + rise
-        # the half-way orientation can point the tool somewhere the arm cannot follow:
-        # the start's and the goal's are tried too, each free to turn about its approach
-        q_via = None
-        for R in (mid, T_s[:3, :3], T_g[:3, :3]):
+
+    def raised(position: FloatArray, rotations: tuple[FloatArray, ...],
+               seed: FloatArray) -> FloatArray | None:
+        # the half-way orientation can point the tool somewhere the arm cannot follow: the
+        # start's and the goal's are tried too, each free to turn about its approach axis
+        for R in rotations:
             T_via = np.eye(4)
             T_via[:3, :3] = R
             T_via[:3, 3] = position
-            ik = solve_ik(model, T_via, q_seed=(q_start + q_goal) / 2, free_axis=True)
+            ik = solve_ik(model, T_via, q_seed=seed, free_axis=True)
             if ik.success:
-                q_via = ik.q
-                break
-        if q_via is None:
-            reasons.append(f"the via pose {rise:.2f} m up is unreachable")
-            continue
-        traj = time_optimal(np.vstack([q_start, q_via, q_goal]), model.v_max, model.a_max, opts,
-                            speed_limit=speed_limit)
-        try:
-            scene.check_trajectory(traj, f"the {what} raised {rise:.2f} m", ignore=ignore)
-            return traj
-        except CollisionError as exc:
-            reasons.append(str(exc))
+                return ik.q
+        return None
+
+    for rise in rises:
+        top = max(T_s[2, 3], T_g[2, 3]) + rise
+        half = (T_s[:3, 3] + T_g[:3, 3]) / 2
+        above_start = np.array([*T_s[:2, 3], top])
+        above_goal = np.array([*T_g[:2, 3], top])
+        candidates = {
+            "over the middle": [raised(np.array([*half[:2], top]),
+                                       (mid, T_s[:3, :3], T_g[:3, :3]), (q_start + q_goal) / 2)],
+            # straight up first, then across and down: clears what lies around the start
+            "up, across and down": [raised(above_start, (T_s[:3, :3], mid), q_start),
+                                    raised(above_goal, (T_g[:3, :3], mid), q_goal)],
+        }
+        for name, vias in candidates.items():
+            if any(v is None for v in vias):
+                reasons.append(f"{name} {rise:.2f} m up is unreachable")
+                continue
+            traj = time_optimal(np.vstack([q_start, *vias, q_goal]), model.v_max, model.a_max,
+                                opts, speed_limit=speed_limit)
+            try:
+                scene.check_trajectory(traj, f"the {what} {name} {rise:.2f} m up",
+                                       ignore=ignore)
+                return traj
+            except CollisionError as exc:
+                reasons.append(str(exc))
     raise PlanningError(f"no collision-free {what}: " + "; ".join(reasons))

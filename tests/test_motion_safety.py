@@ -15,9 +15,11 @@ pytestmark = pytest.mark.integration
 MODEL = RobotModel()
 
 
-def _run(obj: str, seed: int, behaviour: str = "cooperative", **motion: float) -> SessionResult:
-    cfg = SessionConfig(object=obj, seed=seed, grounder="oracle",
-                        sim=SimConfig(person=PersonConfig(behaviour=behaviour)),  # type: ignore[arg-type]
+def _run(obj: str, seed: int, behaviour: str = "cooperative", move_hand_after: float = 1.0,
+         **motion: float) -> SessionResult:
+    person = PersonConfig(behaviour=behaviour,  # type: ignore[arg-type]
+                          move_hand_after=move_hand_after)
+    cfg = SessionConfig(object=obj, seed=seed, grounder="oracle", sim=SimConfig(person=person),
                         motion=MotionConfig(**motion))
     return run_simulated(cfg)
 
@@ -70,14 +72,16 @@ def test_a_lower_speed_limit_is_honoured() -> None:
     assert not [v for v in result.safety["violations"] if v["kind"] == "speed"]
 
 
-def test_a_hand_that_moves_20_cm_during_deliver_still_receives_the_object() -> None:
-    result = _run("hammer", 0, behaviour="moves_hand")
+@pytest.mark.parametrize(("obj", "seed"), [("toothbrush", 0), ("mug", 2)])
+def test_a_hand_that_moves_20_cm_during_deliver_still_receives_the_object(obj: str,
+                                                                          seed: int) -> None:
+    # the hand moves 20 cm sideways 2 s after the lift: while the object is on its way
+    result = _run(obj, seed, behaviour="moves_hand", move_hand_after=2.0)
     assert result.outcome == "success", result.reason
     assert result.person_holds_object is True
     assert result.delivery is not None and result.delivery["retargets"] >= 1
     assert result.delivery["peak_shift_m"] > 0.1
     assert result.safety is not None and result.safety["violations"] == []
-    # the handover pose reported is the one served, moved with the hand
     s = result.motion_states
     assert s is not None
     # smooth: the commanded switch between plans shows no jump in the measured tool speed

@@ -315,10 +315,11 @@ class SimulatedPerson:
             if self._overloaded(cfg.grip_limit, now):
                 self._release_and_rest(now)
             elif np.linalg.norm(self.hand_position() - self._pull_start) > 0.08:
-                # the object came free of the gripper: carry it home
-                    # towards the body first, clear of the opened fingers
-                    self._drive_to(self._pull_start + 0.25 * self._pull_dir, 60.0)
-                    self._set_state(PersonState.TAKEN, now)
+                # the object came free of the gripper: carry it on the way it came out, clear
+                # of the opened fingers (pulling straight home would drag it across them)
+                out = self.hand_position() - self._pull_start
+                self._drive_to(self._pull_start + 0.25 * out / np.linalg.norm(out), 60.0)
+                self._set_state(PersonState.TAKEN, now)
         self._update_segments()
 
     def _release_and_rest(self, now: float) -> None:

@@ -17,7 +17,7 @@ from executive.sim import quiet_stdout
 from executive.sim.objects import SpawnedObject, human_region_centroid, make_object, spawn_object
 from executive.sim.person import ObjectProbe, PersonState, SimulatedPerson
 from motion.retarget import JointRetargeter
-from motion.robot import ARM_JOINTS, FINGER_JOINTS, URDF_PATH
+from motion.robot import ARM_JOINTS, FINGER_JOINTS, URDF_PATH, RobotModel
 from motion.trajectory import JointTrajectory
 from perception.types import (
     LABEL_HUMAN,
@@ -98,6 +98,7 @@ class PyBulletPlatform(Platform):
         self.peak_tool_speed = 0.0
         self.peak_wrench_change = 0.0
         self.monitor = SpeedSeparationMonitor(monitor_limits or SpeedSeparationLimits())
+        self._kinematics = RobotModel()  # the commanded tool speed, for the monitor
 
     # --- world building ------------------------------------------------------------------------
     def _build_table(self) -> None:
@@ -194,7 +195,11 @@ class PyBulletPlatform(Platform):
                 d_any = min(d_any, d)
                 if name not in ("hand", "forearm"):
                     d_body = min(d_body, d)
-        self.monitor.observe(self._t, self.joint_positions(), speed, d_any, d_body)
+        q_cmd, qd_cmd, _ = self._last_command
+        moving = self._traj is not None or self._servo is not None
+        commanded = float(np.linalg.norm(self._kinematics.frame_jacobian(q_cmd)[:3] @ qd_cmd)) \
+            if moving else 0.0
+        self.monitor.observe(self._t, self.joint_positions(), speed, d_any, d_body, commanded)
         for pt in p.getContactPoints(self.robot, self.table, physicsClientId=c):
             if pt[3] not in self._finger_links:
                 self.monitor.contact(self._t, f"arm link {self._link_names[pt[3]]} "
@@ -225,7 +230,7 @@ class PyBulletPlatform(Platform):
     def _command_arm(self, q: FloatArray, qd: FloatArray) -> None:
         p.setJointMotorControlArray(self.robot, self._arm, p.POSITION_CONTROL,
                                     targetPositions=q.tolist(), targetVelocities=qd.tolist(),
-                                    forces=self._arm_effort, positionGains=[0.2] * 7,
+                                    forces=self._arm_effort, positionGains=[0.5] * 7,
                                     velocityGains=[1.0] * 7, physicsClientId=self.client)
 
     # --- arm -------------------------------------------------------------------------------------
