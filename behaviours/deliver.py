@@ -11,8 +11,8 @@ goal that cannot be served is skipped and the last good one kept.
 Each re-targeted move is slowed until the tool keeps the reduced speed wherever it is near
 the person (`motion.speed_zone.retarget_within_zone`), and streamed with those limits. The
 arm comes to a smooth stop, and the step fails, when the person is lost for
-``LOST_PERSON_TIMEOUT`` s or their body comes closer than the minimum separation to the arm or
-the object (the receiving hand and its forearm excepted).
+``LOST_PERSON_TIMEOUT`` s. A person whose body comes too close is the separation guard's
+business (`executive/guard.py`): it holds the arm, and the goal is not followed meanwhile.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
 from behaviours.execute_grasp import VerifyHeld
-from motion.collision import PERSON_BODY, CollisionError
+from motion.collision import CollisionError
 from motion.exceptions import MotionError
 from motion.grasp_plan import CARRY_IGNORE, plan_carry
 from motion.ik import IKOptions, solve_ik
@@ -35,9 +35,6 @@ from perception.types import FloatArray, HumanKeypoints
 
 LOST_PERSON_TIMEOUT = 1.0  # s without the person before delivery stops
 MAX_SHIFT = 0.35  # m: a hand further from where the pose was computed is not followed
-# the receiving hand and the forearm behind it reach for the object: the rest of the body
-# must keep the minimum separation
-_BODY = PERSON_BODY
 
 
 
@@ -118,7 +115,8 @@ class Deliver(HandoverLeaf):
         target.hand_point = target.hand_point + (shift - self._shift)
         self._shift = shift
         self._goal_q = ik.q
-        self._deadline = self.platform.now() + path.duration + self.config.tree.tracking_margin
+        self._deadline = (self.platform.motion_time() + path.duration
+                          + self.config.tree.tracking_margin)
         self._log["retargets"] += 1
         self._log["peak_shift_m"] = max(self._log["peak_shift_m"], float(np.linalg.norm(shift)))
 
@@ -143,7 +141,8 @@ class Deliver(HandoverLeaf):
             self._last_seen = now
             self._T0 = np.array(target.T_world_tool, float)
             self._goal_q = np.array(target.q_robot, float)
-            self._deadline = now + traj.duration + self.config.tree.tracking_margin
+            self._deadline = (self.platform.motion_time() + traj.duration
+                              + self.config.tree.tracking_margin)
         self.bb.delivery = self._log
 
         if self._stopping is not None:
@@ -154,15 +153,11 @@ class Deliver(HandoverLeaf):
             return Status.RUNNING
 
         people = self.platform.people()
-        q_now = self.platform.joint_positions()
         if people:
             self._last_seen = now
             self.scene.set_person(people[0])
-            d, part, body = self.scene.distance(q_now, _BODY)
-            if d < self.zone.options.min_separation:
-                self._smooth_stop(f"the {body} came within {d:.3f} m of the {part}")
-                return Status.RUNNING
-            self._follow(people[0])
+            if not self.platform.paused:  # the separation guard holds the arm: wait
+                self._follow(people[0])
         elif now - self._last_seen > LOST_PERSON_TIMEOUT:
             self._smooth_stop("the person left during delivery")
             return Status.RUNNING
@@ -172,7 +167,7 @@ class Deliver(HandoverLeaf):
         if self.platform.trajectory_done():
             self.feedback_message = "at the handover pose"
             return Status.SUCCESS
-        if now > self._deadline:
+        if self.platform.motion_time() > self._deadline:
             self.platform.stop()
             return self.fail("the arm did not reach the handover pose in time")
         self.feedback_message = "moving to the handover pose" + (

@@ -53,10 +53,10 @@ class ExecuteGrasp(HandoverLeaf):
             self.platform.execute(lift)
         else:
             self.platform.execute(getattr(plan, phase))
-        self._t0 = self.platform.now()
+        self._t0 = self.platform.motion_time()
 
     def _finished(self, phase: str) -> bool:
-        elapsed = self.platform.now() - self._t0
+        elapsed = self.platform.motion_time() - self._t0
         if phase in ("open", "close"):
             return elapsed > 0.3 and not self.platform.gripper_state().moving or elapsed > 2.0
         traj = self._lift if phase == "lift" and self._lift is not None \

@@ -45,10 +45,10 @@ class Retreat(HandoverLeaf):
                     continue
                 self.platform.execute(traj)
                 self._active = True
-                self._deadline = self.platform.now() + traj.duration + \
+                self._deadline = self.platform.motion_time() + traj.duration + \
                     self.config.tree.tracking_margin
             if not self.platform.trajectory_done():
-                if self.platform.now() > self._deadline:
+                if self.platform.motion_time() > self._deadline:
                     self.platform.stop()
                     return self.fail(f"the arm is blocked retreating ({self._moves[0]})")
                 self.feedback_message = f"retreating ({self._moves[0]})"

@@ -163,6 +163,18 @@ def run(
         verdict = "ok" if attempt["ok"] else attempt["reason"]
         err.print(f"  grounder {attempt['grounder']} #{attempt['attempt']} "
                   f"({attempt['wall_s']:.2f} s): {verdict}", highlight=False, markup=False)
+    if result.safety is not None:
+        s = result.safety
+        near = s["min_body_distance_m"]
+        err.print(f"  near the person: peak tool speed {s['peak_tool_speed_near_person_m_s']:.3f}"
+                  f" m/s measured, {s['peak_commanded_speed_near_person_m_s']:.3f} m/s commanded"
+                  f" (limit {s['limits']['reduced_speed_m_s']:.2f}); closest to the body "
+                  f"{'-' if near is None else f'{near:.3f} m'}; "
+                  f"{len(s['violations'])} violations, {len(result.protective_stops)} "
+                  "protective stops", highlight=False, markup=False)
+    if result.delivery and result.delivery.get("retargets"):
+        err.print(f"  followed the hand: {result.delivery['retargets']} re-targets, up to "
+                  f"{result.delivery['peak_shift_m']:.2f} m", highlight=False, markup=False)
     if record is not None:
         err.print(f"session files in {record}")
     if json_path is not None:

@@ -84,6 +84,25 @@ class Platform(ABC):
         of a smooth change of plan."""
 
     @abstractmethod
+    def pause(self) -> None:
+        """Protective stop: bring the commanded motion smoothly to rest (a speed override
+        ramped to zero) and hold; `resume` continues it where it stopped."""
+
+    @abstractmethod
+    def resume(self) -> None:
+        """End a protective stop."""
+
+    @property
+    @abstractmethod
+    def paused(self) -> bool:
+        """True from `pause` until `resume`."""
+
+    @abstractmethod
+    def motion_time(self) -> float:
+        """`now` less the time the motion was held by protective stops, s: motion deadlines
+        count this, so a stop for a person does not fail the move."""
+
+    @abstractmethod
     def trajectory_done(self) -> bool:
         """True once the last trajectory's final point has been reached (or none was given),
         or a streamed retargeter has finished and the arm is still."""

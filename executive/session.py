@@ -15,6 +15,7 @@ from py_trees.common import Status
 
 from behaviours.common import NAMESPACE, wait_for_jobs
 from executive.config import SessionConfig
+from executive.guard import GuardOptions, SeparationGuard
 from executive.monitor import SpeedSeparationLimits
 from executive.platform import Platform
 from motion.collision import CollisionOptions, CollisionScene
@@ -54,6 +55,8 @@ class SessionResult:
     grasp_source: dict[str, Any] | None = None  # the grasp back end used, and why
     grounding_attempts: list[dict[str, Any]] = field(default_factory=list)
     delivery: dict[str, Any] | None = None  # re-targets during deliver
+    # the separation guard's stops and resumptions
+    protective_stops: list[dict[str, Any]] = field(default_factory=list)
     # speed and separation near the person, measured every control step
     safety: dict[str, Any] | None = None
     # the visual prompt shown to the grounder, RGB (H, W, 3); kept out of the JSON
@@ -101,6 +104,8 @@ class Session:
             margin=config.motion.collision_margin, held_margin=config.motion.held_margin,
             body_margin=config.motion.min_separation + 0.02))
         self.zone = SpeedZone(robot, self.scene, speed_zone_options(config))
+        self.guard = SeparationGuard(
+            robot, GuardOptions(min_separation=config.motion.min_separation))
         self.tree.setup(platform=platform, config=config, robot=robot, table_top=table_top,
                         scene=self.scene, zone=self.zone)
         writer = py_trees.blackboard.Client(name="session", namespace=NAMESPACE)
@@ -135,6 +140,7 @@ class Session:
         """One tick of the tree, then one tick period of the platform; True while running."""
         t_before = self.platform.now()
         w0 = time.perf_counter()
+        self.guard.step(self.platform, self.scene.held_points)
         self.tree.tick()
         if self.lockstep and not wait_for_jobs(timeout=self._job_bound):
             raise RuntimeError(f"a leaf's job took longer than {self._job_bound:.0f} s")
@@ -200,6 +206,7 @@ class Session:
             grounding_attempts=list(_blackboard_value("grounding_attempts") or []),
             prompt_image=None if prompt is None else prompt.image,
             delivery=_blackboard_value("delivery"),
+            protective_stops=list(self.guard.events),
             safety=None if self.platform.monitor is None else self.platform.monitor.summary(),
             motion_states=None if self.platform.monitor is None
             else self.platform.monitor.states(),

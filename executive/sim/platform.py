@@ -29,6 +29,7 @@ from perception.types import (
 )
 
 TABLE_TOP = 0.0  # world z of the table surface, m (the arm is mounted on it)
+PAUSE_RAMP = 0.2  # s for the speed override to go from full speed to a standstill
 FINGER_OPEN = 0.0425  # m per finger
 # D435i-like colour intrinsics at 640x480
 D435I = CameraIntrinsics(fx=615.0, fy=615.0, cx=320.0, cy=240.0, width=640, height=480)
@@ -91,7 +92,10 @@ class PyBulletPlatform(Platform):
         self._bias = np.asarray(config.wrench_bias, dtype=float)
         self._traj: JointTrajectory | None = None
         self._servo: JointRetargeter | None = None
-        self._traj_t0 = 0.0
+        self._tau = 0.0  # time along the trajectory, s (stands still while paused)
+        self._rate = 1.0  # speed override: 1 running, 0 paused
+        self._pausing = False
+        self._paused_total = 0.0
         self._hold_q = np.asarray(q_start, dtype=float).copy()
         self._last_command = (self._hold_q.copy(), np.zeros(7), np.zeros(7))
         self._gripper_closing = False
@@ -212,20 +216,47 @@ class PyBulletPlatform(Platform):
                     self.monitor.contact(self._t, f"{what} touched the person's torso")
 
     def _control(self) -> None:
+        dt = self.config.time_step
+        # the speed override ramps down to a standstill on a protective stop and back up
+        step = dt / PAUSE_RAMP
+        self._rate = max(0.0, self._rate - step) if self._pausing else min(1.0, self._rate + step)
+        self._paused_total += (1.0 - self._rate) * dt
         if self._servo is not None:
-            st = self._servo.update()
-            self._last_command = (st.position, st.velocity, st.acceleration)
-            if st.finished:
-                self._hold_q = st.position
+            if self._pausing:  # hold where the stream is; it restarts from rest on resume
+                q = self._last_command[0]
+                self._last_command = (q, np.zeros(7), np.zeros(7))
+            else:
+                st = self._servo.update()
+                self._last_command = (st.position, st.velocity, st.acceleration)
+                if st.finished:
+                    self._hold_q = st.position
         elif self._traj is not None:
-            q, qd, qdd = self._traj.sample_state(self._t - self._traj_t0)
-            if self._t - self._traj_t0 >= self._traj.duration:
+            q, qd, qdd = self._traj.sample_state(self._tau)
+            qd, qdd = qd * self._rate, qdd * self._rate ** 2
+            if self._tau >= self._traj.duration:
                 self._hold_q = q
                 qd, qdd = np.zeros(7), np.zeros(7)
             self._last_command = (q, qd, qdd)
+            self._tau += self._rate * dt
         else:
             return
         self._command_arm(self._last_command[0], self._last_command[1])
+
+    # --- protective stop ---------------------------------------------------------------------
+    def pause(self) -> None:
+        self._pausing = True
+
+    def resume(self) -> None:
+        if self._pausing and self._servo is not None:
+            self._servo.reset(self._last_command[0])
+        self._pausing = False
+
+    @property
+    def paused(self) -> bool:
+        return self._pausing
+
+    def motion_time(self) -> float:
+        return self._t - self._paused_total
 
     def _command_arm(self, q: FloatArray, qd: FloatArray) -> None:
         p.setJointMotorControlArray(self.robot, self._arm, p.POSITION_CONTROL,
@@ -253,7 +284,7 @@ class PyBulletPlatform(Platform):
                 f"trajectory starts {err.max():.3f} rad from the arm (joint_{worst})")
         self._traj = trajectory
         self._servo = None
-        self._traj_t0 = self._t
+        self._tau = 0.0
 
     @property
     def control_period(self) -> float:
@@ -281,7 +312,7 @@ class PyBulletPlatform(Platform):
             return bool(self._servo.state.finished and self.arm_still(0.05))
         if self._traj is None:
             return True
-        if self._t - self._traj_t0 < self._traj.duration:
+        if self._tau < self._traj.duration:
             return False
         err = np.abs(self._traj.positions[-1] - self.joint_positions())
         return bool(err.max() < 0.02 and self.arm_still(0.05))
