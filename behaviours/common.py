@@ -45,6 +45,7 @@ KEYS: dict[str, str] = {
     "target": "HandoverTarget: the handover pose (moved with the hand during deliver)",
     "delivery": "dict: re-targets made during deliver, goals skipped and why, largest shift",
     "release": "dict: baseline, peak pull and when the gripper opened",
+    "retreat": "dict: whether the arm got home, or why it stayed where it was",
     "failure": "str: the reason of the last failing step",
 }
 

@@ -20,7 +20,14 @@ _BACK_OFF_IGNORE = (*_AWAY, *((f, "*") for f in GRIPPER))
 
 
 class Retreat(HandoverLeaf):
-    """Moves the arm away; ``keep_object`` leaves the gripper as it is (closed on the object)."""
+    """Moves the arm away, leaving the gripper as it is (closed on a kept object).
+
+    When no collision-free way home can be planned the arm stays where it is, still, with
+    whatever it holds: that is the safe state, so the step succeeds and says so (the
+    ``retreat`` key and the feedback). A move that starts but does not finish (blocked) fails.
+    """
+
+    writes = ("retreat",)
 
     def __init__(self, name: str, back_off: float = 0.08) -> None:
         super().__init__(name)
@@ -39,7 +46,13 @@ class Retreat(HandoverLeaf):
     def step(self) -> Status:
         while self._moves:
             if not self._active:
-                traj = self._plan(self._moves[0])
+                try:
+                    traj = self._plan(self._moves[0])
+                except MotionError as exc:
+                    self.platform.stop()
+                    self.bb.retreat = {"retreated": False, "reason": str(exc)}
+                    self.feedback_message = f"staying where it is: {exc}"
+                    return Status.SUCCESS
                 if traj is None:
                     self._moves.pop(0)
                     continue
@@ -55,6 +68,7 @@ class Retreat(HandoverLeaf):
                 return Status.RUNNING
             self._moves.pop(0)
             self._active = False
+        self.bb.retreat = {"retreated": True, "reason": ""}
         self.feedback_message = "retreated"
         return Status.SUCCESS
 
@@ -67,7 +81,7 @@ class Retreat(HandoverLeaf):
             try:
                 path = cartesian_line(self.robot, q, T, T_back, 6)
                 # the fingers leave the person's hand (or the object they let go of)
-                self.scene.check_path(path, "the back-off", ignore=_BACK_OFF_IGNORE)
+                self.scene.check_path(path, "the back-off", ignore=_BACK_OFF_IGNORE, escape=True)
             except MotionError:
                 return None  # no straight way back: go home directly
             return time_optimal(path, self.robot.v_max, self.robot.a_max,
@@ -78,7 +92,7 @@ class Retreat(HandoverLeaf):
             T_up[2, 3] += 0.10
             try:
                 path = cartesian_line(self.robot, q, T, T_up, 6)
-                self.scene.check_path(path, "the rise", ignore=_AWAY)
+                self.scene.check_path(path, "the rise", ignore=_AWAY, escape=True)
             except MotionError as exc:
                 raise MotionError(f"no collision-free way home ({self._home_error}); "
                                   f"rising first: {exc}") from None
@@ -101,4 +115,4 @@ class Retreat(HandoverLeaf):
         # straight in joint space if free, else through a raised via pose
         return plan_carry(self.robot, q, self.robot.observe, self.scene,
                           self.config.tree.speed_scale, speed_limit=self.zone, ignore=_AWAY,
-                          what="return to the observation pose")
+                          what="return to the observation pose", escape=True)

@@ -57,6 +57,7 @@ class SessionResult:
     delivery: dict[str, Any] | None = None  # re-targets during deliver
     # the separation guard's stops and resumptions
     protective_stops: list[dict[str, Any]] = field(default_factory=list)
+    retreat: dict[str, Any] | None = None  # whether the arm got home, or why it stayed
     # speed and separation near the person, measured every control step
     safety: dict[str, Any] | None = None
     # the visual prompt shown to the grounder, RGB (H, W, 3); kept out of the JSON
@@ -207,6 +208,7 @@ class Session:
             prompt_image=None if prompt is None else prompt.image,
             delivery=_blackboard_value("delivery"),
             protective_stops=list(self.guard.events),
+            retreat=_blackboard_value("retreat"),
             safety=None if self.platform.monitor is None else self.platform.monitor.summary(),
             motion_states=None if self.platform.monitor is None
             else self.platform.monitor.states(),

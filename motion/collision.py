@@ -481,13 +481,16 @@ class CollisionScene:
         part, obstacle, _ = self._pairs[k]
         return Contact(part, obstacle, 0, q.copy())
 
-    def check_path(self, path: FloatArray, what: str = "path", ignore: Ignore = ()) -> None:
+    def check_path(self, path: FloatArray, what: str = "path", ignore: Ignore = (),
+                   escape: bool = False) -> None:
         """Check joint waypoints (K, 7) [rad] and the straight joint segments between them.
 
         Configurations are checked every ``options.path_step`` of joint motion: straight
         joint segments between the waypoints kept are subdivided to it, and waypoints closer
         than it (the samples of a trajectory) are skipped. ``Contact.index`` counts checked
-        configurations.
+        configurations. With ``escape``, pairs already within their margin at the start are
+        let be until they first come clear, and checked from there on: a move out of a tight
+        spot (a retreat) is allowed, going back into it is not.
 
         Raises
         ------
@@ -518,17 +521,33 @@ class CollisionScene:
             s = np.linspace(0.0, 1.0, n + 1)[1:, None]
             dense.append(a + s * (b - a))
         Q = np.vstack(dense)
+        stuck: set[int] = set()
+        if escape:
+            self._place(Q[0])
+            mask = active.copy()
+            while (k := self._first_hit(mask)) is not None:
+                stuck.add(k)
+                mask = mask.copy()
+                mask[k] = False
         for i, q in enumerate(Q):
             self._place(q)
-            k = self._first_hit(active)
+            if stuck:
+                mask = active.copy()
+                mask[list(stuck)] = False
+                for k in list(stuck):  # still within the margin?
+                    if not pin.computeCollision(self._gm, self._gd, k):
+                        stuck.discard(k)
+                k = self._first_hit(mask)
+            else:
+                k = self._first_hit(active)
             if k is not None:
                 part, obstacle, _ = self._pairs[k]
                 raise CollisionError(what, Contact(part, obstacle, i, q.copy()), len(Q))
 
     def check_trajectory(self, trajectory: JointTrajectory, what: str = "trajectory",
-                         ignore: Ignore = ()) -> None:
+                         ignore: Ignore = (), escape: bool = False) -> None:
         """`check_path` over the samples of a trajectory."""
-        self.check_path(trajectory.positions, what, ignore)
+        self.check_path(trajectory.positions, what, ignore, escape)
 
     def distance(self, q: FloatArray, obstacles: Iterable[str],
                  parts: Iterable[str] | None = None) -> tuple[float, str, str]:

@@ -208,6 +208,7 @@ def plan_carry(
     speed_limit: ToolSpeedLimit | None = None,
     ignore: Ignore = CARRY_IGNORE,
     what: str = "carry",
+    escape: bool = False,
 ) -> JointTrajectory:
     """A time-optimal, collision-free move carrying the held object: straight in joint space
     if that is free, else, for each rise in turn, through a raised via pose half-way between
@@ -226,7 +227,7 @@ def plan_carry(
     direct = time_optimal(np.vstack([q_start, q_goal]), model.v_max, model.a_max, opts,
                           speed_limit=speed_limit)
     try:
-        scene.check_trajectory(direct, f"the direct {what}", ignore=ignore)
+        scene.check_trajectory(direct, f"the direct {what}", ignore=ignore, escape=escape)
         return direct
     except CollisionError as exc:
         reasons.append(str(exc))
@@ -266,7 +267,7 @@ def plan_carry(
                                 opts, speed_limit=speed_limit)
             try:
                 scene.check_trajectory(traj, f"the {what} {name} {rise:.2f} m up",
-                                       ignore=ignore)
+                                       ignore=ignore, escape=escape)
                 return traj
             except CollisionError as exc:
                 reasons.append(str(exc))

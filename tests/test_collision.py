@@ -194,3 +194,20 @@ def test_a_sphere_on_any_link_collides(seed: int) -> None:
     s.set_cloud("other objects", _ball(p, 0.01))
     c = s.first_contact(q)
     assert c is not None and c.obstacle == "other objects"
+
+
+def test_escape_lets_a_path_leave_a_contact_but_not_return(scene: CollisionScene) -> None:
+    q0 = MODEL.observe
+    scene.set_cloud("other objects", _ball(_palm_point(q0), 0.02))
+    # slide the gripper 10 cm along its finger's width: only the palm was in the cloud
+    T = MODEL.fk(q0)
+    T[:3, 3] += 0.10 * T[:3, 1]
+    away = solve_ik(MODEL, T, q_seed=q0).q
+    path = np.vstack([q0, away])
+    with pytest.raises(CollisionError):
+        scene.check_path(path)
+    scene.check_path(path, escape=True)
+    # out and back in again: the return is a collision
+    with pytest.raises(CollisionError) as info:
+        scene.check_path(np.vstack([q0, away, q0]), escape=True)
+    assert info.value.contact.index > 0

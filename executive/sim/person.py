@@ -23,6 +23,7 @@ HAND_MASS = 0.5  # kg; a lighter hand lets a taken object sag (see the design no
 GRASP_RADIUS = 0.015  # the hand closes once the palm is this close to the part, m
 PULL_RAMP = 0.5  # s from no pull to the full pull force
 OVERLOAD_TIME = 0.1  # s a grip must be overloaded before the hand lets go
+RAIL_FORCE = 40.0  # N a pulling hand resists across its pull with
 PASSIVE_DRAG = 0.05  # a relaxed hand lets go once dragged this far from where it closed, m
 
 
@@ -80,6 +81,7 @@ class SimulatedPerson:
         self._pull_start = np.zeros(3)
         self._gone_at: float | None = None
         self._move_at: float | None = None
+        self._rail: int | None = None
         self.pulled = False
         self.ever_held = False
         self.bodies: list[int] = []
@@ -215,7 +217,13 @@ class SimulatedPerson:
                            physicsClientId=self.client)
         self.ever_held = True
 
+    def _drop_rail(self) -> None:
+        if self._rail is not None:
+            p.removeConstraint(self._rail, physicsClientId=self.client)
+            self._rail = None
+
     def _let_go(self) -> None:
+        self._drop_rail()
         if self._grip_cid is not None:
             p.removeConstraint(self._grip_cid, physicsClientId=self.client)
             self._grip_cid = None
@@ -306,6 +314,12 @@ class SimulatedPerson:
                 self._pull_dir = d / max(np.linalg.norm(d), 1e-9)
                 self._drive_to(hand + 0.2 * self._pull_dir, 0.5)
                 self._pull_start = hand
+                # a pulling hand gives way along its pull only: across it, it holds firm
+                # (a 12 N drive alone let the fingers drag the object sideways)
+                self._rail = p.createConstraint(
+                    self.hand, -1, -1, -1, p.JOINT_PRISMATIC, self._pull_dir.tolist(),
+                    [0, 0, 0], hand.tolist(), physicsClientId=self.client)
+                p.changeConstraint(self._rail, maxForce=RAIL_FORCE, physicsClientId=self.client)
                 self.pulled = True
                 self._set_state(PersonState.PULLING, now)
         elif self.state is PersonState.PULLING:
@@ -315,10 +329,10 @@ class SimulatedPerson:
             if self._overloaded(cfg.grip_limit, now):
                 self._release_and_rest(now)
             elif np.linalg.norm(self.hand_position() - self._pull_start) > 0.08:
-                # the object came free of the gripper: carry it on the way it came out, clear
-                # of the opened fingers (pulling straight home would drag it across them)
-                out = self.hand_position() - self._pull_start
-                self._drive_to(self._pull_start + 0.25 * out / np.linalg.norm(out), 60.0)
+                # the object came free of the gripper: carry it home, towards the body
+                # first, clear of the opened fingers
+                self._drop_rail()
+                self._drive_to(self._pull_start + 0.25 * self._pull_dir, 60.0)
                 self._set_state(PersonState.TAKEN, now)
         self._update_segments()
 
