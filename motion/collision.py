@@ -29,6 +29,7 @@ from motion.exceptions import PlanningError
 from motion.robot import FINGER_JOINTS, FINGER_STROKE, URDF_PATH, RobotModel
 from motion.trajectory import JointTrajectory
 from perception.types import FloatArray, HumanKeypoints
+from perception.validation import check_float
 
 TABLE = "table"
 HELD = "held object"
@@ -79,11 +80,9 @@ class CollisionOptions:
 
     def __post_init__(self) -> None:
         for name in ("margin", "held_margin", "body_margin", "self_margin"):
-            if not np.isfinite(getattr(self, name)) or getattr(self, name) < 0.0:
-                raise ValueError(f"{name} must be >= 0 m, got {getattr(self, name)}")
+            check_float("CollisionOptions", name, getattr(self, name), 0.0)
         for name in ("octree_resolution", "path_step", "table_extent"):
-            if not np.isfinite(getattr(self, name)) or getattr(self, name) <= 0.0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+            check_float("CollisionOptions", name, getattr(self, name), 0.0, low_open=True)
 
 
 @dataclass(frozen=True)

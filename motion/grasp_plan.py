@@ -27,7 +27,7 @@ from motion.collision import (
     Ignore,
 )
 from motion.exceptions import IKError, PlanningError
-from motion.ik import IKOptions, solve_ik
+from motion.ik import ROT_Z_PI, IKOptions, solve_ik
 from motion.planning_scene import TARGET
 from motion.robot import RobotModel
 from motion.trajectory import (
@@ -44,7 +44,6 @@ _LIFT_IGNORE = ((HELD, TABLE), *((f, TABLE) for f in FINGERS))
 # the receiving hand, and the forearm behind it, come to the held object
 CARRY_IGNORE = (("*", PERSON_HAND), (HELD, "person forearm"))
 
-_FLIP_Z = np.diag([-1.0, -1.0, 1.0, 1.0])  # a parallel gripper is symmetric about its approach
 
 
 @dataclass(frozen=True)
@@ -115,7 +114,7 @@ def plan_grasp(
     errors: list[str] = []
     best: GraspPlan | None = None
     best_cost = np.inf
-    for T in (T_world_grasp, T_world_grasp @ _FLIP_Z):
+    for T in (T_world_grasp, T_world_grasp @ ROT_Z_PI):
         try:
             plan = _plan_variant(model, q_start, T, scene, opts, ik_opts, speed_limit)
         except (IKError, PlanningError) as exc:

@@ -22,7 +22,8 @@ from motion.exceptions import IKError
 from motion.robot import RobotModel
 from perception.validation import as_pose
 
-_ROT_Z_PI = np.diag([-1.0, -1.0, 1.0, 1.0])
+ROT_Z_PI = np.diag([-1.0, -1.0, 1.0, 1.0])
+"""Half a turn about z: a parallel gripper grasps the same both ways round."""
 
 
 @dataclass
@@ -277,7 +278,7 @@ def solve_ik(
     result = _solve_single(model, T, seed, frame, opts, free_axis)
     if free_axis or not symmetric_about_z:
         return result
-    flipped = _solve_single(model, T @ _ROT_Z_PI, seed, frame, opts)
+    flipped = _solve_single(model, T @ ROT_Z_PI, seed, frame, opts)
     return _better(model, result, flipped, seed)
 
 

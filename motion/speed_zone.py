@@ -19,6 +19,7 @@ from motion.retarget import RetargetOptions, plan_retarget_trajectory
 from motion.robot import RobotModel
 from motion.trajectory import JointTrajectory
 from perception.types import FloatArray
+from perception.validation import check_float
 
 LIPSCHITZ = 1.5
 """Largest distance any point of the arm or a held object moves per radian of joint motion
@@ -54,13 +55,11 @@ class SpeedZoneOptions:
     zone_margin: float = 0.05
 
     def __post_init__(self) -> None:
-        for name in ("reduced_speed", "radius", "zone_margin", "min_separation"):
-            v = getattr(self, name)
-            if not np.isfinite(v) or v < 0.0 or (name == "reduced_speed" and v == 0.0):
-                raise ValueError(f"SpeedZoneOptions.{name} must be a finite non-negative "
-                                 f"number (reduced_speed > 0), got {v}")
-        if not 0.0 < self.planning_fraction <= 1.0:
-            raise ValueError(f"planning_fraction must be in (0, 1], got {self.planning_fraction}")
+        check_float("SpeedZoneOptions", "reduced_speed", self.reduced_speed, 0.0, low_open=True)
+        for name in ("radius", "zone_margin", "min_separation"):
+            check_float("SpeedZoneOptions", name, getattr(self, name), 0.0)
+        check_float("SpeedZoneOptions", "planning_fraction", self.planning_fraction, 0.0, 1.0,
+                    low_open=True)
 
 
 class SpeedZone:
