@@ -258,8 +258,9 @@ def plan_carry(
             "up, across and down": [raised(above_start, (T_s[:3, :3], mid), q_start),
                                     raised(above_goal, (T_g[:3, :3], mid), q_goal)],
         }
-        for name, vias in candidates.items():
-            if any(v is None for v in vias):
+        for name, maybe in candidates.items():
+            vias = [v for v in maybe if v is not None]
+            if len(vias) < len(maybe):
                 reasons.append(f"{name} {rise:.2f} m up is unreachable")
                 continue
             traj = time_optimal(np.vstack([q_start, *vias, q_goal]), model.v_max, model.a_max,

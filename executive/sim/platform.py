@@ -101,7 +101,8 @@ class PyBulletPlatform(Platform):
         self._gripper_closing = False
         self.peak_tool_speed = 0.0
         self.peak_wrench_change = 0.0
-        self.monitor = SpeedSeparationMonitor(monitor_limits or SpeedSeparationLimits())
+        self.monitor: SpeedSeparationMonitor = SpeedSeparationMonitor(
+            monitor_limits or SpeedSeparationLimits())
         self._kinematics = RobotModel()  # the commanded tool speed, for the monitor
 
     # --- world building ------------------------------------------------------------------------
