@@ -36,6 +36,7 @@ KEYS: dict[str, str] = {
     "prompt": "VisualPrompt: the numbered grid image shown to the grounder",
     "regions": "Regions: cells, masks and world-frame clouds of both regions",
     "grounding_attempts": "list[dict]: every grounder asked, in order, with why it failed",
+    "grasp_candidates": "list[Grasp]: the candidates ranked (the ranking's indices refer to it)",
     "ranking": "GraspRanking: robot-region grasps, best first",
     "grasp_source": "dict: the grasp back end asked for, the one used, why, and its wall s",
     "grasp_cursor": "int: next index into the ranking for plan-grasp",

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -151,7 +152,14 @@ def run(
         )
     except ValidationError as exc:
         raise typer.BadParameter(_validation_message(exc)) from None
-    result = run_simulated(cfg, record=record)
+    with err.status("starting the simulated cell", spinner="dots") as status:
+        def progress(session: Any) -> None:
+            step, message = session.current_step()
+            if step:
+                status.update(f"[bold]{step}[/bold] {escape(message[:70])} "
+                              f"(t = {session.platform.now():.1f} s)")
+
+        result = run_simulated(cfg, record=record, on_tick=progress)
     table = Table(title=f"handover: {object} (instance {instance}, seed {seed})")
     for col in ("step", "status", "duration [s]", "detail"):
         table.add_column(col)
@@ -227,23 +235,88 @@ def objects() -> None:
 
 @app.command()
 def tree(
-    dot: Annotated[Path | None, typer.Option(help="write the tree's dot source here")] = None,
+    format: Annotated[str, typer.Option(
+        "--format", help="unicode | dot | svg | png | xml")] = "unicode",
+    out_path: Annotated[Path | None, typer.Option(
+        "--out", help="write it here instead of printing (svg and png need a file)")] = None,
+    check: Annotated[Path | None, typer.Option(
+        "--check", help="validate a tree file (BehaviorTree.CPP v4 XML) and exit")] = None,
     vlm: Annotated[bool, typer.Option(help="the tree as it is with a VLM configured")] = True,
+    dot: Annotated[Path | None, typer.Option(
+        help="also write the dot source here (same as --format dot --out)")] = None,
 ) -> None:
-    """Print the handover tree."""
-    import py_trees
-
+    """Show the handover tree, or check a tree file."""
     from executive.config import SessionConfig, VLMConfig
+    from executive.tree_view import FORMATS, GraphvizMissingError, render_tree
     from trees.handover import create_tree
 
+    if check is not None:
+        from trees.loader import check_tree
+
+        if not check.is_file():
+            raise typer.BadParameter(f"{check} is not a file", param_hint="--check")
+        issues = check_tree(check)
+        for issue in issues:
+            err.print(f"{check}:{issue.line}: {issue.message}", highlight=False, markup=False)
+        if issues:
+            raise typer.Exit(1)
+        out.print(f"{check}: ok")
+        raise typer.Exit(0)
+    if format not in FORMATS:
+        raise typer.BadParameter(f"unknown format {format!r}; known: {', '.join(FORMATS)}",
+                                 param_hint="--format")
+    if format in ("svg", "png") and out_path is None:
+        raise typer.BadParameter(f"--format {format} needs --out FILE", param_hint="--out")
+    _check_out_path(out_path, "--out")
+    _check_out_path(dot, "--dot")
     # the URL only switches the VLM branch on; nothing is contacted
     config = SessionConfig(vlm=VLMConfig(base_url="http://127.0.0.1/v1" if vlm else None))
     root = create_tree(config)
-    out.print(py_trees.display.unicode_tree(root), highlight=False)
+    try:
+        rendered = render_tree(root, format)
+    except GraphvizMissingError as exc:
+        err.print(str(exc), highlight=False, markup=False)
+        raise typer.Exit(1) from None
     if dot is not None:
-        _check_out_path(dot, "--dot")
-        dot.write_text(py_trees.display.dot_tree(root).to_string())
+        dot.write_text(str(render_tree(root, "dot")))
         err.print(f"dot source written to {dot}")
+    if out_path is None:
+        out.print(str(rendered), highlight=False, markup=False, soft_wrap=True)
+        return
+    if isinstance(rendered, bytes):
+        out_path.write_bytes(rendered)
+    else:
+        out_path.write_text(rendered)
+    err.print(f"{format} written to {out_path}")
+
+
+@app.command()
+def replay(
+    session: Annotated[Path, typer.Argument(help="a session folder (handover run --record)")],
+    at: Annotated[float | None, typer.Option(
+        "--at", help="show the tree as it was at this time, s; default: every change")] = None,
+) -> None:
+    """Replay a recorded session's tree in the terminal, transition by transition."""
+    from executive.transitions import read_transitions
+    from executive.tree_view import replay_at, replay_frames
+
+    tree_file, log_file = session / "tree.json", session / "transitions.jsonl"
+    for f in (tree_file, log_file):
+        if not f.is_file():
+            raise typer.BadParameter(f"{session} holds no {f.name}: not a session folder",
+                                     param_hint="SESSION")
+    try:
+        structure = json.loads(tree_file.read_text())
+        transitions = read_transitions(log_file)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="SESSION") from None
+    if at is not None:
+        out.print(replay_at(structure, transitions, at), highlight=False, markup=False,
+                  soft_wrap=True)
+        return
+    for t, tick, text in replay_frames(structure, transitions):
+        out.print(f"--- tick {tick}, t = {t:.2f} s", highlight=False, markup=False)
+        out.print(text, highlight=False, markup=False, soft_wrap=True)
 
 
 if __name__ == "__main__":

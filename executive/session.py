@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import time
+import uuid
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,6 +20,7 @@ from executive.config import SessionConfig
 from executive.guard import GuardOptions, SeparationGuard
 from executive.monitor import SpeedSeparationLimits
 from executive.platform import Platform
+from executive.transitions import Transition, TransitionLog, node_path, tree_structure
 from motion.collision import CollisionOptions, CollisionScene
 from motion.robot import RobotModel
 from motion.speed_zone import SpeedZone, SpeedZoneOptions
@@ -58,17 +61,24 @@ class SessionResult:
     # the separation guard's stops and resumptions
     protective_stops: list[dict[str, Any]] = field(default_factory=list)
     retreat: dict[str, Any] | None = None  # whether the arm got home, or why it stayed
+    recording_error: str | None = None  # why the Rerun recording stopped early, if it did
     # speed and separation near the person, measured every control step
     safety: dict[str, Any] | None = None
     # the visual prompt shown to the grounder, RGB (H, W, 3); kept out of the JSON
     prompt_image: np.ndarray | None = field(default=None, repr=False)
     # per-control-step states of the monitor (t, q, tool speed, distances); kept out of JSON
     motion_states: dict[str, np.ndarray] | None = field(default=None, repr=False)
+    session_id: str = ""
+    # every node's status transitions and the tree's shape (written as their own files)
+    transitions: list[Transition] = field(default_factory=list, repr=False)
+    tree: list[dict[str, Any]] = field(default_factory=list, repr=False)
 
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
         out.pop("prompt_image")
         out.pop("motion_states")
+        out.pop("transitions")
+        out.pop("tree")
         out["steps"] = {
             name: {"status": r.status, "duration_s": r.duration, "start_s": r.start,
                    "wall_s": r.wall, "message": r.message}
@@ -83,6 +93,18 @@ def speed_zone_options(config: SessionConfig) -> SpeedZoneOptions:
                             min_separation=m.min_separation)
 
 
+def new_session_id() -> str:
+    """A sortable, unique session id: UTC time and 6 random hex digits."""
+    return time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + "-" + uuid.uuid4().hex[:6]
+
+
+def _hold_at(q: Any) -> Any:
+    from motion.trajectory import JointTrajectory
+
+    qv = np.asarray(q, float)[None, :]
+    return JointTrajectory(np.zeros(1), qv, np.zeros_like(qv), np.zeros_like(qv))
+
+
 def _blackboard_value(key: str) -> Any:
     try:
         return py_trees.blackboard.Blackboard.get(f"{NAMESPACE}/{key}")
@@ -94,8 +116,12 @@ class Session:
     """Ticks the handover tree on a platform until it ends or ``max_duration`` passes."""
 
     def __init__(self, config: SessionConfig, platform: Platform, robot: RobotModel,
-                 table_top: float = 0.0, lockstep: bool = True) -> None:
+                 table_top: float = 0.0, lockstep: bool = True,
+                 recorder: Any | None = None) -> None:
         self.config = config
+        self.session_id = new_session_id()
+        self.robot = robot
+        self.recorder = recorder
         self.lockstep = lockstep
         self.platform = platform
         py_trees.blackboard.Blackboard.clear()
@@ -116,6 +142,11 @@ class Session:
         # a VLM request ends by its own deadline; computation gets a minute
         self._job_bound = max(60.0, config.vlm.timeout + 10.0)
         self._nodes = {n.name: n for n in self.root.iterate() if n.name in STEPS}
+        self.transitions = TransitionLog(platform.now)
+        self.structure = tree_structure(self.root)
+        self._ticks = 0
+        self._logged: dict[str, int] = {}  # blackboard key -> id of the value last recorded
+        self.recording_error: str | None = None
 
     def _record(self, t_before: float, t_after: float) -> None:
         for name, node in self._nodes.items():
@@ -146,15 +177,97 @@ class Session:
         if self.lockstep and not wait_for_jobs(timeout=self._job_bound):
             raise RuntimeError(f"a leaf's job took longer than {self._job_bound:.0f} s")
         self._charge_wall(time.perf_counter() - w0)
+        self._ticks += 1
+        self.transitions.record(self.root)
+        if self.recorder is not None:
+            try:
+                self._log_tick()
+            except Exception as exc:  # a recording fault must not stop the robot
+                self.recording_error = f"{type(exc).__name__}: {exc}"
+                self.recorder = None
         self.platform.step(1.0 / self.config.tree.rate)
         self._record(t_before, self.platform.now())
         return self.root.status == Status.RUNNING
 
-    def run(self) -> SessionResult:
+    def _log_tick(self) -> None:
+        """What the tree did this tick beside what the robot saw and planned."""
+        rec, p = self.recorder, self.platform
+        assert rec is not None
+        rec.set_time(p.now(), self._ticks)
+        rec.log_tree(self.structure,
+                     {node_path(n): n.status.value for n in self.root.iterate()})
+        q = p.joint_positions()
+        rec.log_arm(q)
+        rec.log_executed(q)
+        w = p.wrench()
+        rec.log_wrench(w.force, w.torque)
+        people = p.people()
+        rec.log_person(people[0] if people else None)
+        for key in ("frame", "observation", "prompt", "regions", "ranking", "grasp_plan",
+                    "target"):
+            value = _blackboard_value(key)
+            if value is None or self._logged.get(key) == id(value):
+                continue
+            self._logged[key] = id(value)
+            self._log_value(key, value)
+
+    def _log_grasps(self, ranking: Any, plan: Any) -> None:
+        """Candidates coloured by G_human / G_robot, the grasps rejected so far, the chosen."""
+        from perception.types import Grasp
+
+        rec = self.recorder
+        assert rec is not None
+        candidates = _blackboard_value("grasp_candidates")
+        if candidates is None:  # only the ranked ones are known
+            candidates, human, robot = ranking.grasps, (), tuple(range(len(ranking.grasps)))
+        else:
+            human, robot = ranking.human_indices, ranking.robot_indices
+        attempts = _blackboard_value("grasp_attempts") or []
+        rejected = [ranking.grasps[a["rank"]] for a in attempts
+                    if a.get("stage") == "plan" and a.get("reason") != "planned"
+                    and 0 <= a.get("rank", -1) < len(ranking.grasps)]
+        chosen = None if plan is None else Grasp(T_world_grasp=plan.T_world_grasp, width=0.0)
+        rec.log_grasps(list(candidates), human, robot, chosen, rejected)
+
+    def _log_value(self, key: str, value: Any) -> None:
+        rec = self.recorder
+        assert rec is not None
+        if key == "frame":
+            rec.log_camera(value)
+        elif key == "observation":
+            rec.log_object(value.cloud_world)
+        elif key == "prompt":
+            rec.log_prompt(value.image)
+        elif key == "regions":
+            rec.log_regions(value.mask_human, value.mask_robot, value.pc_human, value.pc_robot)
+        elif key == "ranking":
+            self._log_grasps(value, None)
+        elif key == "grasp_plan":
+            ranking = _blackboard_value("ranking")
+            if ranking is not None:
+                self._log_grasps(ranking, value)
+            for name in ("to_pre", "approach", "lift"):
+                rec.log_trajectory(name, getattr(value, name))
+        elif key == "target":
+            rec.log_trajectory("handover_goal", _hold_at(value.q_robot))
+
+    def current_step(self) -> tuple[str, str]:
+        """The handover step running now and its feedback message ("", "" when none)."""
+        node = self.root.tip()
+        while node is not None and node.name not in self.records:
+            node = node.parent
+        if node is None:
+            return "", ""
+        return node.name, str(node.feedback_message or "")
+
+    def run(self, on_tick: Callable[[Session], None] | None = None) -> SessionResult:
+        """Tick until the tree ends; ``on_tick`` is called after every tick (progress)."""
         wall0 = time.perf_counter()
         t_start = self.platform.now()
         timed_out = False
         while self.tick_once():
+            if on_tick is not None:
+                on_tick(self)
             if self.platform.now() - t_start > self.config.tree.max_duration:
                 timed_out = True
                 self.root.stop(Status.INVALID)
@@ -209,6 +322,10 @@ class Session:
             delivery=_blackboard_value("delivery"),
             protective_stops=list(self.guard.events),
             retreat=_blackboard_value("retreat"),
+            recording_error=self.recording_error,
+            session_id=self.session_id,
+            transitions=list(self.transitions.transitions),
+            tree=self.structure,
             safety=None if self.platform.monitor is None else self.platform.monitor.summary(),
             motion_states=None if self.platform.monitor is None
             else self.platform.monitor.states(),
@@ -216,20 +333,29 @@ class Session:
 
 
 def write_session_folder(folder: Path, config: SessionConfig, result: SessionResult) -> None:
-    """Keep a session's files: ``session.json`` (request and result) and ``prompt.png``."""
+    """Keep a session's files: ``session.json`` (request and result), ``transitions.jsonl``
+    (every status change of every node), ``tree.json`` (the tree's shape, for replays) and
+    ``prompt.png``; the Rerun recording (``recording.rrd``) is written while the session runs.
+    """
     import cv2
 
     folder.mkdir(parents=True, exist_ok=True)
     payload = {"request": config.model_dump(mode="json"), **result.to_json()}
     (folder / "session.json").write_text(json.dumps(payload, indent=2))
+    with (folder / "transitions.jsonl").open("w") as f:
+        for tr in result.transitions:
+            f.write(json.dumps(asdict(tr)) + "\n")
+    (folder / "tree.json").write_text(json.dumps(result.tree, indent=1))
     if result.prompt_image is not None:
         bgr = cv2.cvtColor(result.prompt_image, cv2.COLOR_RGB2BGR)
         if not cv2.imwrite(str(folder / "prompt.png"), bgr):
             raise OSError(f"could not write {folder / 'prompt.png'}")
 
 
-def run_simulated(config: SessionConfig, record: Path | None = None) -> SessionResult:
-    """Run one session on a fresh pybullet world; with ``record``, keep its files there."""
+def run_simulated(config: SessionConfig, record: Path | None = None,
+                  on_tick: Callable[[Session], None] | None = None) -> SessionResult:
+    """Run one session on a fresh pybullet world; with ``record``, keep its files (and a
+    Rerun recording) in that folder."""
     from executive.sim.platform import TABLE_TOP, PyBulletPlatform
 
     robot = RobotModel()
@@ -237,9 +363,17 @@ def run_simulated(config: SessionConfig, record: Path | None = None) -> SessionR
     limits = SpeedSeparationLimits(m.reduced_speed, m.zone_radius, m.min_separation)
     platform = PyBulletPlatform(config.sim, config.object, config.instance, config.seed,
                                 q_start=robot.observe, monitor_limits=limits)
+    recorder = None
     try:
-        result = Session(config, platform, robot, TABLE_TOP).run()
+        if record is not None:
+            from executive.recording import SessionRecorder
+
+            record.mkdir(parents=True, exist_ok=True)
+            recorder = SessionRecorder(record / "recording.rrd", robot)
+        result = Session(config, platform, robot, TABLE_TOP, recorder=recorder).run(on_tick)
     finally:
+        if recorder is not None:
+            recorder.close()
         platform.close()
     if record is not None:
         write_session_folder(record, config, result)

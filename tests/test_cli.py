@@ -66,3 +66,21 @@ def test_prompt_writes_the_numbered_grid_image(tmp_path) -> None:
     assert image is not None and image.shape == (480, 640, 3)
     # the grid's light lines are drawn: pure (255, 255, 0) RGB pixels are present
     assert np.any(np.all(image == (0, 255, 255), axis=2))  # BGR order on disk
+
+
+def test_tree_formats(tmp_path) -> None:
+    import shutil
+
+    svg = tmp_path / "tree.svg"
+    proc = run_cli("tree", "--format", "svg", "--out", str(svg))
+    if shutil.which("dot") is None:
+        assert proc.returncode != 0 and "graphviz" in proc.stderr.lower()
+    else:
+        assert proc.returncode == 0, proc.stderr
+        assert "<svg" in svg.read_text()
+    proc = run_cli("tree", "--format", "dot")
+    assert proc.returncode == 0 and proc.stdout.lstrip().startswith("digraph")
+    proc = run_cli("tree", "--format", "png")  # an image needs a file
+    assert proc.returncode != 0 and "--out" in proc.stderr
+    proc = run_cli("tree", "--format", "bogus")
+    assert proc.returncode != 0 and "unknown format" in proc.stderr

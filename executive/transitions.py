@@ -1,0 +1,133 @@
+"""Every status transition of every tree node, tick by tick, as JSON lines.
+
+`TransitionLog` is a py_trees visitor: after each tick it compares each node's status with
+the one it had after the previous tick and records the changes (tick, platform time, node
+path, old and new status, feedback message). Nodes the tick did not reach keep their status,
+so an aborted subtree's INVALID is recorded when it happens. `tree_structure` describes the
+tree's shape once, so a log can be replayed without building the tree again.
+
+Formats (one object per line, ``transitions.jsonl``)::
+
+    {"tick": 12, "t": 0.4, "path": "Handover/Deliver handover/Perceive", "node": "Perceive",
+     "type": "Perceive", "old": "RUNNING", "new": "SUCCESS", "message": "9827 points ..."}
+
+``tree.json``: a list of ``{"path", "name", "type", "parent", "children"}`` in depth-first
+order (``parent`` is None for the root; ``children`` are paths).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import py_trees
+from py_trees.common import Status
+
+
+@dataclass(frozen=True)
+class Transition:
+    tick: int
+    t: float
+    path: str
+    node: str
+    type: str
+    old: str
+    new: str
+    message: str
+
+
+def node_path(node: py_trees.behaviour.Behaviour) -> str:
+    """The node's names from the root, joined by '/' (unique in the handover tree)."""
+    names = []
+    n: py_trees.behaviour.Behaviour | None = node
+    while n is not None:
+        names.append(n.name)
+        n = n.parent
+    return "/".join(reversed(names))
+
+
+def tree_structure(root: py_trees.behaviour.Behaviour) -> list[dict[str, Any]]:
+    """The tree's nodes, depth first with parents before children: path, name, type, parent
+    path and children paths."""
+    out: list[dict[str, Any]] = []
+
+    def visit(node: py_trees.behaviour.Behaviour) -> None:
+        out.append({
+            "path": node_path(node),
+            "name": node.name,
+            "type": type(node).__name__,
+            "parent": None if node.parent is None else node_path(node.parent),
+            "children": [node_path(c) for c in node.children],
+        })
+        for child in node.children:
+            visit(child)
+
+    visit(root)
+    return out
+
+
+class TransitionLog(py_trees.visitors.VisitorBase):
+    """Collects status transitions; run `record` after every tick.
+
+    Parameters
+    ----------
+    clock
+        Returns the platform time [s] stamped on each transition.
+    """
+
+    def __init__(self, clock: Callable[[], float]) -> None:
+        super().__init__(full=True)
+        self.clock = clock
+        self.transitions: list[Transition] = []
+        self._last: dict[str, str] = {}
+        self._tick = 0
+
+    def record(self, root: py_trees.behaviour.Behaviour) -> list[Transition]:
+        """Compare every node's status with the last recorded one; return the new entries."""
+        self._tick += 1
+        now = float(self.clock())
+        new: list[Transition] = []
+        for node in root.iterate():
+            path = node_path(node)
+            status = node.status.value
+            old = self._last.get(path, Status.INVALID.value)
+            if status != old:
+                new.append(Transition(self._tick, now, path, node.name, type(node).__name__,
+                                      old, status, str(node.feedback_message or "")))
+                self._last[path] = status
+        # within a tick, children before parents: a leaf's result is what moved its parent
+        new.sort(key=lambda tr: -tr.path.count("/"))
+        self.transitions.extend(new)
+        return new
+
+    def write(self, path: Path) -> None:
+        """Write every transition as JSON lines."""
+        with path.open("w") as f:
+            for tr in self.transitions:
+                f.write(json.dumps(asdict(tr)) + "\n")
+
+
+def read_transitions(path: Path) -> list[Transition]:
+    """Read a ``transitions.jsonl``; ValueError naming the line on a malformed entry."""
+    out = []
+    for i, line in enumerate(path.read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            out.append(Transition(**json.loads(line)))
+        except (json.JSONDecodeError, TypeError) as exc:
+            raise ValueError(f"{path}:{i}: not a transition: {exc}") from None
+    return out
+
+
+def statuses_at(transitions: Iterable[Transition], t: float) -> dict[str, tuple[str, str]]:
+    """Each node's (status, message) after the last transition at or before ``t`` [s]."""
+    state: dict[str, tuple[str, str]] = {}
+    for tr in transitions:
+        if tr.t > t:
+            break
+        state[tr.path] = (tr.new, tr.message)
+    return state

@@ -1,0 +1,292 @@
+"""Renderings of a behaviour tree: indented text, Graphviz source and images, and replays.
+
+Everything is drawn from a tree *structure* (the ``tree.json`` list that
+`executive.transitions.tree_structure` gives: depth first, each entry ``{"path", "name",
+"type", "parent", "children"}``), so a live tree and a recorded one replayed from its
+``transitions.jsonl`` render identically. Statuses, when given, map a node's path (as
+`executive.transitions.node_path` gives it) to ``(status, feedback message)``; a node missing
+from the map is drawn INVALID.
+
+Formats: ``unicode`` (text, no colour codes), ``dot`` (Graphviz source, top down), ``svg`` and
+``png`` (that source through Graphviz's ``dot`` program) and ``xml`` (the tree as the tree
+loader reads it; `trees.loader.tree_to_xml`).
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import py_trees
+
+from executive.transitions import Transition, node_path, statuses_at, tree_structure
+
+FORMATS = ("unicode", "dot", "svg", "png", "xml")
+STRUCTURE_FORMATS = ("unicode", "dot")
+
+Statuses = Mapping[str, tuple[str, str]]
+
+#: Status -> its mark in the text tree (py_trees' own symbols, no colour).
+STATUS_MARKS = {"SUCCESS": "✓", "FAILURE": "✕", "RUNNING": "*", "INVALID": "-"}
+#: Status -> (fill, border) colour of its node in the Graphviz rendering.
+STATUS_COLOURS = {
+    "SUCCESS": ("#b7e1a1", "#2e7d32"),
+    "FAILURE": ("#f4a6a6", "#c62828"),
+    "RUNNING": ("#ffe08a", "#b8860b"),
+    "INVALID": ("#eeeeee", "#9e9e9e"),
+}
+#: Kind -> (dot shape, extra style, label symbol, fill colour without statuses).
+_KIND_STYLE = {
+    "sequence": ("box", "", "→", "#ffcc80"),
+    "selector": ("octagon", "", "?", "#80deea"),
+    "parallel": ("parallelogram", "", "⇉", "#fff59d"),
+    "composite": ("box", "", "", "#e0e0e0"),
+    "decorator": ("ellipse", "", "", "#f8f8ff"),
+    "leaf": ("box", "rounded,", "", "#ffffff"),
+}
+DOT_TIMEOUT = 30.0  # [s] for one run of Graphviz's dot
+
+
+class GraphvizMissingError(RuntimeError):
+    """Graphviz's ``dot`` program is not on the PATH."""
+
+    def __init__(self, message: str | None = None) -> None:
+        super().__init__(message or (
+            "rendering svg/png needs Graphviz's `dot` program, which is not on the PATH; "
+            "install Graphviz (Debian/Ubuntu: sudo apt-get install graphviz; macOS: "
+            "brew install graphviz) or use the 'dot' format and render it elsewhere"))
+
+
+# --------------------------------------------------------------------------- node kinds
+
+def _subclass_names(*bases: type) -> set[str]:
+    names: set[str] = set()
+    todo = list(bases)
+    while todo:
+        cls = todo.pop()
+        if cls.__name__ not in names:
+            names.add(cls.__name__)
+            todo.extend(cls.__subclasses__())
+    return names
+
+
+def node_kind(type_name: str, n_children: int) -> str:
+    """``sequence``, ``selector``, ``parallel``, ``composite``, ``decorator`` or ``leaf``
+    for a node of class ``type_name``: by the py_trees class (or any imported subclass) of
+    that name; an unknown class by its number of children."""
+    if type_name in _subclass_names(py_trees.composites.Sequence):
+        return "sequence"
+    if type_name in _subclass_names(py_trees.composites.Selector) | {"Fallback"}:
+        return "selector"
+    if type_name in _subclass_names(py_trees.composites.Parallel):
+        return "parallel"
+    if type_name in _subclass_names(py_trees.composites.Composite):
+        return "composite"
+    if type_name in _subclass_names(py_trees.decorators.Decorator):
+        return "decorator"
+    if n_children == 0:
+        return "leaf"
+    return "decorator" if n_children == 1 else "composite"
+
+
+# --------------------------------------------------------------------------- structure
+
+def _walk(structure: list[dict[str, Any]]) -> list[tuple[dict[str, Any], int, list[bool]]]:
+    """(entry, depth, for each ancestor level below the root and the node itself: whether it
+    is its parent's last child) in depth-first order from the root."""
+    if not structure:
+        raise ValueError("empty tree structure")
+    by_path = {entry["path"]: entry for entry in structure}
+    roots = [entry for entry in structure if entry.get("parent") is None]
+    if len(roots) != 1:
+        raise ValueError(f"a tree structure needs one root, found {len(roots)}")
+    out: list[tuple[dict[str, Any], int, list[bool]]] = []
+    seen: set[str] = set()
+
+    def visit(entry: dict[str, Any], lasts: list[bool]) -> None:
+        if entry["path"] in seen:
+            raise ValueError(f"node {entry['path']!r} appears twice in the tree structure")
+        seen.add(entry["path"])
+        out.append((entry, len(lasts), lasts))
+        children = entry.get("children", [])
+        for i, child in enumerate(children):
+            if child not in by_path:
+                raise ValueError(f"node {entry['path']!r} has an unknown child {child!r}")
+            visit(by_path[child], [*lasts, i == len(children) - 1])
+
+    visit(roots[0], [])
+    return out
+
+
+def _status(statuses: Statuses | None, path: str) -> tuple[str, str]:
+    status, message = (statuses or {}).get(path, ("INVALID", ""))
+    status = str(getattr(status, "value", status))  # a py_trees Status or its value
+    return status, str(message or "")
+
+
+def live_statuses(root: py_trees.behaviour.Behaviour) -> dict[str, tuple[str, str]]:
+    """Each node's current (status, feedback message), keyed by node path."""
+    return {node_path(node): (node.status.value, str(node.feedback_message or ""))
+            for node in root.iterate()}
+
+
+def _unicode(structure: list[dict[str, Any]], statuses: Statuses | None) -> str:
+    rows = []
+    for entry, depth, lasts in _walk(structure):
+        prefix = "".join("    " if last else "│   " for last in lasts[:-1])
+        if depth:
+            prefix += "└── " if lasts[-1] else "├── "
+        rows.append((entry["path"], f"{prefix}{entry['name']} ({entry['type']})"))
+    if statuses is None:
+        return "\n".join(text for _, text in rows) + "\n"
+    width = max(len(text) for _, text in rows)
+    lines = []
+    for path, text in rows:
+        status, message = _status(statuses, path)
+        mark = STATUS_MARKS.get(status, "?")
+        line = f"{text.ljust(width)}  {mark} {status}"
+        if message:
+            line += f" — {' '.join(message.split())}"
+        lines.append(line)
+    return "\n".join(lines) + "\n"
+
+
+def _dot_string(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+
+
+def _dot(structure: list[dict[str, Any]], statuses: Statuses | None) -> str:
+    walk = _walk(structure)
+    ids = {entry["path"]: f"n{i}" for i, (entry, _, _) in enumerate(walk)}
+    root_name = walk[0][0]["name"]
+    lines = [
+        f"digraph {_dot_string(root_name)} {{",
+        '    graph [rankdir=TB, ordering=out, nodesep=0.3, ranksep=0.45, '
+        'fontname="Helvetica"];',
+        '    node [fontname="Helvetica", fontsize=11, style=filled, penwidth=1.2];',
+        "    edge [arrowsize=0.6];",
+    ]
+    for entry, _, _ in walk:
+        children = entry.get("children", [])
+        kind = node_kind(entry["type"], len(children))
+        shape, style, symbol, fill = _KIND_STYLE[kind]
+        name, type_name = entry["name"], entry["type"]
+        if symbol:
+            label = f"{symbol} {name}"
+        elif kind == "leaf" and type_name == name:
+            label = name
+        else:
+            label = f"{name}\n({type_name})"
+        attrs = [f"label={_dot_string(label)}", f"shape={shape}",
+                 f'style="{style}filled"']
+        tooltip = f"{entry['path']} ({type_name})"
+        if statuses is None:
+            attrs += [f'fillcolor="{fill}"', 'color="#555555"']
+        else:
+            status, message = _status(statuses, entry["path"])
+            fill, border = STATUS_COLOURS.get(status, ("#ffffff", "#000000"))
+            attrs += [f'fillcolor="{fill}"', f'color="{border}"']
+            tooltip += f": {status}" + (f" — {message}" if message else "")
+        attrs.append(f"tooltip={_dot_string(tooltip)}")
+        lines.append(f"    {ids[entry['path']]} [{', '.join(attrs)}];")
+    for entry, _, _ in walk:
+        for child in entry.get("children", []):
+            lines.append(f"    {ids[entry['path']]} -> {ids[child]};")
+    lines.append("}")
+    return "\n".join(lines) + "\n"
+
+
+def render_structure(structure: list[dict[str, Any]], statuses: Statuses | None = None,
+                     fmt: str = "unicode") -> str:
+    """Render a ``tree.json`` structure as ``unicode`` text or ``dot`` source, with each
+    node's status when ``statuses`` is given."""
+    if fmt == "unicode":
+        return _unicode(structure, statuses)
+    if fmt == "dot":
+        return _dot(structure, statuses)
+    raise ValueError(f"unknown format {fmt!r} for a tree structure; known formats: "
+                     f"{', '.join(STRUCTURE_FORMATS)}")
+
+
+# --------------------------------------------------------------------------- images
+
+def render_dot(source: str, fmt: str) -> str | bytes:
+    """Run Graphviz's ``dot`` on ``source``: ``svg`` gives text, ``png`` bytes."""
+    if fmt not in ("svg", "png"):
+        raise ValueError(f"unknown image format {fmt!r}; known formats: svg, png")
+    dot = shutil.which("dot")
+    if dot is None:
+        raise GraphvizMissingError()
+    try:
+        done = subprocess.run([dot, f"-T{fmt}"], input=source.encode(), capture_output=True,
+                              timeout=DOT_TIMEOUT, check=False)
+    except subprocess.TimeoutExpired:
+        raise RuntimeError(f"Graphviz's dot took over {DOT_TIMEOUT:g} s") from None
+    except OSError as exc:
+        raise GraphvizMissingError(f"could not run Graphviz's dot ({dot}): {exc}") from None
+    if done.returncode != 0:
+        raise RuntimeError(f"Graphviz's dot failed (exit {done.returncode}): "
+                           f"{done.stderr.decode(errors='replace').strip()}")
+    return done.stdout.decode() if fmt == "svg" else done.stdout
+
+
+# --------------------------------------------------------------------------- live trees
+
+def render_tree(root: py_trees.behaviour.Behaviour, fmt: str,
+                statuses: Statuses | None = None) -> str | bytes:
+    """Render a tree in one of `FORMATS`; ``png`` gives bytes, every other format text.
+
+    ``statuses`` (node path -> (status, message)) marks and colours the nodes in the
+    ``unicode``, ``dot``, ``svg`` and ``png`` renderings (`live_statuses` gives the tree's
+    own); ``xml`` ignores them.
+    """
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown format {fmt!r}; known formats: {', '.join(FORMATS)}")
+    if fmt == "xml":
+        try:
+            from trees.loader import tree_to_xml
+        except ImportError as exc:
+            raise RuntimeError(
+                f"the xml format needs trees.loader.tree_to_xml, which is unavailable: {exc}"
+            ) from None
+        return str(tree_to_xml(root))
+    structure = tree_structure(root)
+    if fmt in STRUCTURE_FORMATS:
+        return render_structure(structure, statuses, fmt)
+    return render_dot(render_structure(structure, statuses, "dot"), fmt)
+
+
+# --------------------------------------------------------------------------- replays
+
+def replay_frames(structure: list[dict[str, Any]],
+                  transitions: Iterable[Transition]) -> list[tuple[float, int, str]]:
+    """One frame per tick that had transitions, in time order: (platform time [s], tick,
+    the unicode tree with every node's status after that tick)."""
+    by_tick: dict[int, list[Transition]] = {}
+    for tr in transitions:
+        by_tick.setdefault(tr.tick, []).append(tr)
+    ticks = sorted(by_tick, key=lambda tick: (min(tr.t for tr in by_tick[tick]), tick))
+    state: dict[str, tuple[str, str]] = {}
+    frames = []
+    for tick in ticks:
+        for tr in by_tick[tick]:
+            state[tr.path] = (tr.new, tr.message)
+        t = min(tr.t for tr in by_tick[tick])
+        frames.append((t, tick, render_structure(structure, state, "unicode")))
+    return frames
+
+
+def replay_at(structure: list[dict[str, Any]], transitions: Iterable[Transition],
+              t: float) -> str:
+    """The unicode tree as it was at platform time ``t`` [s] (after the last transition at
+    or before ``t``), under a header line ``t = ... s, tick ...``."""
+    ordered = sorted(transitions, key=lambda tr: (tr.t, tr.tick))
+    before = [tr for tr in ordered if tr.t <= t]
+    if before:
+        last = before[-1]
+        header = f"t = {t:.3f} s, tick {last.tick} (last transition at {last.t:.3f} s)"
+    else:
+        header = f"t = {t:.3f} s, tick 0 (before the first transition)"
+    return header + "\n" + render_structure(structure, statuses_at(ordered, t), "unicode")
