@@ -84,6 +84,20 @@ class Platform(ABC):
         of a smooth change of plan."""
 
     @abstractmethod
+    def estop(self) -> None:
+        """Emergency stop: stop the arm now and refuse every motion command (PlatformError)
+        until `reset_estop`."""
+
+    @abstractmethod
+    def reset_estop(self) -> None:
+        """Clear an emergency stop; nothing moves until a new command."""
+
+    @property
+    @abstractmethod
+    def estopped(self) -> bool:
+        """True from `estop` until `reset_estop`."""
+
+    @abstractmethod
     def pause(self) -> None:
         """Protective stop: bring the commanded motion smoothly to rest (a speed override
         ramped to zero) and hold; `resume` continues it where it stopped."""

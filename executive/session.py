@@ -44,7 +44,7 @@ class StepRecord:
 
 @dataclass
 class SessionResult:
-    outcome: str  # "success" | "safe_abort" | "failure"
+    outcome: str  # "success" | "safe_abort" | "failure" | "aborted" | "estopped"
     reason: str
     steps: dict[str, StepRecord]
     sim_time: float
@@ -146,6 +146,7 @@ class Session:
         self.structure = tree_structure(self.root)
         self._ticks = 0
         self._logged: dict[str, int] = {}  # blackboard key -> id of the value last recorded
+        self._stop_request: str | None = None  # "abort" or "estop", set from any thread
         self.recording_error: str | None = None
 
     def _record(self, t_before: float, t_after: float) -> None:
@@ -251,6 +252,31 @@ class Session:
         elif key == "target":
             rec.log_trajectory("handover_goal", _hold_at(value.q_robot))
 
+    def request_abort(self) -> None:
+        """End the session at the next tick: halt the tree, stop the arm where it is (the
+        gripper stays as it is). Safe to call from any thread."""
+        if self._stop_request is None:
+            self._stop_request = "abort"
+
+    def request_estop(self) -> None:
+        """Emergency stop: the arm stops at once (the platform's e-stop latches until reset)
+        and the session ends at the next tick. Safe to call from any thread."""
+        self._stop_request = "estop"
+        self.platform.estop()
+
+    def _honour_stop(self) -> bool:
+        """Apply a pending abort or e-stop; True when the session must end now."""
+        request = self._stop_request
+        if request is None:
+            return False
+        self.root.stop(Status.INVALID)
+        if request == "estop":
+            self.platform.estop()
+        else:
+            self.platform.stop()
+        self.transitions.record(self.root)
+        return True
+
     def current_step(self) -> tuple[str, str]:
         """The handover step running now and its feedback message ("", "" when none)."""
         node = self.root.tip()
@@ -265,7 +291,7 @@ class Session:
         wall0 = time.perf_counter()
         t_start = self.platform.now()
         timed_out = False
-        while self.tick_once():
+        while not self._honour_stop() and self.tick_once():
             if on_tick is not None:
                 on_tick(self)
             if self.platform.now() - t_start > self.config.tree.max_duration:
@@ -281,7 +307,11 @@ class Session:
         holds = facts.get("person_holds_object")
         handover = self.root.children[0]
         failure = _blackboard_value("failure") or "unknown failure"
-        if timed_out:
+        if self._stop_request == "estop":
+            outcome, reason = "estopped", "emergency stop: the arm stopped where it was"
+        elif self._stop_request == "abort":
+            outcome, reason = "aborted", "stopped by the operator: the arm stopped where it was"
+        elif timed_out:
             outcome, reason = "failure", f"no end within {self.config.tree.max_duration:.0f} s"
         elif handover.status == Status.SUCCESS:
             if holds is False:

@@ -96,6 +96,7 @@ class PyBulletPlatform(Platform):
         self._rate = 1.0  # speed override: 1 running, 0 paused
         self._pausing = False
         self._paused_total = 0.0
+        self._estopped = False
         self._hold_q = np.asarray(q_start, dtype=float).copy()
         self._last_command = (self._hold_q.copy(), np.zeros(7), np.zeros(7))
         self._gripper_closing = False
@@ -243,6 +244,22 @@ class PyBulletPlatform(Platform):
             return
         self._command_arm(self._last_command[0], self._last_command[1])
 
+    # --- emergency stop ----------------------------------------------------------------------
+    def estop(self) -> None:
+        self._estopped = True
+        self.stop()
+
+    def reset_estop(self) -> None:
+        self._estopped = False
+
+    @property
+    def estopped(self) -> bool:
+        return self._estopped
+
+    def _refuse_if_estopped(self, what: str) -> None:
+        if self._estopped:
+            raise PlatformError(f"emergency stop engaged: {what} refused until it is reset")
+
     # --- protective stop ---------------------------------------------------------------------
     def pause(self) -> None:
         self._pausing = True
@@ -275,6 +292,7 @@ class PyBulletPlatform(Platform):
         return np.array([s[1] for s in st])
 
     def execute(self, trajectory: JointTrajectory) -> None:
+        self._refuse_if_estopped("a trajectory")
         q0 = trajectory.positions[0]
         err = np.abs(q0 - self.joint_positions())
         if not np.all(np.isfinite(trajectory.positions)):
@@ -292,6 +310,7 @@ class PyBulletPlatform(Platform):
         return self.config.time_step
 
     def servo(self, retargeter: JointRetargeter) -> None:
+        self._refuse_if_estopped("streaming")
         if abs(retargeter.dt - self.control_period) > 1e-12:
             raise PlatformError(f"the retargeter runs at dt = {retargeter.dt} s, the control "
                                 f"loop at {self.control_period} s")
@@ -331,6 +350,7 @@ class PyBulletPlatform(Platform):
                                 maxVelocity=0.08, physicsClientId=self.client)
 
     def gripper_open(self) -> None:
+        self._refuse_if_estopped("opening the gripper")
         self._gripper_closing = False
         self._command_fingers(FINGER_OPEN)
 
