@@ -44,6 +44,7 @@ KEYS: dict[str, str] = {
     "grasp_attempts": "list[dict]: every grasp tried, with why it failed",
     "person": "HumanKeypoints: the latest tracked person",
     "target": "HandoverTarget: the handover pose (moved with the hand during deliver)",
+    "carry": "JointTrajectory: the delivery's latest plan (the carry, then each re-target)",
     "delivery": "dict: re-targets made during deliver, goals skipped and why, largest shift",
     "release": "dict: baseline, peak pull and when the gripper opened",
     "retreat": "dict: whether the arm got home, or why it stayed where it was",

@@ -40,7 +40,7 @@ MAX_SHIFT = 0.35  # m: a hand further from where the pose was computed is not fo
 
 class Deliver(HandoverLeaf):
     reads = ("target", "observation", "grasp_plan", "person")
-    writes = ("target", "delivery")
+    writes = ("target", "delivery", "carry")
 
     def setup(self, **kwargs: Any) -> None:
         super().setup(**kwargs)
@@ -109,6 +109,7 @@ class Deliver(HandoverLeaf):
         self._retargeter = self._make_retargeter(opts)
         self._retargeter.set_target(ik.q)
         self.platform.servo(self._retargeter)
+        self.bb.carry = path
         target = self.bb.target
         target.T_world_tool = T
         target.q_robot = ik.q
@@ -137,6 +138,7 @@ class Deliver(HandoverLeaf):
             traj = plan_carry(self.robot, self.platform.joint_positions(), target.q_robot,
                               self.scene, self.config.tree.speed_scale, speed_limit=self.zone)
             self.platform.execute(traj)
+            self.bb.carry = traj
             self._started = True
             self._last_seen = now
             self._T0 = np.array(target.T_world_tool, float)

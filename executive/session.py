@@ -205,7 +205,7 @@ class Session:
         people = p.people()
         rec.log_person(people[0] if people else None)
         for key in ("frame", "observation", "prompt", "regions", "ranking", "grasp_plan",
-                    "target"):
+                    "target", "carry"):
             value = _blackboard_value(key)
             if value is None or self._logged.get(key) == id(value):
                 continue
@@ -251,6 +251,8 @@ class Session:
                 rec.log_trajectory(name, getattr(value, name))
         elif key == "target":
             rec.log_trajectory("handover_goal", _hold_at(value.q_robot))
+        elif key == "carry":
+            rec.log_trajectory("carry", value)
 
     def request_abort(self) -> None:
         """End the session at the next tick: halt the tree, stop the arm where it is (the

@@ -56,7 +56,7 @@
                              observation="{observation}" target="{target}"/>
         <Deliver name="Deliver"
                  target="{target}" observation="{observation}" grasp_plan="{grasp_plan}"
-                 person="{person}" delivery="{delivery}"/>
+                 person="{person}" delivery="{delivery}" carry="{carry}"/>
         <ReleaseOnPull name="Release on pull" target="{target}" release="{release}"/>
         <Retreat name="Retreat" retreat="{retreat}"/>
       </Sequence>
@@ -178,6 +178,7 @@
       <input_port name="grasp_plan" type="GraspPlan">the chosen grasp and its three trajectories</input_port>
       <input_port name="person" type="HumanKeypoints">the latest tracked person</input_port>
       <output_port name="delivery" type="dict">re-targets made during deliver, goals skipped and why, largest shift</output_port>
+      <output_port name="carry" type="JointTrajectory">the delivery's latest plan (the carry, then each re-target)</output_port>
     </Action>
     <Action ID="ReleaseOnPull">
       <input_port name="target" type="HandoverTarget">the handover pose (moved with the hand during deliver)</input_port>
