@@ -319,5 +319,37 @@ def replay(
         out.print(text, highlight=False, markup=False, soft_wrap=True)
 
 
+@app.command()
+def serve(
+    host: Annotated[str, typer.Option(
+        help="address to listen on; anything but 127.0.0.1/localhost/::1 lets other machines "
+             "reach the robot (the token still guards it)")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(min=1, max=65535)] = 8765,
+    token: Annotated[str | None, typer.Option(
+        envvar="HANDOVER_SERVICE_TOKEN",
+        help="the API token; default: a random one, printed at start")] = None,
+    sessions: Annotated[Path | None, typer.Option(
+        "--sessions", help="keep each session's folder here (<DIR>/<session id>)")] = None,
+    pace: Annotated[float, typer.Option(
+        min=0.0, help="simulated seconds per wall second (1 real time, 0 as fast as possible)")
+    ] = 1.0,
+) -> None:
+    """Serve the operator page and API: start handovers, watch the tree, STOP."""
+    if sessions is not None:
+        if sessions.exists() and not sessions.is_dir():
+            raise typer.BadParameter(f"{sessions} is not a folder", param_hint="--sessions")
+        sessions.mkdir(parents=True, exist_ok=True)
+    if token is not None and not token.strip():
+        raise typer.BadParameter("the token must not be empty", param_hint="--token")
+    from executive.service import serve as run_service
+
+    try:
+        run_service(host=host, port=port, token=token, sessions_dir=sessions, pace=pace,
+                    echo=lambda line: out.print(line, highlight=False, markup=False,
+                                                soft_wrap=True))
+    except KeyboardInterrupt:
+        pass
+
+
 if __name__ == "__main__":
     app()

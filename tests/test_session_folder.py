@@ -78,3 +78,19 @@ def test_replay_shows_the_tree_at_a_time(recorded: tuple[Path, SessionResult]) -
     bad = subprocess.run([sys.executable, "-m", "executive.cli", "replay", str(folder / "x")],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode != 0 and "not a session folder" in bad.stderr
+
+
+def test_the_recording_holds_scene_and_tree(recorded: tuple[Path, SessionResult]) -> None:
+    import rerun
+
+    folder, result = recorded
+    assert result.recording_error is None
+    schema = rerun.chunk.RrdReader(folder / "recording.rrd").store().schema()
+    entities = {str(e).strip("/") for e in schema.entity_paths()}
+    for wanted in ("tree", "world/camera/rgb", "prompt", "world/regions/human",
+                   "world/grasps/chosen", "world/plans/carry", "world/person/keypoints",
+                   "wrench/force/z"):
+        assert wanted in entities, (wanted, sorted(entities))
+    assert any(e.startswith("world/arm") for e in entities)
+    assert any(e.startswith("world/executed") for e in entities)
+    assert any("sim_time" in str(c) for c in schema.index_columns())

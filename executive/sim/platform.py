@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import tempfile
+import threading
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, TypeVar
 
 import numpy as np
 import pybullet as p
@@ -38,6 +42,21 @@ FRICTION = {"lateralFriction": 1.0, "spinningFriction": 0.005, "rollingFriction"
             "frictionAnchor": 1}
 
 
+T = TypeVar("T")
+
+
+def _locked(method: Callable[..., T]) -> Callable[..., T]:
+    """Serialise a platform method with the others so marked: an e-stop or a command from
+    another thread (the operator service) lands between two simulation steps, never inside
+    one (stop() clearing the trajectory that step() is sampling crashed the stepping thread)."""
+    @functools.wraps(method)
+    def wrapper(self: PyBulletPlatform, *args: Any, **kwargs: Any) -> T:
+        with self._lock:
+            return method(self, *args, **kwargs)
+
+    return wrapper
+
+
 def _pose_matrix(pos: tuple[float, ...], quat: tuple[float, ...]) -> FloatArray:
     T = np.eye(4)
     T[:3, :3] = np.asarray(p.getMatrixFromQuaternion(quat)).reshape(3, 3)
@@ -67,6 +86,7 @@ class PyBulletPlatform(Platform):
         monitor_limits: SpeedSeparationLimits | None = None,
     ) -> None:
         self.config = config
+        self._lock = threading.RLock()
         self.rng = np.random.default_rng(seed)
         model = make_object(object_name, instance)  # raises for unknown names before any sim
         self._tmp = tempfile.TemporaryDirectory(prefix="handover-sim-")
@@ -170,6 +190,7 @@ class PyBulletPlatform(Platform):
     def now(self) -> float:
         return self._t
 
+    @_locked
     def step(self, dt: float) -> None:
         if dt <= 0:
             raise PlatformError(f"step must be positive, got {dt} s")
@@ -245,10 +266,12 @@ class PyBulletPlatform(Platform):
         self._command_arm(self._last_command[0], self._last_command[1])
 
     # --- emergency stop ----------------------------------------------------------------------
+    @_locked
     def estop(self) -> None:
         self._estopped = True
         self.stop()
 
+    @_locked
     def reset_estop(self) -> None:
         self._estopped = False
 
@@ -261,9 +284,11 @@ class PyBulletPlatform(Platform):
             raise PlatformError(f"emergency stop engaged: {what} refused until it is reset")
 
     # --- protective stop ---------------------------------------------------------------------
+    @_locked
     def pause(self) -> None:
         self._pausing = True
 
+    @_locked
     def resume(self) -> None:
         if self._pausing and self._servo is not None:
             self._servo.reset(self._last_command[0])
@@ -291,6 +316,7 @@ class PyBulletPlatform(Platform):
         st = p.getJointStates(self.robot, self._arm, physicsClientId=self.client)
         return np.array([s[1] for s in st])
 
+    @_locked
     def execute(self, trajectory: JointTrajectory) -> None:
         self._refuse_if_estopped("a trajectory")
         q0 = trajectory.positions[0]
@@ -309,6 +335,7 @@ class PyBulletPlatform(Platform):
     def control_period(self) -> float:
         return self.config.time_step
 
+    @_locked
     def servo(self, retargeter: JointRetargeter) -> None:
         self._refuse_if_estopped("streaming")
         if abs(retargeter.dt - self.control_period) > 1e-12:
@@ -337,6 +364,7 @@ class PyBulletPlatform(Platform):
         err = np.abs(self._traj.positions[-1] - self.joint_positions())
         return bool(err.max() < 0.02 and self.arm_still(0.05))
 
+    @_locked
     def stop(self) -> None:
         self._hold_q = self.joint_positions()
         self._traj = None
@@ -349,11 +377,13 @@ class PyBulletPlatform(Platform):
                                 targetPosition=target, force=self.config.grip_force,
                                 maxVelocity=0.08, physicsClientId=self.client)
 
+    @_locked
     def gripper_open(self) -> None:
         self._refuse_if_estopped("opening the gripper")
         self._gripper_closing = False
         self._command_fingers(FINGER_OPEN)
 
+    @_locked
     def gripper_close(self) -> None:
         self._gripper_closing = True
         self._command_fingers(0.0)
@@ -438,6 +468,7 @@ class PyBulletPlatform(Platform):
                 self.object.body_id, physicsClientId=self.client)[0]),
         }
 
+    @_locked
     def close(self) -> None:
         with contextlib.suppress(Exception):
             p.disconnect(self.client)

@@ -1,0 +1,619 @@
+"""The operator service: a small HTTP API and a web page to start a simulated handover, watch
+its tree and camera, and stop it (abort, or an emergency stop that latches until reset).
+
+One session runs at a time, on its own thread. That thread is the only one that touches the
+session's behaviour tree, blackboard and platform state while the session runs (py_trees is
+not thread-safe): after every tick it publishes a *snapshot* (statuses, messages, the current
+step, sim time, the latest camera frame as JPEG) into the `SessionManager` under a lock, and
+the HTTP handlers read only those snapshots. Abort and e-stop requests set the session's own
+flags (`Session.request_abort` / `request_estop`, safe from any thread), honoured at the next
+tick.
+
+Every endpoint but the page (``GET /``) and its static files needs the token, as an
+``Authorization: Bearer <token>`` header or a ``?token=`` query parameter::
+
+    GET  /objects                 the object categories
+    POST /sessions                {"object": "mug", "seed": 0, "instance": 0} -> 201
+    GET  /sessions                the current session id, the e-stop latch, every session
+    GET  /sessions/{id}           status, step, message, outcome, reason, sim time
+    POST /sessions/{id}/abort     -> 202 (takes effect at the next tick)
+    POST /estop                   e-stop the running session; latch until /estop/reset
+    POST /estop/reset             clear the latch (and the platform's e-stop)
+    GET  /tree                    structure, statuses and messages (live snapshot)
+    GET  /tree.svg                that tree drawn by Graphviz (503 without `dot`)
+    GET  /tree.txt                that tree as text
+    GET  /frame.jpg               the latest camera frame with the region masks blended in
+
+Run it with ``handover serve`` (`serve`): it binds 127.0.0.1 unless told otherwise.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import secrets
+import threading
+import time
+import traceback
+from collections.abc import AsyncIterator, Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+from fastapi import Depends, FastAPI, HTTPException, Request
+from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.staticfiles import StaticFiles
+from py_trees.common import Status
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from executive.config import SessionConfig
+from executive.monitor import SpeedSeparationLimits
+from executive.session import Session, SessionResult, _blackboard_value, write_session_folder
+from executive.sim.objects import CATEGORIES, instances_of
+from executive.sim.platform import TABLE_TOP, PyBulletPlatform
+from executive.transitions import node_path, tree_structure
+from executive.tree_view import GraphvizMissingError, render_dot, render_structure
+from motion.robot import RobotModel
+from trees.handover import create_tree
+
+log = logging.getLogger(__name__)
+
+WEB_DIR = Path(__file__).resolve().parent / "web"
+#: Region colours in the camera image (RGB), as in the Rerun recording.
+HUMAN_COLOR = (255, 140, 0)
+ROBOT_COLOR = (30, 144, 255)
+MASK_ALPHA = 0.45
+JPEG_QUALITY = 85
+MAX_KEPT = 100  # finished sessions kept in memory (the oldest are dropped)
+SVG_CACHE = 8
+
+
+class ServiceError(Exception):
+    """A request the service refuses: ``status`` is the HTTP status, the message the detail."""
+
+    def __init__(self, status: int, detail: str) -> None:
+        super().__init__(detail)
+        self.status = status
+        self.detail = detail
+
+
+class HandoverRequest(BaseModel):
+    """Body of ``POST /sessions``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    object: str = Field(description="object category, see GET /objects")
+    seed: int = Field(0, ge=0, le=2**31 - 1, description="scene seed")
+    instance: int = Field(0, ge=0, description="which instance of the category")
+
+
+@dataclass
+class TreeSnapshot:
+    """What the HTTP side may read of a tree: copied by the session thread after a tick."""
+
+    session: str | None
+    structure: list[dict[str, Any]]
+    statuses: dict[str, str]
+    messages: dict[str, str]
+    version: int = 0
+
+    def as_json(self) -> dict[str, Any]:
+        return {"session": self.session, "structure": self.structure,
+                "statuses": self.statuses, "messages": self.messages,
+                "version": self.version}
+
+    def render_statuses(self) -> dict[str, tuple[str, str]]:
+        return {p: (s, self.messages.get(p, "")) for p, s in self.statuses.items()}
+
+
+@dataclass
+class SessionRun:
+    """One session as the service knows it; fields change only under the manager's lock."""
+
+    id: str
+    config: SessionConfig
+    session: Session | None  # dropped once the session thread has finished
+    thread: threading.Thread | None = None
+    status: str = "running"  # "running" | "ended"
+    step: str = ""
+    message: str = ""
+    sim_time: float = 0.0
+    started: float = field(default_factory=time.time)  # wall clock, s since the epoch
+    result: SessionResult | None = None
+    outcome: str | None = None
+    reason: str | None = None
+    error: str | None = None  # why the session thread failed, when it did
+    folder: Path | None = None
+    platform_open: bool = True
+    wake: threading.Event = field(default_factory=threading.Event)  # cuts a pacing sleep
+
+    def as_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "id": self.id, "status": self.status, "object": self.config.object,
+            "seed": self.config.seed, "instance": self.config.instance,
+            "step": self.step, "message": self.message, "sim_time": self.sim_time,
+            "started": self.started, "outcome": self.outcome, "reason": self.reason,
+            "error": self.error, "wall_time": None, "steps": None,
+            "folder": None if self.folder is None else str(self.folder),
+        }
+        if self.result is not None:
+            out["wall_time"] = self.result.wall_time
+            out["steps"] = {name: {"status": r.status, "message": r.message,
+                                   "duration_s": r.duration}
+                            for name, r in self.result.steps.items()}
+        return out
+
+
+def _overlay(rgb: np.ndarray, regions: Any) -> np.ndarray:
+    """The frame with the person's region and the robot's region tinted."""
+    img = np.asarray(rgb, dtype=np.uint8)[..., :3].astype(np.float32)
+    if regions is not None:
+        for mask, colour in ((getattr(regions, "mask_human", None), HUMAN_COLOR),
+                             (getattr(regions, "mask_robot", None), ROBOT_COLOR)):
+            if mask is None:
+                continue
+            m = np.asarray(mask, dtype=bool)
+            if m.shape != img.shape[:2]:
+                continue
+            img[m] = (1.0 - MASK_ALPHA) * img[m] + MASK_ALPHA * np.asarray(colour, np.float32)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def encode_frame(rgb: np.ndarray, regions: Any = None) -> bytes:
+    """JPEG bytes of an RGB frame with the region masks blended in."""
+    import cv2
+
+    bgr = cv2.cvtColor(_overlay(rgb, regions), cv2.COLOR_RGB2BGR)
+    ok, buf = cv2.imencode(".jpg", bgr, [int(cv2.IMWRITE_JPEG_QUALITY), JPEG_QUALITY])
+    if not ok:
+        raise RuntimeError("could not encode the camera frame as JPEG")
+    return bytes(buf.tobytes())
+
+
+def simulated_session(config: SessionConfig) -> Session:
+    """A session on a fresh pybullet world, built as `executive.session.run_simulated` does
+    (the caller closes ``session.platform``)."""
+    robot = RobotModel()
+    m = config.motion
+    limits = SpeedSeparationLimits(m.reduced_speed, m.zone_radius, m.min_separation)
+    platform = PyBulletPlatform(config.sim, config.object, config.instance, config.seed,
+                                     q_start=robot.observe, monitor_limits=limits)
+    try:
+        return Session(config, platform, robot, TABLE_TOP)
+    except BaseException:
+        platform.close()
+        raise
+
+
+def _close_platform(session: Session) -> None:
+    close = getattr(session.platform, "close", None)  # the abstract platform has none
+    if close is not None:
+        with contextlib.suppress(Exception):
+            close()
+
+
+class SessionManager:
+    """Holds the current session, its thread and snapshots, the finished sessions' results
+    and the service's e-stop latch. Every public method is safe from any thread."""
+
+    def __init__(self, sessions_dir: Path | None = None, pace: float = 1.0,
+                 config_base: SessionConfig | None = None,
+                 session_factory: Callable[[SessionConfig], Session] = simulated_session,
+                 ) -> None:
+        if pace < 0:
+            raise ValueError(f"pace must be >= 0 (0: as fast as possible), got {pace}")
+        self.sessions_dir = sessions_dir
+        self.pace = pace
+        self.config_base = config_base or SessionConfig()
+        self._factory = session_factory
+        self._lock = threading.Lock()
+        self._start_lock = threading.Lock()  # held while a session is being built
+        self._runs: dict[str, SessionRun] = {}
+        self._current: SessionRun | None = None
+        self._estop = False
+        self._frame: bytes | None = None
+        self._frame_version = 0
+        self._svg: dict[int, str] = {}
+        # before any session: the tree the base configuration builds, every node INVALID
+        root = create_tree(self.config_base)
+        structure = tree_structure(root)
+        self._snapshot = TreeSnapshot(None, structure,
+                                      {e["path"]: Status.INVALID.value for e in structure},
+                                      {e["path"]: "" for e in structure})
+
+    # --- requests ------------------------------------------------------------------------------
+    def config_for(self, request: HandoverRequest) -> SessionConfig:
+        """The base configuration with the request's object, seed and instance (ServiceError
+        422 for an unknown object or instance)."""
+        if request.object not in CATEGORIES:
+            raise ServiceError(422, f"unknown object {request.object!r}; known: "
+                                    f"{', '.join(CATEGORIES)}")
+        n = instances_of(request.object)
+        if request.instance >= n:
+            raise ServiceError(422, f"{request.object} has {n} instances "
+                                    f"(instance 0..{n - 1}), not {request.instance}")
+        data = self.config_base.model_dump()
+        data.update(object=request.object, seed=request.seed, instance=request.instance)
+        try:
+            return SessionConfig.model_validate(data)
+        except ValidationError as exc:
+            raise ServiceError(422, str(exc)) from None
+
+    def _refuse_if_busy(self) -> None:
+        """ServiceError 409 while the e-stop is latched or a session runs (lock held)."""
+        if self._estop:
+            raise ServiceError(409, "the emergency stop is engaged: reset it "
+                                    "(POST /estop/reset) before a new session")
+        if self._current is not None:
+            raise ServiceError(409, f"a session is running: {self._current.id}")
+
+    def start(self, request: HandoverRequest) -> SessionRun:
+        """Build a session for ``request`` and start its thread (ServiceError 409 while one
+        runs or the e-stop is engaged, 422 for a bad request)."""
+        config = self.config_for(request)
+        if not self._start_lock.acquire(blocking=False):
+            raise ServiceError(409, "a session is starting")
+        try:
+            with self._lock:
+                self._refuse_if_busy()
+            # built here, before its thread starts: nothing else touches a tree meanwhile
+            try:
+                session = self._factory(config)
+            except Exception as exc:
+                log.error("could not build a session:\n%s", traceback.format_exc())
+                raise ServiceError(500, f"could not start the session: "
+                                        f"{type(exc).__name__}: {exc}") from None
+            with self._lock:
+                try:
+                    self._refuse_if_busy()  # an e-stop may have come while it was built
+                except ServiceError:
+                    _close_platform(session)
+                    raise
+                run = SessionRun(id=session.session_id, config=config, session=session)
+                self._runs[run.id] = run
+                self._current = run
+                self._snapshot = TreeSnapshot(
+                    run.id, session.structure,
+                    {e["path"]: Status.INVALID.value for e in session.structure},
+                    {e["path"]: "" for e in session.structure},
+                    self._snapshot.version + 1)
+                self._frame = None
+                self._frame_version += 1
+                self._forget_old()
+                run.thread = threading.Thread(target=self._work, args=(run, session),
+                                              name=f"handover-session-{run.id}", daemon=True)
+                run.thread.start()
+            return run
+        finally:
+            self._start_lock.release()
+
+    def abort(self, session_id: str) -> SessionRun:
+        """Ask the session to stop at its next tick (ServiceError 404 unknown, 409 ended)."""
+        with self._lock:
+            run = self._runs.get(session_id)
+            if run is None:
+                raise ServiceError(404, f"no session {session_id!r}")
+            if run.status != "running" or run.session is None:
+                raise ServiceError(409, f"session {session_id} has ended ({run.outcome})")
+            run.session.request_abort()
+            run.wake.set()
+            return run
+
+    def estop(self) -> dict[str, Any]:
+        """Emergency-stop the running session (its platform stops at once, the session ends
+        at its next tick) and latch: no new session until `reset_estop`."""
+        with self._lock:
+            self._estop = True
+            run = self._current
+            if run is not None and run.session is not None and run.platform_open:
+                run.session.request_estop()  # sets the flag and calls platform.estop()
+                run.wake.set()
+            return {"estop": True, "session": None if run is None else run.id}
+
+    def reset_estop(self) -> dict[str, Any]:
+        """Clear the latch and, while its platform is still open, the platform's e-stop."""
+        with self._lock:
+            self._estop = False
+            run = self._current
+            if run is not None and run.session is not None and run.platform_open:
+                run.session.platform.reset_estop()
+            return {"estop": False}
+
+    # --- reads -----------------------------------------------------------------------------------
+    def get(self, session_id: str) -> dict[str, Any]:
+        with self._lock:
+            run = self._runs.get(session_id)
+            if run is None:
+                raise ServiceError(404, f"no session {session_id!r}")
+            return run.as_json()
+
+    def overview(self) -> dict[str, Any]:
+        with self._lock:
+            return {"current": None if self._current is None else self._current.id,
+                    "estop": self._estop, "frame_version": self._frame_version,
+                    "tree_version": self._snapshot.version,
+                    "sessions": [r.as_json() for r in self._runs.values()]}
+
+    @property
+    def estopped(self) -> bool:
+        with self._lock:
+            return self._estop
+
+    def snapshot(self) -> TreeSnapshot:
+        """The latest tree snapshot (its dicts are replaced, never changed, once published)."""
+        with self._lock:
+            return self._snapshot
+
+    def frame(self) -> bytes | None:
+        with self._lock:
+            return self._frame
+
+    def tree_svg(self) -> str:
+        """The tree snapshot drawn by Graphviz (cached per snapshot version)."""
+        snap = self.snapshot()
+        with self._lock:
+            cached = self._svg.get(snap.version)
+        if cached is not None:
+            return cached
+        svg = str(render_dot(render_structure(snap.structure, snap.render_statuses(), "dot"),
+                             "svg"))
+        with self._lock:
+            self._svg[snap.version] = svg
+            while len(self._svg) > SVG_CACHE:
+                self._svg.pop(min(self._svg))
+        return svg
+
+    def tree_text(self) -> str:
+        snap = self.snapshot()
+        return render_structure(snap.structure, snap.render_statuses(), "unicode")
+
+    def wait(self, session_id: str, timeout: float | None = None) -> bool:
+        """Block until the session's thread has finished; True when it has."""
+        with self._lock:
+            run = self._runs.get(session_id)
+            thread = None if run is None else run.thread
+        if thread is None:
+            return run is not None
+        thread.join(timeout)
+        return not thread.is_alive()
+
+    def shutdown(self, timeout: float = 30.0) -> None:
+        """Abort the running session and wait for its thread (service shutdown)."""
+        with self._lock:
+            run = self._current
+            if run is not None and run.session is not None:
+                run.session.request_abort()
+                run.wake.set()
+        if run is not None and run.thread is not None:
+            run.thread.join(timeout)
+
+    # --- the session thread ------------------------------------------------------------------
+    def _forget_old(self) -> None:
+        ended = [k for k, r in self._runs.items() if r.status == "ended"]
+        for key in ended[:max(0, len(self._runs) - MAX_KEPT)]:
+            del self._runs[key]
+
+    def _publish(self, run: SessionRun, session: Session,
+                 nodes: list[tuple[Any, str]], seen: dict[str, int]) -> None:
+        """Copy what the HTTP side shows of ``session`` (session thread only)."""
+        statuses = {path: node.status.value for node, path in nodes}
+        messages = {path: str(node.feedback_message or "") for node, path in nodes}
+        step, message = session.current_step()
+        sim_time = session.platform.now()
+        frame_value, regions = _blackboard_value("frame"), _blackboard_value("regions")
+        jpeg = None
+        key = (id(frame_value), id(regions))
+        if frame_value is not None and (seen.get("frame"), seen.get("regions")) != key:
+            seen["frame"], seen["regions"] = key
+            try:
+                jpeg = encode_frame(frame_value.rgb, regions)
+            except Exception as exc:  # a bad frame must not stop the session
+                log.warning("camera frame not shown: %s", exc)
+        with self._lock:
+            snap = self._snapshot
+            if snap.session != run.id or snap.statuses != statuses or \
+                    snap.messages != messages:
+                self._snapshot = TreeSnapshot(run.id, session.structure, statuses, messages,
+                                              snap.version + 1)
+            run.step, run.message, run.sim_time = step, message, sim_time
+            if jpeg is not None:
+                self._frame = jpeg
+                self._frame_version += 1
+
+    def _work(self, run: SessionRun, session: Session) -> None:
+        nodes = [(node, node_path(node)) for node in session.root.iterate()]
+        seen: dict[str, int] = {}
+        pace = self.pace
+        clock: dict[str, float] = {}
+
+        def on_tick(s: Session) -> None:
+            self._publish(run, s, nodes, seen)
+            if pace <= 0:
+                return
+            now, sim = time.perf_counter(), s.platform.now()
+            if not clock:
+                clock["wall0"], clock["sim0"] = now, sim
+            delay = clock["wall0"] + (sim - clock["sim0"]) / pace - now
+            if delay > 0:
+                run.wake.wait(delay)  # an abort or e-stop cuts the wait short
+            else:  # behind (a slow tick): go on from here, never run fast to catch up
+                clock["wall0"] -= delay
+
+        result: SessionResult | None = None
+        error: str | None = None
+        try:
+            result = session.run(on_tick)
+        except Exception as exc:
+            error = f"{type(exc).__name__}: {exc}"
+            log.error("session %s failed:\n%s", run.id, traceback.format_exc())
+            with contextlib.suppress(Exception):
+                session.root.stop(Status.INVALID)
+            with contextlib.suppress(Exception):
+                session.platform.stop()
+        with contextlib.suppress(Exception):
+            self._publish(run, session, nodes, seen)
+        with self._lock:
+            run.platform_open = False
+        _close_platform(session)
+        folder = None
+        if result is not None and self.sessions_dir is not None:
+            folder = self.sessions_dir / run.id
+            try:
+                write_session_folder(folder, run.config, result)
+            except Exception as exc:
+                log.error("session %s: could not write %s: %s", run.id, folder, exc)
+                folder = None
+        with self._lock:
+            run.result = result
+            run.folder = folder
+            run.error = error
+            if result is not None:
+                run.outcome, run.reason = result.outcome, result.reason
+                run.sim_time = result.sim_time
+            else:
+                run.outcome, run.reason = "error", f"the session failed: {error}"
+            run.status = "ended"
+            run.session = None
+            if self._current is run:
+                self._current = None
+
+
+# --------------------------------------------------------------------------- the app
+
+def require_token(request: Request) -> None:
+    """401 unless the request carries the app's token (Bearer header or ``?token=``)."""
+    token: str = request.app.state.token
+    given = request.query_params.get("token")
+    header = request.headers.get("authorization", "")
+    if header[:7].lower() == "bearer ":
+        given = header[7:].strip()
+    if given is None or not secrets.compare_digest(given.encode(), token.encode()):
+        raise HTTPException(401, "a valid token is needed (Authorization: Bearer <token> "
+                                 "or ?token=)", headers={"WWW-Authenticate": "Bearer"})
+
+
+Auth = Annotated[None, Depends(require_token)]
+
+
+def create_app(token: str, sessions_dir: Path | None = None, pace: float = 1.0,
+               config_base: SessionConfig | None = None,
+               session_factory: Callable[[SessionConfig], Session] = simulated_session,
+               ) -> FastAPI:
+    """The operator service. ``token`` guards every endpoint but the page; ``pace``: simulated
+    seconds per wall second (1 real time, 0 as fast as possible); ``sessions_dir``: where each
+    session's folder is written; ``config_base``: the configuration every request starts from.
+    """
+    if not token:
+        raise ValueError("the service needs a non-empty token")
+    manager = SessionManager(sessions_dir, pace, config_base, session_factory)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        yield
+        manager.shutdown()
+
+    app = FastAPI(title="Handover operator service", version="0.1.0", lifespan=lifespan,
+                  docs_url=None, redoc_url=None, openapi_url=None)
+    app.state.manager = manager
+    app.state.token = token
+
+    @app.exception_handler(ServiceError)
+    async def service_error(_: Request, exc: ServiceError) -> JSONResponse:
+        return JSONResponse({"detail": exc.detail}, status_code=exc.status)
+
+    @app.get("/", include_in_schema=False)
+    def page() -> FileResponse:
+        return FileResponse(WEB_DIR / "index.html", media_type="text/html",
+                            headers={"Cache-Control": "no-store"})
+
+    app.mount("/static", StaticFiles(directory=WEB_DIR), name="static")
+
+    @app.get("/objects")
+    def objects(_: Auth) -> dict[str, Any]:
+        return {"objects": list(CATEGORIES),
+                "instances": {name: instances_of(name) for name in CATEGORIES}}
+
+    @app.post("/sessions", status_code=201)
+    def start_session(body: HandoverRequest, _: Auth) -> dict[str, Any]:
+        run = manager.start(body)
+        return {"id": run.id, "status": "running"}
+
+    @app.get("/sessions")
+    def sessions(_: Auth) -> dict[str, Any]:
+        return manager.overview()
+
+    @app.get("/sessions/{session_id}")
+    def session(session_id: str, _: Auth) -> dict[str, Any]:
+        return manager.get(session_id)
+
+    @app.post("/sessions/{session_id}/abort", status_code=202)
+    def abort(session_id: str, _: Auth) -> dict[str, Any]:
+        run = manager.abort(session_id)
+        return {"id": run.id, "abort": "requested"}
+
+    @app.post("/estop")
+    def estop(_: Auth) -> dict[str, Any]:
+        return manager.estop()
+
+    @app.post("/estop/reset")
+    def estop_reset(_: Auth) -> dict[str, Any]:
+        return manager.reset_estop()
+
+    @app.get("/tree")
+    def tree(_: Auth) -> dict[str, Any]:
+        return manager.snapshot().as_json()
+
+    @app.get("/tree.svg")
+    def tree_svg(_: Auth) -> Response:
+        try:
+            svg = manager.tree_svg()
+        except GraphvizMissingError as exc:
+            raise ServiceError(503, str(exc)) from None
+        return Response(svg, media_type="image/svg+xml", headers={"Cache-Control": "no-store"})
+
+    @app.get("/tree.txt")
+    def tree_txt(_: Auth) -> Response:
+        return Response(manager.tree_text(), media_type="text/plain; charset=utf-8",
+                        headers={"Cache-Control": "no-store"})
+
+    @app.get("/frame.jpg")
+    def frame(_: Auth) -> Response:
+        jpeg = manager.frame()
+        if jpeg is None:
+            raise ServiceError(404, "no camera frame yet")
+        return Response(jpeg, media_type="image/jpeg", headers={"Cache-Control": "no-store"})
+
+    return app
+
+
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+def page_url(host: str, port: int, token: str) -> str:
+    shown = f"[{host}]" if ":" in host else host
+    return f"http://{shown}:{port}/?token={token}"
+
+
+def serve(host: str = "127.0.0.1", port: int = 8765, token: str | None = None,
+          sessions_dir: Path | None = None, pace: float = 1.0,
+          config_base: SessionConfig | None = None,
+          echo: Callable[[str], None] = print) -> None:
+    """Run the service with uvicorn until interrupted; a random token is made when none is
+    given, and printed with the page's URL."""
+    import uvicorn
+
+    token = token or secrets.token_urlsafe(24)
+    app = create_app(token, sessions_dir, pace, config_base)
+    if host not in LOOPBACK:
+        echo(f"warning: listening on {host}, not only this machine: anyone who can reach it "
+             "and has the token can move the robot")
+    echo(f"operator page: {page_url(host, port, token)}")
+    echo(f"token: {token}")
+    # no access log: the page's image URLs carry the token
+    uvicorn.run(app, host=host, port=port, log_level="warning", access_log=False)
+
+
+__all__ = ["HandoverRequest", "ServiceError", "SessionManager",
+           "SessionRun", "TreeSnapshot", "create_app", "encode_frame", "serve",
+           "simulated_session"]
