@@ -88,7 +88,7 @@ import rerun.urdf
 from motion.robot import ARM_JOINTS, FINGER_JOINTS, FINGER_STROKE, URDF_PATH, RobotModel
 from motion.trajectory import JointTrajectory
 from perception.types import Grasp, HumanKeypoints, RGBDFrame
-from perception.validation import as_pose, check_finite
+from perception.validation import as_points, as_pose, check_finite
 from perception.visual_prompt import VisualPrompt
 
 ARM_ENTITY = "world/arm"
@@ -223,17 +223,7 @@ def _node_key(node: object) -> tuple[Any, ...]:
 
 def _points(value: object, name: str) -> np.ndarray:
     """(N, 3) finite float array; N may be 0."""
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be an (N, 3) array of numbers: {exc}") from exc
-    if arr.size == 0:
-        return np.zeros((0, 3))
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (N, 3), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} contains NaN or infinite values")
-    return arr
+    return as_points(value, name)
 
 
 def _vector3(value: object, name: str) -> np.ndarray:

@@ -113,6 +113,7 @@ from scipy.spatial.distance import cdist
 
 from perception.exceptions import NoGraspError
 from perception.types import FloatArray, Grasp, GraspRanking
+from perception.validation import as_points
 
 IntArray = NDArray[np.intp]
 Precision = Literal["auto", "float64", "float32"]
@@ -184,14 +185,7 @@ def _check_precision(precision: str) -> None:
 
 def _as_points(name: str, value: ArrayLike) -> FloatArray:
     """(N, 3) finite float array, N may be 0; ValueError naming ``name`` otherwise."""
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.shape in ((0,), (0, 3)):
-        return np.zeros((0, 3))
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (N, 3), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} contains NaN or infinite values")
-    return arr
+    return as_points(value, name)
 
 
 def _as_poses(name: str, value: ArrayLike) -> FloatArray:

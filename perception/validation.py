@@ -56,3 +56,18 @@ def as_pose(value: object, name: str) -> FloatArray:
         raise ValueError(f"{name}'s upper-left 3x3 block is not a rotation "
                          "(orthonormal with det +1)")
     return arr
+
+
+def as_points(value: object, name: str) -> FloatArray:
+    """``value`` as a finite float (N, 3) array (N may be 0); ValueError naming ``name``."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be an (N, 3) array of numbers: {exc}") from exc
+    if arr.size == 0 and arr.shape in ((0,), (0, 3)):
+        return np.zeros((0, 3))
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (N, 3), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return arr
