@@ -92,13 +92,20 @@ def run(
         help="grasp choice: A3 (the paper's method) | A2 (person's region only) | "
              "A1 (no regions) | B1 (random robot-region grasp)")] = "A3",
     record: Annotated[Path | None, typer.Option(
-        help="keep the session's files (session.json, prompt.png) in this folder")] = None,
+        help="keep the session's files (session.json, transitions.jsonl, tree.json, "
+             "recording.rrd, prompt.png) in this folder")] = None,
+    viewer: Annotated[bool, typer.Option(
+        help="also stream the recording to a Rerun viewer it starts (needs --record and a "
+             "display)")] = False,
 ) -> None:
     """Run one simulated handover session."""
     _check_scene(object, instance)
     _check_out_path(json_path, "--json")
     if record is not None and record.exists() and not record.is_dir():
         raise typer.BadParameter(f"{record} is not a folder", param_hint="--record")
+    if viewer and record is None:
+        raise typer.BadParameter("--viewer streams the recording: give --record DIR too",
+                                 param_hint="--viewer")
     from typing import get_args
 
     from pydantic import ValidationError
@@ -159,7 +166,7 @@ def run(
                 status.update(f"[bold]{step}[/bold] {escape(message[:70])} "
                               f"(t = {session.platform.now():.1f} s)")
 
-        result = run_simulated(cfg, record=record, on_tick=progress)
+        result = run_simulated(cfg, record=record, on_tick=progress, viewer=viewer)
     table = Table(title=f"handover: {object} (instance {instance}, seed {seed})")
     for col in ("step", "status", "duration [s]", "detail"):
         table.add_column(col)

@@ -385,9 +385,10 @@ def write_session_folder(folder: Path, config: SessionConfig, result: SessionRes
 
 
 def run_simulated(config: SessionConfig, record: Path | None = None,
-                  on_tick: Callable[[Session], None] | None = None) -> SessionResult:
+                  on_tick: Callable[[Session], None] | None = None,
+                  viewer: bool = False) -> SessionResult:
     """Run one session on a fresh pybullet world; with ``record``, keep its files (and a
-    Rerun recording) in that folder."""
+    Rerun recording) in that folder, also streamed to a Rerun viewer with ``viewer``."""
     from executive.sim.platform import TABLE_TOP, PyBulletPlatform
 
     robot = RobotModel()
@@ -401,7 +402,7 @@ def run_simulated(config: SessionConfig, record: Path | None = None,
             from executive.recording import SessionRecorder
 
             record.mkdir(parents=True, exist_ok=True)
-            recorder = SessionRecorder(record / "recording.rrd", robot)
+            recorder = SessionRecorder(record / "recording.rrd", robot, spawn=viewer)
         result = Session(config, platform, robot, TABLE_TOP, recorder=recorder).run(on_tick)
     finally:
         if recorder is not None:

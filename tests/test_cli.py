@@ -84,3 +84,8 @@ def test_tree_formats(tmp_path) -> None:
     assert proc.returncode != 0 and "--out" in proc.stderr
     proc = run_cli("tree", "--format", "bogus")
     assert proc.returncode != 0 and "unknown format" in proc.stderr
+
+
+def test_viewer_needs_a_recording() -> None:
+    proc = run_cli("run", "--object", "mug", "--viewer")
+    assert proc.returncode != 0 and "--record" in proc.stderr
