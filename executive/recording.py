@@ -88,7 +88,7 @@ import rerun.urdf
 from motion.robot import ARM_JOINTS, FINGER_JOINTS, FINGER_STROKE, URDF_PATH, RobotModel
 from motion.trajectory import JointTrajectory
 from perception.types import Grasp, HumanKeypoints, RGBDFrame
-from perception.validation import as_points, as_pose, check_finite
+from perception.validation import as_points, as_pose, as_vector, check_finite
 from perception.visual_prompt import VisualPrompt
 
 ARM_ENTITY = "world/arm"
@@ -227,15 +227,7 @@ def _points(value: object, name: str) -> np.ndarray:
 
 
 def _vector3(value: object, name: str) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be 3 numbers: {exc}") from exc
-    if arr.shape != (3,):
-        raise ValueError(f"{name} must have shape (3,), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} contains NaN or infinite values")
-    return arr
+    return as_vector(value, name, 3)
 
 
 def _rgb(value: object, name: str) -> np.ndarray:
@@ -535,14 +527,7 @@ class SessionRecorder:
     # ------------------------------------------------------------------ motion
     def _fk(self, q: object, name: str = "q") -> None:
         """Forward kinematics of every frame into the recorder's own data (cached per q)."""
-        try:
-            qa = np.asarray(q, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"{name} must be 7 joint angles: {exc}") from exc
-        if qa.shape != (7,):
-            raise ValueError(f"{name} must have shape (7,), got {qa.shape}")
-        if not np.all(np.isfinite(qa)):
-            raise ValueError(f"{name} contains NaN or infinite values")
+        qa = as_vector(q, name, 7)
         key = qa.tobytes()
         if key == self._fk_key:
             return

@@ -83,7 +83,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from perception.exceptions import GroundingError
-from perception.pointcloud import backproject, transform_points
+from perception.pointcloud import backproject, grid_keys, transform_points, voxel_thin
 from perception.types import FloatArray, ObjectObservation, RegionCells
 from perception.visual_prompt import VisualPrompt
 
@@ -296,26 +296,6 @@ def _finger_loops(observation: ObjectObservation, opts: GeometricGrounderOptions
     return out
 
 
-def _grid_keys(points: FloatArray, size: float) -> NDArray[np.int64]:
-    """One integer per grid cell of side ``size`` (m) holding each point (any dimension); a
-    1-D key sorts far faster than rows."""
-    idx = np.floor(points / size).astype(np.int64)
-    idx -= idx.min(axis=0)
-    span = idx.max(axis=0) + 1
-    key = np.zeros(len(points), dtype=np.int64)
-    for d in range(points.shape[1]):
-        key = key * span[d] + idx[:, d]
-    return key
-
-
-def _voxel_thin(points: FloatArray, voxel: float) -> FloatArray:
-    """One point per occupied voxel (the first in row order), for fast clearance queries."""
-    if len(points) == 0:
-        return points
-    _, first = np.unique(_grid_keys(points, voxel), return_index=True)
-    return points[np.sort(first)]
-
-
 def _distance_to(points: FloatArray, others: FloatArray) -> FloatArray:
     """Distance (m) from each point to the nearest of ``others``, inf when there are none.
 
@@ -326,9 +306,9 @@ def _distance_to(points: FloatArray, others: FloatArray) -> FloatArray:
         return np.full(len(points), np.inf)
     if len(points) == 0:
         return np.zeros(0)
-    _, first, inverse = np.unique(_grid_keys(points, _VOXEL), return_index=True,
+    _, first, inverse = np.unique(grid_keys(points, _VOXEL), return_index=True,
                                   return_inverse=True)
-    d, _ = cKDTree(_voxel_thin(others, _VOXEL)).query(points[first])
+    d, _ = cKDTree(voxel_thin(others, _VOXEL)).query(points[first])
     return np.asarray(d, dtype=float)[inverse.ravel()]
 
 
@@ -375,7 +355,7 @@ def analyse_shape(observation: ObjectObservation,
 
     # 1. footprint cells and principal axes
     xy_r = pts[raised, :2]
-    _, first = np.unique(_grid_keys(xy_r, opts.cell_size), return_index=True)
+    _, first = np.unique(grid_keys(xy_r, opts.cell_size), return_index=True)
     centres = (np.floor(xy_r[first] / opts.cell_size) + 0.5) * opts.cell_size
     centre = centres.mean(axis=0)
     if len(centres) < 3:

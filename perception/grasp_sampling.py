@@ -69,7 +69,7 @@ from scipy.spatial import cKDTree
 from perception.exceptions import NoGraspError
 from perception.gripper import GEN3_GRIPPER, GripperGeometry
 from perception.types import FloatArray, Grasp
-from perception.validation import check_finite, check_float, check_int
+from perception.validation import as_vector, check_finite, check_float, check_int
 
 MIN_CLOUD_POINTS = 30
 """Fewest input points ``sample_grasps`` accepts."""
@@ -226,15 +226,7 @@ def _as_points(value: object, name: str, min_count: int) -> FloatArray:
 
 
 def _as_vec3(value: object, name: str) -> FloatArray:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a 3-vector of numbers: {exc}") from exc
-    if arr.shape != (3,):
-        raise ValueError(f"{name} must have shape (3,), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} contains NaN or infinite values")
-    return arr
+    return as_vector(value, name, 3)
 
 
 # ----------------------------------------------------------------------------- geometry helpers

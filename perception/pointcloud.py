@@ -104,6 +104,26 @@ def observe_object(
     )
 
 
+def grid_keys(points: FloatArray, size: float) -> NDArray[np.int64]:
+    """One integer per grid cell of side ``size`` (m) holding each point (any dimension); a
+    1-D key sorts far faster than rows."""
+    idx = np.floor(points / size).astype(np.int64)
+    idx -= idx.min(axis=0)
+    span = idx.max(axis=0) + 1
+    key = np.zeros(len(points), dtype=np.int64)
+    for d in range(points.shape[1]):
+        key = key * span[d] + idx[:, d]
+    return key
+
+
+def voxel_thin(points: FloatArray, voxel: float) -> FloatArray:
+    """One point per occupied ``voxel`` cube (the first in row order), order kept."""
+    if len(points) == 0:
+        return points
+    _, first = np.unique(grid_keys(points, voxel), return_index=True)
+    return points[np.sort(first)]
+
+
 def filled_object_cloud(observation: ObjectObservation) -> FloatArray:
     """The object's world-frame cloud with the unseen underside filled in (m): every point is
     also dropped onto the surface the object rests on, so the cloud bounds its volume."""
@@ -143,9 +163,7 @@ def obstacle_cloud(
     pts = pts[pts[:, 2] > support_height + min_height]
     if len(pts) == 0:
         return np.zeros((0, 3))
-    keys = np.floor(pts / voxel).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
-    return pts[np.sort(first)]
+    return voxel_thin(pts, voxel)
 
 
 def solid_columns(points: FloatArray, support_height: float, voxel: float = 0.01) -> FloatArray:
