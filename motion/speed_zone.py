@@ -4,7 +4,7 @@
 part of the arm or of the held object is within ``radius`` of the person's model in the
 `CollisionScene`, no limit elsewhere. `motion.trajectory.time_optimal` turns that into a
 path-dependent joint velocity limit for TOPP-RA; `retarget_within_zone` slows a ruckig
-re-target until it keeps the limit, and `SpeedZone.joint_scale` bounds any direction.
+re-target until it keeps the limit.
 """
 
 from __future__ import annotations
@@ -129,19 +129,6 @@ class SpeedZone:
         """Linear speed of the frame [m/s] for joint velocities ``qd`` [rad/s]."""
         J = self.model.frame_jacobian(q, self.frame)[:3]
         return float(np.linalg.norm(J @ np.asarray(qd, float)))
-
-    def joint_scale(self, q: FloatArray, v_max: FloatArray) -> float:
-        """Fraction of ``v_max`` that keeps the tool under the cap whatever the direction.
-
-        |J qd| <= sum_i |J_i| |qd_i|, so scaling every joint's limit by
-        cap / sum_i |J_i| v_max_i bounds the tool speed at ``q``; 1 outside the zone.
-        """
-        cap = self.speed_cap(q)
-        if not np.isfinite(cap):
-            return 1.0
-        J = self.model.frame_jacobian(q, self.frame)[:3]
-        bound = float(np.linalg.norm(J, axis=0) @ np.asarray(v_max, float))
-        return float(min(1.0, cap / max(bound, 1e-9)))
 
 
 def retarget_within_zone(

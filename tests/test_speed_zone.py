@@ -38,7 +38,6 @@ def test_no_person_no_limit() -> None:
     zone = _zone(person=False)
     q0, q1 = _towards_person()
     assert zone.speed_cap(q1) == np.inf
-    assert zone.joint_scale(q1, MODEL.v_max) == 1.0
     assert np.all(np.isinf(zone.speed_caps(np.vstack([q0, q1]))))
 
 
@@ -49,12 +48,6 @@ def test_the_cap_applies_near_the_person_only() -> None:
     far[0] = np.pi  # the arm turned away from the person
     assert zone.speed_cap(far) == np.inf
     assert zone.speed_cap(q1) == pytest.approx(0.25 * 0.85)
-    # whichever way the joints move within the scaled limits, the tool stays under the cap
-    k = zone.joint_scale(q1, MODEL.v_max)
-    rng = np.random.default_rng(0)
-    for _ in range(200):
-        qd = rng.choice([-1.0, 1.0], 7) * MODEL.v_max * k
-        assert zone.tool_speed(q1, qd) <= zone.speed_cap(q1) + 1e-9
 
 
 @settings(max_examples=20, deadline=None, derandomize=True)
