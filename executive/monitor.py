@@ -13,16 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from motion.speed_zone import SpeedZoneOptions
 from perception.types import FloatArray
-
-
-@dataclass(frozen=True)
-class SpeedSeparationLimits:
-    """ISO 10218-1-style limits [m/s, m]."""
-
-    reduced_speed: float = 0.25
-    radius: float = 0.5
-    min_separation: float = 0.05
 
 
 @dataclass
@@ -43,12 +35,13 @@ class SpeedSeparationMonitor:
     Parameters
     ----------
     limits
-        The limits checked.
+        The limits checked (those the plans keep: reduced speed, zone radius, minimum
+        separation).
     log_states
         Keep every step's state (time, joints, tool speed, distances) for later checks.
     """
 
-    limits: SpeedSeparationLimits = field(default_factory=SpeedSeparationLimits)
+    limits: SpeedZoneOptions = field(default_factory=SpeedZoneOptions)
     log_states: bool = True
     peak_speed_near_person: float = 0.0
     peak_commanded_near_person: float = 0.0

@@ -48,13 +48,16 @@ from py_trees.common import Status
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from executive.config import SessionConfig
-from executive.monitor import SpeedSeparationLimits
-from executive.session import Session, SessionResult, _blackboard_value, write_session_folder
+from executive.session import (
+    Session,
+    SessionResult,
+    _blackboard_value,
+    simulated_session,
+    write_session_folder,
+)
 from executive.sim.objects import CATEGORIES, instances_of
-from executive.sim.platform import TABLE_TOP, PyBulletPlatform
 from executive.transitions import node_path, tree_structure
 from executive.tree_view import GraphvizMissingError, render_dot, render_structure
-from motion.robot import RobotModel
 from trees.handover import create_tree
 
 log = logging.getLogger(__name__)
@@ -169,21 +172,6 @@ def encode_frame(rgb: np.ndarray, regions: Any = None) -> bytes:
     if not ok:
         raise RuntimeError("could not encode the camera frame as JPEG")
     return bytes(buf.tobytes())
-
-
-def simulated_session(config: SessionConfig) -> Session:
-    """A session on a fresh pybullet world, built as `executive.session.run_simulated` does
-    (the caller closes ``session.platform``)."""
-    robot = RobotModel()
-    m = config.motion
-    limits = SpeedSeparationLimits(m.reduced_speed, m.zone_radius, m.min_separation)
-    platform = PyBulletPlatform(config.sim, config.object, config.instance, config.seed,
-                                     q_start=robot.observe, monitor_limits=limits)
-    try:
-        return Session(config, platform, robot, TABLE_TOP)
-    except BaseException:
-        platform.close()
-        raise
 
 
 def _close_platform(session: Session) -> None:

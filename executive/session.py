@@ -18,7 +18,6 @@ from py_trees.common import Status
 from behaviours.common import NAMESPACE, wait_for_jobs
 from executive.config import SessionConfig
 from executive.guard import GuardOptions, SeparationGuard
-from executive.monitor import SpeedSeparationLimits
 from executive.platform import Platform
 from executive.transitions import Transition, TransitionLog, node_path, tree_structure
 from motion.collision import CollisionOptions, CollisionScene
@@ -384,30 +383,40 @@ def write_session_folder(folder: Path, config: SessionConfig, result: SessionRes
             raise OSError(f"could not write {folder / 'prompt.png'}")
 
 
+def simulated_session(config: SessionConfig, recorder: Any | None = None) -> Session:
+    """A session on a fresh pybullet world (the caller closes ``session.platform``)."""
+    from executive.sim.platform import TABLE_TOP, PyBulletPlatform
+
+    robot = RobotModel()
+    platform = PyBulletPlatform(config.sim, config.object, config.instance, config.seed,
+                                q_start=robot.observe, monitor_limits=speed_zone_options(config))
+    try:
+        return Session(config, platform, robot, TABLE_TOP, recorder=recorder)
+    except BaseException:
+        platform.close()
+        raise
+
+
 def run_simulated(config: SessionConfig, record: Path | None = None,
                   on_tick: Callable[[Session], None] | None = None,
                   viewer: bool = False) -> SessionResult:
     """Run one session on a fresh pybullet world; with ``record``, keep its files (and a
     Rerun recording) in that folder, also streamed to a Rerun viewer with ``viewer``."""
-    from executive.sim.platform import TABLE_TOP, PyBulletPlatform
-
-    robot = RobotModel()
-    m = config.motion
-    limits = SpeedSeparationLimits(m.reduced_speed, m.zone_radius, m.min_separation)
-    platform = PyBulletPlatform(config.sim, config.object, config.instance, config.seed,
-                                q_start=robot.observe, monitor_limits=limits)
     recorder = None
-    try:
-        if record is not None:
-            from executive.recording import SessionRecorder
+    if record is not None:
+        from executive.recording import SessionRecorder
 
-            record.mkdir(parents=True, exist_ok=True)
-            recorder = SessionRecorder(record / "recording.rrd", robot, spawn=viewer)
-        result = Session(config, platform, robot, TABLE_TOP, recorder=recorder).run(on_tick)
+        record.mkdir(parents=True, exist_ok=True)
+        recorder = SessionRecorder(record / "recording.rrd", RobotModel(), spawn=viewer)
+    try:
+        session = simulated_session(config, recorder)
+        try:
+            result = session.run(on_tick)
+        finally:
+            session.platform.close()  # type: ignore[attr-defined]
     finally:
         if recorder is not None:
             recorder.close()
-        platform.close()
     if record is not None:
         write_session_folder(record, config, result)
     return result

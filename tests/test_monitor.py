@@ -2,13 +2,14 @@
 
 import numpy as np
 
-from executive.monitor import SpeedSeparationLimits, SpeedSeparationMonitor
+from executive.monitor import SpeedSeparationMonitor
+from motion.speed_zone import SpeedZoneOptions
 
 Q = np.zeros(7)
 
 
 def test_speed_counts_only_near_the_person() -> None:
-    m = SpeedSeparationMonitor(SpeedSeparationLimits(0.25, 0.5, 0.05))
+    m = SpeedSeparationMonitor(SpeedZoneOptions(0.25, 0.5, 0.05))
     m.observe(0.0, Q, 1.0, 0.8, 0.9)  # fast but far away
     m.observe(0.1, Q, 0.2, 0.4, 0.5)
     assert m.peak_speed == 1.0 and m.peak_speed_near_person == 0.2

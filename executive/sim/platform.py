@@ -15,13 +15,14 @@ import numpy as np
 import pybullet as p
 
 from executive.config import SimConfig
-from executive.monitor import SpeedSeparationLimits, SpeedSeparationMonitor
+from executive.monitor import SpeedSeparationMonitor
 from executive.platform import GripperState, Platform, PlatformError, Wrench
 from executive.sim import quiet_stdout
 from executive.sim.objects import SpawnedObject, human_region_centroid, make_object, spawn_object
 from executive.sim.person import ObjectProbe, PersonState, SimulatedPerson
 from motion.retarget import JointRetargeter
 from motion.robot import ARM_JOINTS, FINGER_JOINTS, URDF_PATH, RobotModel
+from motion.speed_zone import SpeedZoneOptions
 from motion.trajectory import JointTrajectory
 from perception.types import (
     LABEL_HUMAN,
@@ -83,7 +84,7 @@ class PyBulletPlatform(Platform):
         seed: int,
         q_start: FloatArray,
         workdir: Path | None = None,
-        monitor_limits: SpeedSeparationLimits | None = None,
+        monitor_limits: SpeedZoneOptions | None = None,
     ) -> None:
         self.config = config
         self._lock = threading.RLock()
@@ -123,7 +124,7 @@ class PyBulletPlatform(Platform):
         self.peak_tool_speed = 0.0
         self.peak_wrench_change = 0.0
         self.monitor: SpeedSeparationMonitor = SpeedSeparationMonitor(
-            monitor_limits or SpeedSeparationLimits())
+            monitor_limits or SpeedZoneOptions())
         self._kinematics = RobotModel()  # the commanded tool speed, for the monitor
 
     # --- world building ------------------------------------------------------------------------
