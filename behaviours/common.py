@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures as cf
 import threading
+import traceback
 from collections.abc import Callable, Coroutine
 from typing import Any
 
@@ -18,13 +19,17 @@ import numpy as np
 import py_trees
 from py_trees.common import Access, Status
 
+from executive.backends import Backends
 from executive.config import SessionConfig
-from executive.platform import Platform
+from executive.platform import Platform, PlatformError
 from motion.collision import CollisionScene
+from motion.exceptions import MotionError
 from motion.grasp_plan import GraspPlan
 from motion.speed_zone import SpeedZone
+from perception.exceptions import PerceptionError
 from perception.pointcloud import filled_object_cloud
 from perception.types import FloatArray, ObjectObservation
+from perception.vlm_client import VLMError
 
 NAMESPACE = "/handover"
 
@@ -46,10 +51,16 @@ KEYS: dict[str, str] = {
     "target": "HandoverTarget: the handover pose (moved with the hand during deliver)",
     "carry": "JointTrajectory: the delivery's latest plan (the carry, then each re-target)",
     "delivery": "dict: re-targets made during deliver, goals skipped and why, largest shift",
+    "free_wrench": "dict: wrist force (N, world) while no hand was near the held object, when",
     "release": "dict: baseline, peak pull and when the gripper opened",
     "retreat": "dict: whether the arm got home, or why it stayed where it was",
     "failure": "str: the reason of the last failing step",
+    "leaf_errors": "list[dict]: exceptions of unexpected types leaves caught (bugs survived)",
 }
+
+# What a leaf may meet in normal operation; any other exception it catches is a bug.
+EXPECTED_ERRORS: tuple[type[BaseException], ...] = (
+    PerceptionError, MotionError, PlatformError, VLMError)
 
 def held_points_tool(observation: ObjectObservation, plan: GraspPlan) -> FloatArray:
     """The object's cloud in the tool frame of the grasp that holds it, m, with the unseen
@@ -108,7 +119,7 @@ class HandoverLeaf(py_trees.behaviour.Behaviour):
         self.bb = self.attach_blackboard_client(name=name, namespace=NAMESPACE)
         for key in self.reads:
             self.bb.register_key(key=key, access=Access.READ)
-        for key in (*self.writes, "failure"):
+        for key in (*self.writes, "failure", "leaf_errors"):
             self.bb.register_key(key=key, access=Access.WRITE)
         self._platform: Platform | None = None
         self._config: SessionConfig | None = None
@@ -122,6 +133,7 @@ class HandoverLeaf(py_trees.behaviour.Behaviour):
         self._config = config
         self._scene: CollisionScene | None = kwargs.get("scene")
         self._zone: SpeedZone | None = kwargs.get("zone")
+        self._backends: Backends = kwargs.get("backends") or Backends()
 
     @property
     def platform(self) -> Platform:
@@ -134,6 +146,11 @@ class HandoverLeaf(py_trees.behaviour.Behaviour):
         if self._config is None:
             raise RuntimeError(f"{self.name} was ticked before setup()")
         return self._config
+
+    @property
+    def backends(self) -> Backends:
+        """The detector, grasp proposer and VLM transport this leaf calls."""
+        return self._backends
 
     @property
     def scene(self) -> CollisionScene:
@@ -155,10 +172,24 @@ class HandoverLeaf(py_trees.behaviour.Behaviour):
         self.logger.debug(f"{self.name} failed: {reason}")
         return Status.FAILURE
 
+    def note_exception(self, exc: BaseException) -> None:
+        """Keep a caught exception of an unexpected type (not in EXPECTED_ERRORS) on the
+        blackboard (``leaf_errors``): it is a bug the tree survived, and fault campaigns
+        report it."""
+        if isinstance(exc, EXPECTED_ERRORS):
+            return
+        errors = self.bb.leaf_errors if self.bb.exists("leaf_errors") else None
+        if errors is None:
+            errors = []
+        errors.append({"leaf": self.name, "type": type(exc).__name__, "message": str(exc)[:300],
+                       "traceback": "".join(traceback.format_exception(exc)[-4:])[-1500:]})
+        self.bb.leaf_errors = errors
+
     def update(self) -> Status:
         try:
             return self.step()
         except Exception as exc:  # a leaf never lets an exception out
+            self.note_exception(exc)
             return self.fail(f"{type(exc).__name__}: {exc}")
 
     def step(self) -> Status:
@@ -213,6 +244,7 @@ class AsyncLeaf(HandoverLeaf):
             return self.fail("the job was cancelled")
         exc = future.exception()
         if exc is not None:
+            self.note_exception(exc)
             return self.failed(exc)
         return self.done(future.result())
 

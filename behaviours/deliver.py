@@ -11,7 +11,10 @@ goal that cannot be served is skipped and the last good one kept.
 Each re-targeted move is slowed until the tool keeps the reduced speed wherever it is near
 the person (`motion.speed_zone.retarget_within_zone`), and streamed with those limits. The
 arm comes to a smooth stop, and the step fails, when the person is lost for
-``LOST_PERSON_TIMEOUT`` s. A person whose body comes too close is the separation guard's
+``LOST_PERSON_TIMEOUT`` s. A person who takes hold of the object on its way (their hand at its
+handle, pulling by more than the release threshold above the force measured while nobody was
+near it) stops the arm smoothly where it is; the step then succeeds and the release follows.
+A person whose body comes too close is the separation guard's
 business (`executive/guard.py`): it holds the arm, and the goal is not followed meanwhile.
 """
 
@@ -35,12 +38,14 @@ from perception.types import FloatArray, HumanKeypoints
 
 LOST_PERSON_TIMEOUT = 1.0  # s without the person before delivery stops
 MAX_SHIFT = 0.35  # m: a hand further from where the pose was computed is not followed
+FREE_WINDOW = 0.3  # s of wrist force averaged while nobody is near the held object
+FREE_CLEARANCE = 0.10  # m beyond the release's hand distance that counts as "nobody near"
 
 
 
 class Deliver(HandoverLeaf):
     reads = ("target", "observation", "grasp_plan", "person")
-    writes = ("target", "delivery", "carry")
+    writes = ("target", "delivery", "carry", "free_wrench")
 
     def setup(self, **kwargs: Any) -> None:
         super().setup(**kwargs)
@@ -54,6 +59,46 @@ class Deliver(HandoverLeaf):
         self._shift = np.zeros(3)
         self._goal_q: FloatArray | None = None
         self._log: dict[str, Any] = {"retargets": 0, "skipped": {}, "peak_shift_m": 0.0}
+        self._free: list[tuple[float, FloatArray]] = []
+        self.bb.free_wrench = None
+        self._held_since: float | None = None
+        self._taken_hold = False
+
+    def _person_took_hold(self, person: HumanKeypoints | None, now: float) -> bool:
+        """A hand at the object's handle pulling on it (the release threshold above the free
+        baseline, for the release's hold time): the person grabbed it on its way."""
+        free = self.bb.free_wrench
+        target = self.bb.target
+        if person is None or free is None:
+            self._held_since = None
+            return False
+        T_now = self.robot.fk(self.platform.joint_positions(), "tool_frame")
+        T_goal = np.asarray(target.T_world_tool, float)
+        handle = T_now[:3, :3] @ (T_goal[:3, :3].T @ (np.asarray(target.hand_point) -
+                                                      T_goal[:3, 3])) + T_now[:3, 3]
+        cfg = self.config.release
+        pull = float(np.linalg.norm(self.platform.wrench().force - np.asarray(free["force"])))
+        if np.linalg.norm(np.asarray(person.wrist) - handle) > cfg.hand_distance \
+                or pull <= cfg.threshold:
+            self._held_since = None
+            return False
+        self._held_since = now if self._held_since is None else self._held_since
+        return now - self._held_since >= cfg.hold_time
+
+    def _sample_free_wrench(self, person: HumanKeypoints | None, now: float) -> None:
+        """Average the wrist force while no hand is near the held object: the pull detector's
+        baseline when the person grabs the object before the arm has stopped."""
+        tool = self.robot.fk(self.platform.joint_positions(), "tool_frame")[:3, 3]
+        far = self.config.release.hand_distance + FREE_CLEARANCE
+        if person is not None and np.linalg.norm(np.asarray(person.wrist) - tool) < far:
+            self._free = []  # a hand is there: what comes next is not the object alone
+            return
+        self._free.append((now, self.platform.wrench().force))
+        self._free = [(t, f) for t, f in self._free if now - t <= FREE_WINDOW]
+        if len(self._free) >= 3:
+            self.bb.free_wrench = {
+                "force": np.median([f for _, f in self._free], axis=0).tolist(), "t": now,
+                "samples": len(self._free)}
 
     # ------------------------------------------------------------------ helpers
     def _make_retargeter(self, options: RetargetOptions | None = None) -> JointRetargeter:
@@ -150,11 +195,22 @@ class Deliver(HandoverLeaf):
         if self._stopping is not None:
             if self.platform.trajectory_done():
                 self.platform.stop()
+                if self._taken_hold:
+                    self._log["taken_early"] = True
+                    self.feedback_message = "the person took hold on the way: stopped there"
+                    return Status.SUCCESS
                 return self.fail(self._stopping)
             self.feedback_message = f"stopping: {self._stopping}"
             return Status.RUNNING
 
         people = self.platform.people()
+        person = people[0] if people else None
+        if self._person_took_hold(person, now):
+            # carrying on would drag the person's hand along: stop, and let them pull it free
+            self._taken_hold = True
+            self._smooth_stop("the person took hold of the object on its way")
+            return Status.RUNNING
+        self._sample_free_wrench(person, now)
         if people:
             self._last_seen = now
             self.scene.set_person(people[0])

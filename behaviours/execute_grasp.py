@@ -8,16 +8,13 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
+from motion.exceptions import TrackingError
 from motion.grasp_plan import GraspPlanOptions, plan_lift
 from motion.planning_scene import TARGET
 from motion.robot import RobotModel
 from motion.trajectory import JointTrajectory
 
 _PHASES = ("open", "to_pre", "approach", "close", "lift")
-
-
-class TrackingError(RuntimeError):
-    """The arm lags its trajectory (blocked, stalled or far off)."""
 
 
 class ExecuteGrasp(HandoverLeaf):
@@ -90,10 +87,15 @@ class ExecuteGrasp(HandoverLeaf):
 
 
 class VerifyHeld(HandoverLeaf):
-    """The object is held when the closed fingers stopped apart (not on each other)."""
+    """The object is held when the closed fingers stopped apart (not on each other).
 
-    reads = ("grasp_attempts", "grasp_plan")
-    writes = ("grasp_attempts",)
+    Fingers that closed on nothing mean the object is not where it was seen (it slipped out,
+    fell, or was moved): the rest of the ranking is as stale as that grasp, so none of it is
+    tried and the pick starts again from a fresh look.
+    """
+
+    reads = ("grasp_attempts", "grasp_plan", "ranking")
+    writes = ("grasp_attempts", "grasp_cursor")
 
     min_width = 0.003  # m: below this the fingers closed on nothing
 
@@ -102,6 +104,7 @@ class VerifyHeld(HandoverLeaf):
         if state.width < self.min_width:
             self.platform.gripper_open()
             self.bb.grasp_attempts.append({"stage": "verify", "reason": "closed on nothing"})
+            self.bb.grasp_cursor = len(self.bb.ranking.grasps)
             return self.fail(f"the fingers closed to {state.width * 1000:.1f} mm: nothing held")
         plan = self.bb.grasp_plan
         if TARGET in self.scene.obstacles:

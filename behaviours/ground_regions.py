@@ -135,7 +135,8 @@ class QueryVLM(AsyncLeaf):
             backoff_max=vlm.backoff_max, jitter=vlm.jitter, retry_after_max=vlm.retry_after_max,
             max_tokens=vlm.max_tokens,
         )
-        self._client = VLMClient(options, rng=random.Random(self.config.seed))
+        self._client = VLMClient(options, rng=random.Random(self.config.seed),
+                                 transport=self.backends.vlm_transport)
 
     def initialise(self) -> None:
         super().initialise()

@@ -2,38 +2,43 @@
 
 from __future__ import annotations
 
-import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
+from executive.platform import CameraError
 from motion.planning_scene import populate_scene
-from perception.exceptions import ObjectNotFoundError
 from perception.pointcloud import observe_object
-from perception.types import RGBDFrame
-
-
-def detect_by_segmentation(frame: RGBDFrame, name: str) -> np.ndarray:
-    """The simulated detector: pixels of the instance whose class is ``name``."""
-    if frame.segmentation is None or frame.instance_names is None:
-        raise ObjectNotFoundError("this camera gives no instance segmentation to detect with")
-    ids = [i for i, n in frame.instance_names.items() if n == name]
-    if not ids:
-        raise ObjectNotFoundError(f"the detector sees no {name!r}")
-    return np.isin(frame.segmentation, ids)
 
 
 class Perceive(HandoverLeaf):
-    """Waits for the arm to be still, captures one frame and extracts the requested object."""
+    """Waits for the arm to be still, captures one frame and extracts the requested object.
+
+    A camera drops frames now and then: a missing frame is waited for on the next ticks, up to
+    ``tree.frame_timeout``."""
 
     reads = ("object_name",)
     writes = ("frame", "observation")
+
+    def initialise(self) -> None:
+        self._first_miss: float | None = None
+        self._missed = 0
 
     def step(self) -> Status:
         if not self.platform.arm_still(0.02):
             self.feedback_message = "waiting for the arm to settle"
             return Status.RUNNING
-        frame = self.platform.capture()
-        mask = detect_by_segmentation(frame, self.bb.object_name)
+        try:
+            frame = self.platform.capture()
+        except CameraError as exc:
+            now = self.platform.now()
+            self._first_miss = now if self._first_miss is None else self._first_miss
+            self._missed += 1
+            if now - self._first_miss > self.config.tree.frame_timeout:
+                return self.fail(f"no camera frame for {now - self._first_miss:.1f} s "
+                                 f"({self._missed} missed): {exc}")
+            self.feedback_message = f"waiting for a camera frame ({self._missed} missed)"
+            return Status.RUNNING
+        mask = self.backends.detect(frame, self.bb.object_name)
         obs = observe_object(frame, mask, self.bb.object_name)
         self.bb.frame = frame
         self.bb.observation = obs

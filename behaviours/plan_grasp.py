@@ -34,9 +34,17 @@ class PlanGrasp(AsyncLeaf):
             self.feedback_message = "waiting for the arm to settle"
             return Status.RUNNING
         if self._future is None and self.bb.grasp_cursor >= len(self.bb.ranking.grasps):
+            last = self.bb.grasp_attempts[-1] if self.bb.grasp_attempts else {}
+            if last.get("stage") == "verify":  # Verify held found the ranking stale
+                return self.fail(f"the grasp closed on nothing: the object is not where it "
+                                 f"was seen (grasps tried: {self._executed()})")
             return self.fail(f"none of the {len(self.bb.ranking.grasps)} ranked grasps could "
                              "be planned")
         return super().step()
+
+    def _executed(self) -> int:
+        return sum(1 for a in self.bb.grasp_attempts if a.get("stage") == "verify"
+                   or str(a.get("stage", "")).startswith("execute"))
 
     def job(self) -> Callable[[], GraspPlan]:
         cursor = self.bb.grasp_cursor

@@ -6,7 +6,10 @@ drifting wrench estimate does not matter. The default threshold, 6 N above the b
 about 1 N on a real wrist estimate, the ~2 N the receiving hand's grasp alone adds, the ~0.7 N of
 residual arm acceleration) and below the 10-15 N a person uses to take an object; published
 handover controllers use 5 to 15 N. The gripper also opens only while the person's wrist is
-next to the object, so a bump with nobody there does not drop it. Once open, the arm stays
+next to the object, so a bump with nobody there does not drop it. A person who grabs the object
+before the arm has stopped is already pulling while the still baseline is taken; then the
+baseline is the force Deliver measured last while no hand was near the object
+(``free_wrench``), and the pull shows as a change from it. Once open, the arm stays
 still until the person's wrist has carried the object ``CLEAR_DISTANCE`` away (at most
 ``CLEAR_TIMEOUT``): retreating while the object is still between the fingers knocks it, and the
 arm, about.
@@ -25,8 +28,11 @@ CLEAR_TIMEOUT = 2.0  # s: the arm moves off after this anyway (the person may st
 
 
 class ReleaseOnPull(HandoverLeaf):
-    reads = ("target",)
+    reads = ("target", "free_wrench")
     writes = ("release",)
+
+    # a carry baseline older than this has drifted too far to trust (a Gen3's estimate drifts)
+    free_wrench_age = 20.0  # s
 
     def initialise(self) -> None:
         self._phase = "settle"
@@ -40,6 +46,8 @@ class ReleaseOnPull(HandoverLeaf):
         self._person_came = False  # the person's wrist was at the object while watching
         self._wrist0: np.ndarray | None = None
         self._clear_t0 = 0.0
+        self._early = False  # a hand was at the object before the baseline was taken
+        self._baseline_source = "still"
 
     def step(self) -> Status:
         cfg = self.config.release
@@ -49,6 +57,8 @@ class ReleaseOnPull(HandoverLeaf):
         if now - self._t0 > cfg.timeout and self._phase not in ("opening", "clearing"):
             self.bb.release = {"opened": False, "peak_pull": self._peak}
             return self.fail(f"no pull within {cfg.timeout:.0f} s: keeping the object")
+        if self._phase in ("settle", "baseline") and self._person_at_object():
+            self._early = True
         if self._phase == "settle":
             if self.platform.arm_still(0.01):
                 self._still_since = now if self._still_since is None else self._still_since
@@ -63,7 +73,13 @@ class ReleaseOnPull(HandoverLeaf):
         if self._phase == "baseline":
             self._samples.append(self.platform.wrench().force)
             if now - self._base_t0 >= cfg.baseline_time and len(self._samples) >= 3:
-                self._baseline = np.mean(self._samples, axis=0)
+                # the median: one spike of the estimate does not shift it
+                self._baseline = np.median(self._samples, axis=0)
+                free = self.bb.free_wrench if self.bb.exists("free_wrench") else None
+                if self._early and free is not None and now - free["t"] <= self.free_wrench_age:
+                    # the still baseline may hold the person's pull already
+                    self._baseline = np.asarray(free["force"], float)
+                    self._baseline_source = "carry"
                 self._phase = "watch"
             self.feedback_message = "taking the wrench baseline"
             return Status.RUNNING
@@ -106,6 +122,7 @@ class ReleaseOnPull(HandoverLeaf):
             self.bb.release = {
                 "opened": True,
                 "baseline": self._baseline.tolist(),
+                "baseline_source": self._baseline_source,
                 "peak_pull": self._peak,
                 "opened_at": self._open_t0,
                 "pulled_out": self._pulled_out,

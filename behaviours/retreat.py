@@ -20,7 +20,8 @@ _BACK_OFF_IGNORE = (*_AWAY, *((f, "*") for f in GRIPPER))
 
 
 class Retreat(HandoverLeaf):
-    """Moves the arm away, leaving the gripper as it is (closed on a kept object).
+    """Moves the arm away, leaving the gripper as it is (closed on a kept object), and back to
+    the observation pose (also before a fresh look at the table).
 
     When no collision-free way home can be planned the arm stays where it is, still, with
     whatever it holds: that is the safe state, so the step succeeds and says so (the
@@ -38,7 +39,10 @@ class Retreat(HandoverLeaf):
         self.robot: RobotModel = kwargs["robot"]
 
     def initialise(self) -> None:
-        self._moves: list[str] = ["back", "home"]
+        # already at the observation pose (a first look): nothing to do, not even backing off
+        at_home = self._platform is not None and bool(
+            np.abs(self.platform.joint_positions() - self.robot.observe).max() < 0.02)
+        self._moves: list[str] = [] if at_home else ["back", "home"]
         self._tried: set[str] = set()
         self._home_error = ""
         self._active = False

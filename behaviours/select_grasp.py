@@ -9,7 +9,7 @@ from py_trees.common import Status
 
 from behaviours.common import AsyncLeaf
 from perception.exceptions import NoGraspError
-from perception.grasp_proposals import GraspProposal, propose_grasps
+from perception.grasp_proposals import GraspProposal
 from perception.grasp_selection import rank_grasps
 from perception.release_exit import releasable_first
 from perception.types import Grasp, GraspRanking
@@ -25,6 +25,7 @@ class SelectGrasp(AsyncLeaf):
         backend, seed, mode = self.config.grasps, self.config.seed, self.config.selection
         floor = self.config.tree.min_grasp_quality
         prefer_exit = self.config.tree.releasable_first
+        propose_grasps = self.backends.propose
 
         def work() -> tuple[GraspProposal, GraspRanking, list[Grasp]]:
             proposal = propose_grasps(obs, backend, seed)

@@ -31,7 +31,6 @@ from unittest import mock
 
 import numpy as np
 
-from behaviours.perceive import detect_by_segmentation
 from executive.config import SimConfig
 from executive.sim import platform as sim_platform
 from executive.sim.objects import CATEGORIES, ObjectModel, Part, instances_of
@@ -42,6 +41,7 @@ from perception.exceptions import GroundingError
 from perception.geometric_grounding import GeometricGrounder, analyse_shape
 from perception.grounding import Grounder, OracleGrounder, region_masks
 from perception.pointcloud import observe_object
+from perception.sim_detection import detect_by_segmentation
 from perception.types import LABEL_HUMAN, ObjectObservation
 from perception.visual_prompt import VisualPrompt, draw_visual_prompt
 

@@ -97,9 +97,20 @@ def run(
     viewer: Annotated[bool, typer.Option(
         help="also stream the recording to a Rerun viewer it starts (needs --record and a "
              "display)")] = False,
+    faults_file: Annotated[Path | None, typer.Option(
+        "--faults", help="inject the faults this YAML or JSON file declares (see "
+                         "`handover faults --list`)")] = None,
 ) -> None:
     """Run one simulated handover session."""
     _check_scene(object, instance)
+    fault_specs: list[Any] = []
+    if faults_file is not None:
+        from executive.faults.spec import FaultFileError, load_faults
+
+        try:
+            fault_specs = load_faults(faults_file)
+        except FaultFileError as exc:
+            raise typer.BadParameter(str(exc), param_hint="--faults") from None
     _check_out_path(json_path, "--json")
     if record is not None and record.exists() and not record.is_dir():
         raise typer.BadParameter(f"{record} is not a folder", param_hint="--record")
@@ -166,7 +177,8 @@ def run(
                 status.update(f"[bold]{step}[/bold] {escape(message[:70])} "
                               f"(t = {session.platform.now():.1f} s)")
 
-        result = run_simulated(cfg, record=record, on_tick=progress, viewer=viewer)
+        result = run_simulated(cfg, record=record, on_tick=progress, viewer=viewer,
+                               faults=fault_specs)
     table = Table(title=f"handover: {object} (instance {instance}, seed {seed})")
     for col in ("step", "status", "duration [s]", "detail"):
         table.add_column(col)
@@ -190,6 +202,10 @@ def run(
     if result.delivery and result.delivery.get("retargets"):
         err.print(f"  followed the hand: {result.delivery['retargets']} re-targets, up to "
                   f"{result.delivery['peak_shift_m']:.2f} m", highlight=False, markup=False)
+    for fault in result.faults:
+        when = f"fired at {fault['fired_at_s']:.2f} s" if fault["fired"] else "never fired"
+        err.print(f"  fault {fault['kind']} ({fault['when']}): {when}, acted "
+                  f"{fault['occurrences']} times", highlight=False, markup=False)
     if record is not None:
         err.print(f"session files in {record}")
     if json_path is not None:
@@ -202,6 +218,96 @@ def run(
         raise typer.Exit(0)
     err.print(line)
     raise typer.Exit(1)
+
+
+@app.command()
+def faults(
+    kinds: Annotated[str | None, typer.Option(
+        help="comma-separated fault kinds (default: the whole catalogue, see --list)")] = None,
+    seeds: Annotated[int, typer.Option(min=1, max=1000, help="episodes per kind (seeds 0..N-1)")
+                     ] = 5,
+    workers: Annotated[int | None, typer.Option(
+        min=1, help="parallel worker processes (default: the number of cores)")] = None,
+    objects: Annotated[str | None, typer.Option(
+        help="comma-separated objects, taken in turn by seed (default: mug, flashlight, "
+             "wrench)")] = None,
+    json_path: Annotated[Path | None, typer.Option(
+        "--json", help="write every episode and the summary here")] = None,
+    report: Annotated[Path | None, typer.Option(help="write a Markdown report here")] = None,
+    timeout: Annotated[float, typer.Option(min=10.0, help="wall-clock bound per episode, s")
+                       ] = 600.0,
+    list_kinds: Annotated[bool, typer.Option("--list", help="list the fault kinds and exit")
+                          ] = False,
+) -> None:
+    """Run a fault-injection campaign in simulation: every fault kind over seeds, in parallel,
+    with the safety invariants checked on every control step. Exits 1 when an episode is
+    unsafe or crashes."""
+    import os
+
+    from executive.faults.catalogue import CATALOGUE
+
+    if list_kinds:
+        table = Table(title="fault kinds")
+        for col in ("kind", "what goes wrong", "recoverable", "expected", "fires", "parameters"):
+            table.add_column(col)
+        for k in CATALOGUE.values():
+            table.add_row(k.name, k.summary, "yes" if k.recoverable else "no", k.expect,
+                          k.when.describe(), ", ".join(f"{n}={v}" for n, v in k.defaults.items()))
+        out.print(table)
+        raise typer.Exit(0)
+    names = list(CATALOGUE) if kinds is None else [k.strip() for k in kinds.split(",")
+                                                   if k.strip()]
+    unknown = [k for k in names if k not in CATALOGUE]
+    if unknown or not names:
+        raise typer.BadParameter(f"unknown fault kind(s) {', '.join(unknown) or '(none given)'}"
+                                 f"; known: {', '.join(CATALOGUE)}", param_hint="--kinds")
+    object_list: list[str] = []
+    if objects is not None:
+        object_list = [o.strip() for o in objects.split(",") if o.strip()]
+        for o in object_list:
+            _check_scene(o, 0)
+    _check_out_path(json_path, "--json")
+    _check_out_path(report, "--report")
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from executive.faults.campaign import (
+        EpisodeSpec,
+        markdown_report,
+        rich_table,
+        run_campaign,
+        summarise,
+    )
+    from executive.faults.episode import run_episode
+
+    episodes = [EpisodeSpec(kind, seed, object=object_list[seed % len(object_list)]
+                            if object_list else "")
+                for kind in names for seed in range(seeds)]
+    n_workers = workers or os.cpu_count() or 1
+    with Progress("[progress.description]{task.description}", BarColumn(),
+                  MofNCompleteColumn(), TimeElapsedColumn(), console=err) as bar:
+        task = bar.add_task(f"{len(episodes)} episodes, {n_workers} workers",
+                            total=len(episodes))
+
+        def done(result: Any, count: int, total: int) -> None:
+            colour = {"unsafe": "red", "crash": "red", "safe_abort": "yellow"}.get(
+                result.outcome, "green")
+            bar.console.print(f"[{colour}]{result.outcome:10s}[/{colour}] {result.kind} seed "
+                              f"{result.seed} ({result.object}): {escape(result.reason[:90])}")
+            bar.update(task, completed=count)
+
+        results = run_campaign(episodes, run_episode, n_workers, episode_timeout=timeout,
+                               on_result=done)
+    summary = summarise(results)
+    out.print(rich_table(summary))
+    if json_path is not None:
+        json_path.write_text(json.dumps({"summary": summary,
+                                         "episodes": [r.to_json() for r in results]}, indent=1))
+    if report is not None:
+        report.write_text(markdown_report(summary, results))
+    bad = summary["unsafe_or_crash"]
+    if bad:
+        err.print(f"{bad} episode(s) unsafe or crashed")
+        raise typer.Exit(1)
 
 
 @app.command()

@@ -6,7 +6,9 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-PersonBehaviour = Literal["cooperative", "never_pull", "walk_away", "moves_hand", "absent"]
+# early_pull: reaches for the object while it is still moving and pulls at once
+PersonBehaviour = Literal["cooperative", "never_pull", "walk_away", "moves_hand", "absent",
+                          "early_pull"]
 # oracle: simulation ground truth; vlm: the paper's VLM, falling back to geometric;
 # geometric: shape only, offline; auto: vlm when a VLM is configured, else geometric.
 GrounderName = Literal["oracle", "vlm", "geometric", "auto"]
@@ -70,6 +72,10 @@ class TreeConfig(_Model):
     rate: float = Field(30.0, gt=1.0, le=1000.0, description="ticks per simulated second, Hz")
     grid: int = Field(5, ge=2, le=10, description="visual prompt cells per side")
     grasp_attempts: int = Field(3, ge=1, le=20)
+    perceive_attempts: int = Field(3, ge=1, le=20, description="detections tried per pick")
+    pick_attempts: int = Field(2, ge=1, le=5,
+                               description="picks from a fresh look (after a drop or a miss)")
+    frame_timeout: float = Field(1.0, gt=0.0, description="camera frames missing at most, s")
     person_timeout: float = Field(10.0, gt=0.0, description="s")
     max_duration: float = Field(120.0, gt=0.0, description="episode bound, simulated s")
     speed_scale: float = Field(0.6, gt=0.0, le=1.0, description="of the joint velocity limits")

@@ -22,6 +22,10 @@ class PlatformError(Exception):
     """The platform cannot do what was asked (hardware fault, bad command)."""
 
 
+class CameraError(PlatformError):
+    """No frame came from the camera (dropped, timed out): the next one may."""
+
+
 @dataclass(frozen=True)
 class Wrench:
     """Force (N) and torque (N m) acting on the gripper from the outside, world frame axes."""
@@ -138,7 +142,7 @@ class Platform(ABC):
     # --- sensors -----------------------------------------------------------------------------
     @abstractmethod
     def capture(self) -> RGBDFrame:
-        """One registered RGB-D frame from the wrist camera."""
+        """One registered RGB-D frame from the wrist camera; CameraError when none came."""
 
     @abstractmethod
     def wrench(self) -> Wrench:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -16,6 +16,7 @@ import py_trees
 from py_trees.common import Status
 
 from behaviours.common import NAMESPACE, wait_for_jobs
+from executive.backends import Backends
 from executive.config import SessionConfig
 from executive.guard import GuardOptions, SeparationGuard
 from executive.platform import Platform
@@ -61,6 +62,9 @@ class SessionResult:
     protective_stops: list[dict[str, Any]] = field(default_factory=list)
     retreat: dict[str, Any] | None = None  # whether the arm got home, or why it stayed
     recording_error: str | None = None  # why the Rerun recording stopped early, if it did
+    # exceptions of unexpected types that leaves caught (bugs the tree survived)
+    leaf_errors: list[dict[str, Any]] = field(default_factory=list)
+    faults: list[dict[str, Any]] = field(default_factory=list)  # injected: when each fired
     # speed and separation near the person, measured every control step
     safety: dict[str, Any] | None = None
     # the visual prompt shown to the grounder, RGB (H, W, 3); kept out of the JSON
@@ -116,7 +120,7 @@ class Session:
 
     def __init__(self, config: SessionConfig, platform: Platform, robot: RobotModel,
                  table_top: float = 0.0, lockstep: bool = True,
-                 recorder: Any | None = None) -> None:
+                 recorder: Any | None = None, backends: Backends | None = None) -> None:
         self.config = config
         self.session_id = new_session_id()
         self.robot = robot
@@ -133,7 +137,7 @@ class Session:
         self.guard = SeparationGuard(
             robot, GuardOptions(min_separation=config.motion.min_separation))
         self.tree.setup(platform=platform, config=config, robot=robot, table_top=table_top,
-                        scene=self.scene, zone=self.zone)
+                        scene=self.scene, zone=self.zone, backends=backends or Backends())
         writer = py_trees.blackboard.Client(name="session", namespace=NAMESPACE)
         writer.register_key("object_name", access=py_trees.common.Access.WRITE)
         writer.object_name = config.object
@@ -147,6 +151,7 @@ class Session:
         self._logged: dict[str, int] = {}  # blackboard key -> id of the value last recorded
         self._stop_request: str | None = None  # "abort" or "estop", set from any thread
         self.recording_error: str | None = None
+        self.injector: Any | None = None  # the fault injector, when faults are injected
 
     def _record(self, t_before: float, t_after: float) -> None:
         for name, node in self._nodes.items():
@@ -346,6 +351,7 @@ class Session:
             person_holds_object=holds if isinstance(holds, bool) else None,
             facts=facts,
             grasp_attempts=list(_blackboard_value("grasp_attempts") or []),
+            leaf_errors=list(_blackboard_value("leaf_errors") or []),
             grounder=None if regions is None else regions.cells.grounder,
             grasp_source=_blackboard_value("grasp_source"),
             grounding_attempts=list(_blackboard_value("grounding_attempts") or []),
@@ -383,8 +389,18 @@ def write_session_folder(folder: Path, config: SessionConfig, result: SessionRes
             raise OSError(f"could not write {folder / 'prompt.png'}")
 
 
-def simulated_session(config: SessionConfig, recorder: Any | None = None) -> Session:
-    """A session on a fresh pybullet world (the caller closes ``session.platform``)."""
+def simulated_session(config: SessionConfig, recorder: Any | None = None,
+                      faults: Sequence[Any] = ()) -> Session:
+    """A session on a fresh pybullet world (the caller closes ``session.platform``), with
+    ``faults`` (`executive.faults.spec.FaultSpec`) injected and ``config`` changed as they
+    need (``session.config``); the injector is ``session.injector``."""
+    if faults:
+        from executive.faults.episode import configure, faulty_session
+
+        session, injector, _ = faulty_session(configure(config, faults), faults, recorder,
+                                              safety=False)
+        session.injector = injector
+        return session
     from executive.sim.platform import TABLE_TOP, PyBulletPlatform
 
     robot = RobotModel()
@@ -399,9 +415,10 @@ def simulated_session(config: SessionConfig, recorder: Any | None = None) -> Ses
 
 def run_simulated(config: SessionConfig, record: Path | None = None,
                   on_tick: Callable[[Session], None] | None = None,
-                  viewer: bool = False) -> SessionResult:
+                  viewer: bool = False, faults: Sequence[Any] = ()) -> SessionResult:
     """Run one session on a fresh pybullet world; with ``record``, keep its files (and a
-    Rerun recording) in that folder, also streamed to a Rerun viewer with ``viewer``."""
+    Rerun recording) in that folder, also streamed to a Rerun viewer with ``viewer``; with
+    ``faults``, inject them (`SessionResult.faults` says what fired)."""
     recorder = None
     if record is not None:
         from executive.recording import SessionRecorder
@@ -409,14 +426,16 @@ def run_simulated(config: SessionConfig, record: Path | None = None,
         record.mkdir(parents=True, exist_ok=True)
         recorder = SessionRecorder(record / "recording.rrd", RobotModel(), spawn=viewer)
     try:
-        session = simulated_session(config, recorder)
+        session = simulated_session(config, recorder, faults)
         try:
             result = session.run(on_tick)
+            if session.injector is not None:
+                result.faults = session.injector.report()
         finally:
             session.platform.close()  # type: ignore[attr-defined]
     finally:
         if recorder is not None:
             recorder.close()
     if record is not None:
-        write_session_folder(record, config, result)
+        write_session_folder(record, session.config, result)
     return result

@@ -11,3 +11,7 @@ class IKError(MotionError):
 
 class PlanningError(MotionError):
     """A path or trajectory could not be planned (discontinuity, limits, toppra failure)."""
+
+
+class TrackingError(MotionError):
+    """The arm does not follow its trajectory (blocked, stalled or far behind)."""

@@ -267,9 +267,11 @@ def time_optimal(
         excess = max(float(np.max(np.abs(qd) / v)), float(np.sqrt(np.max(np.abs(qdd) / a))))
         if speed_limit is not None:
             excess = max(excess, _tool_speed_excess(q, qd, speed_limit))
-        if excess <= 1.0:
+        # a relative 1e-6 over is resampling noise, not a limit broken
+        if excess <= 1.0 + 1e-6:
             break
-        r *= excess * (1.0 + 1e-9)
+        # a little beyond the bare ratio: resampling on the new grid can add a hair of excess
+        r *= excess * (1.0 + 1e-4)
     else:
         raise PlanningError(f"time_optimal: samples exceed the limits by {excess:.6f}x")
     q[0], q[-1] = wp[0], wp[-1]

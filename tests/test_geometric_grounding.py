@@ -297,11 +297,11 @@ def test_a_long_handle_on_a_wide_head_is_the_persons(
 @pytest.mark.parametrize(("category", "instance", "seed"),
                          [("mug", 0, 0), ("mug", 2, 3), ("hammer", 0, 1), ("hammer", 1, 4)])
 def test_simulated_scenes(category: str, instance: int, seed: int) -> None:
-    from behaviours.perceive import detect_by_segmentation
     from executive.config import SimConfig
     from executive.sim.platform import PyBulletPlatform
     from executive.sim.snapshot import capture_settled
     from motion.robot import RobotModel
+    from perception.sim_detection import detect_by_segmentation
 
     platform = PyBulletPlatform(SimConfig(), category, instance, seed,
                                 q_start=RobotModel().observe)

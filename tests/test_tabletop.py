@@ -236,11 +236,11 @@ def test_cluster_arguments_are_checked() -> None:
 @pytest.mark.integration
 @pytest.mark.parametrize("name", ["mug", "spoon"])  # a tall object; a flat one with a step
 def test_pybullet_frame_depth_only_matches_the_instance_mask(name: str) -> None:
-    from behaviours.perceive import detect_by_segmentation
     from executive.config import SimConfig
     from executive.sim.platform import PyBulletPlatform
     from executive.sim.snapshot import capture_settled
     from motion.robot import RobotModel
+    from perception.sim_detection import detect_by_segmentation
 
     platform = PyBulletPlatform(SimConfig(), name, 0, 0, q_start=RobotModel().observe)
     try:

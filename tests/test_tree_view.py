@@ -31,6 +31,8 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 NODE_RE = re.compile(r"^\s+(n\d+) \[(.*)\];$")
 EDGE_RE = re.compile(r"^\s+(n\d+) -> (n\d+);$")
 
+PICK = "Handover/Deliver handover/Pick/Look and pick"  # the look-and-pick sequence
+
 
 @pytest.fixture
 def root() -> py_trees.behaviour.Behaviour:
@@ -75,8 +77,8 @@ def test_unicode_statuses_mark_the_right_nodes(root):
     statuses = {
         "Handover": ("RUNNING", ""),
         "Handover/Deliver handover": ("RUNNING", ""),
-        "Handover/Deliver handover/Perceive": ("SUCCESS", "9827 points in the mask"),
-        "Handover/Deliver handover/Ground regions": ("FAILURE", "no region\nnamed"),
+        f"{PICK}/Look/Perceive": ("SUCCESS", "9827 points in the mask"),
+        f"{PICK}/Ground regions": ("FAILURE", "no region\nnamed"),
     }
     text = render_tree(root, "unicode", statuses)
     by_name = {line.split(" (")[0].lstrip(" │├└─"): line for line in text.splitlines()}
@@ -93,8 +95,9 @@ def test_live_statuses_after_a_tick(root):
     root.tick_once()  # leaves fail: no setup()
     statuses = tree_view.live_statuses(root)
     assert set(statuses) == {entry["path"] for entry in tree_structure(root)}
-    assert statuses["Handover/Deliver handover/Perceive"][0] == "FAILURE"
-    assert "setup" in statuses["Handover/Deliver handover/Perceive"][1]
+    # the first leaf, going to the observation pose, fails: nothing was set up
+    assert statuses[f"{PICK}/Go to observe"][0] == "FAILURE"
+    assert "setup" in statuses[f"{PICK}/Go to observe"][1]
     text = render_tree(root, "unicode", statuses)
     assert "✕ FAILURE — RuntimeError" in text
 
@@ -128,8 +131,8 @@ def test_dot_shapes_by_kind(root):
 
 def test_dot_colours_by_status(root):
     statuses = {
-        "Handover/Deliver handover/Perceive": ("SUCCESS", 'said "hi"'),
-        "Handover/Deliver handover/Select grasp": ("FAILURE", ""),
+        f"{PICK}/Look/Perceive": ("SUCCESS", 'said "hi"'),
+        f"{PICK}/Select grasp": ("FAILURE", ""),
         "Handover/Deliver handover": ("RUNNING", ""),
     }
     dot = render_tree(root, "dot", statuses)
@@ -176,7 +179,7 @@ def test_images_need_graphviz(root, fmt, monkeypatch):
 
 @pytest.mark.skipif(shutil.which("dot") is None, reason="Graphviz's dot is not installed")
 def test_images_with_real_graphviz(root):
-    statuses = {"Handover/Deliver handover/Perceive": ("SUCCESS", "ok")}
+    statuses = {f"{PICK}/Look/Perceive": ("SUCCESS", "ok")}
     svg = render_tree(root, "svg", statuses)
     assert isinstance(svg, str)
     assert svg.startswith("<?xml") or "<svg" in svg
@@ -304,7 +307,7 @@ def test_replay_of_the_handover_tree_structure(root):
     structure = tree_structure(root)
     transitions = [
         Transition(1, 0.1, "Handover", "Handover", "Selector", "INVALID", "RUNNING", ""),
-        Transition(1, 0.1, "Handover/Deliver handover/Perceive", "Perceive", "Perceive",
+        Transition(1, 0.1, f"{PICK}/Look/Perceive", "Perceive", "Perceive",
                    "INVALID", "RUNNING", "capturing"),
     ]
     text = replay_at(structure, transitions, 0.2)

@@ -47,94 +47,53 @@ def shape(node: py_trees.behaviour.Behaviour) -> Shape:
     return type(node).__name__, node.name, params, [shape(c) for c in node.children]
 
 
-# Captured from create_tree() as trees/handover.py built it in code, before the XML file.
-DEFAULT = ("Selector", "Handover", {"memory": True}, [
-    ("Sequence", "Deliver handover", {"memory": True}, [
-        ("Perceive", "Perceive", {}, []),
-        ("Sequence", "Ground regions", {"memory": True}, [
-            ("MakePrompt", "Make prompt", {}, []),
-            ("Selector", "Name regions", {"memory": True}, [
-                ("GroundWith", "Geometric grounder", {"grounder_name": "geometric"}, []),
-            ]),
-        ]),
-        ("SelectGrasp", "Select grasp", {}, []),
-        ("Retry", "Grasp and lift", {"num_failures": 3}, [
-            ("Sequence", "Try grasp", {"memory": True}, [
-                ("PlanGrasp", "Plan grasp", {}, []),
-                ("ExecuteGrasp", "Execute grasp", {}, []),
-                ("VerifyHeld", "Verify held", {}, []),
-            ]),
-        ]),
-        ("TrackHuman", "Track human", {}, []),
-        ("ComputeHandoverPose", "Compute handover pose", {}, []),
-        ("Deliver", "Deliver", {}, []),
-        ("ReleaseOnPull", "Release on pull", {}, []),
-        ("Retreat", "Retreat", {"back_off": 0.08}, []),
-    ]),
-    ("Sequence", "Safe abort", {"memory": True}, [
-        ("Retreat", "Retreat holding", {"back_off": 0.08}, []),
-    ]),
-])
-
-ORACLE = ("Selector", "Handover", {"memory": True}, [
-    ("Sequence", "Deliver handover", {"memory": True}, [
-        ("Perceive", "Perceive", {}, []),
-        ("Sequence", "Ground regions", {"memory": True}, [
-            ("MakePrompt", "Make prompt", {}, []),
-            ("Selector", "Name regions", {"memory": True}, [
-                ("GroundWith", "Oracle grounder", {"grounder_name": "oracle"}, []),
-            ]),
-        ]),
-        ("SelectGrasp", "Select grasp", {}, []),
-        ("Retry", "Grasp and lift", {"num_failures": 3}, [
-            ("Sequence", "Try grasp", {"memory": True}, [
-                ("PlanGrasp", "Plan grasp", {}, []),
-                ("ExecuteGrasp", "Execute grasp", {}, []),
-                ("VerifyHeld", "Verify held", {}, []),
-            ]),
-        ]),
-        ("TrackHuman", "Track human", {}, []),
-        ("ComputeHandoverPose", "Compute handover pose", {}, []),
-        ("Deliver", "Deliver", {}, []),
-        ("ReleaseOnPull", "Release on pull", {}, []),
-        ("Retreat", "Retreat", {"back_off": 0.08}, []),
-    ]),
-    ("Sequence", "Safe abort", {"memory": True}, [
-        ("Retreat", "Retreat holding", {"back_off": 0.08}, []),
-    ]),
-])
-
-VLM = ("Selector", "Handover", {"memory": True}, [
-    ("Sequence", "Deliver handover", {"memory": True}, [
-        ("Perceive", "Perceive", {}, []),
-        ("Sequence", "Ground regions", {"memory": True}, [
-            ("MakePrompt", "Make prompt", {}, []),
-            ("Selector", "Name regions", {"memory": True}, [
-                ("Retry", "Ask VLM", {"num_failures": 3}, [
-                    ("Timeout", "VLM timeout", {"duration": 20.0}, [
-                        ("QueryVLM", "Query VLM", {}, []),
+def _handover(name_regions: list[Any]) -> Shape:
+    """The handover tree with ``name_regions`` as the grounders' selector's children: the
+    tree first captured from the code-built create_tree(), with the pick since wrapped in a
+    fresh look (go to observe, perceive retried) that is retried after a failed pick."""
+    return ("Selector", "Handover", {"memory": True}, [
+        ("Sequence", "Deliver handover", {"memory": True}, [
+            ("Retry", "Pick", {"num_failures": 2}, [
+                ("Sequence", "Look and pick", {"memory": True}, [
+                    ("Retreat", "Go to observe", {"back_off": 0.08}, []),
+                    ("Retry", "Look", {"num_failures": 3}, [
+                        ("Perceive", "Perceive", {}, []),
+                    ]),
+                    ("Sequence", "Ground regions", {"memory": True}, [
+                        ("MakePrompt", "Make prompt", {}, []),
+                        ("Selector", "Name regions", {"memory": True}, name_regions),
+                    ]),
+                    ("SelectGrasp", "Select grasp", {}, []),
+                    ("Retry", "Grasp and lift", {"num_failures": 3}, [
+                        ("Sequence", "Try grasp", {"memory": True}, [
+                            ("PlanGrasp", "Plan grasp", {}, []),
+                            ("ExecuteGrasp", "Execute grasp", {}, []),
+                            ("VerifyHeld", "Verify held", {}, []),
+                        ]),
                     ]),
                 ]),
-                ("GroundWith", "Geometric grounder", {"grounder_name": "geometric"}, []),
             ]),
+            ("TrackHuman", "Track human", {}, []),
+            ("ComputeHandoverPose", "Compute handover pose", {}, []),
+            ("Deliver", "Deliver", {}, []),
+            ("ReleaseOnPull", "Release on pull", {}, []),
+            ("Retreat", "Retreat", {"back_off": 0.08}, []),
         ]),
-        ("SelectGrasp", "Select grasp", {}, []),
-        ("Retry", "Grasp and lift", {"num_failures": 3}, [
-            ("Sequence", "Try grasp", {"memory": True}, [
-                ("PlanGrasp", "Plan grasp", {}, []),
-                ("ExecuteGrasp", "Execute grasp", {}, []),
-                ("VerifyHeld", "Verify held", {}, []),
-            ]),
+        ("Sequence", "Safe abort", {"memory": True}, [
+            ("Retreat", "Retreat holding", {"back_off": 0.08}, []),
         ]),
-        ("TrackHuman", "Track human", {}, []),
-        ("ComputeHandoverPose", "Compute handover pose", {}, []),
-        ("Deliver", "Deliver", {}, []),
-        ("ReleaseOnPull", "Release on pull", {}, []),
-        ("Retreat", "Retreat", {"back_off": 0.08}, []),
+    ])
+
+
+DEFAULT = _handover([("GroundWith", "Geometric grounder", {"grounder_name": "geometric"}, [])])
+ORACLE = _handover([("GroundWith", "Oracle grounder", {"grounder_name": "oracle"}, [])])
+VLM = _handover([
+    ("Retry", "Ask VLM", {"num_failures": 3}, [
+        ("Timeout", "VLM timeout", {"duration": 20.0}, [
+            ("QueryVLM", "Query VLM", {}, []),
+        ]),
     ]),
-    ("Sequence", "Safe abort", {"memory": True}, [
-        ("Retreat", "Retreat holding", {"back_off": 0.08}, []),
-    ]),
+    ("GroundWith", "Geometric grounder", {"grounder_name": "geometric"}, []),
 ])
 
 VLM_CONFIG = SessionConfig(vlm=VLMConfig(base_url="http://127.0.0.1:9"))

@@ -17,6 +17,8 @@
       $(vlm.attempts)         config.vlm.attempts
       $(vlm.timeout_msec)     config.vlm.timeout, in ms
       $(tree.grasp_attempts)  config.tree.grasp_attempts
+      $(tree.pick_attempts)   config.tree.pick_attempts
+      $(tree.perceive_attempts) config.tree.perceive_attempts
   * A SwitchN whose variable is $(...) is resolved when the tree is loaded: the child
     of the matching case (else the last child, the default) takes its place, and the
     switch leaves no node behind. Here it picks how the regions are named:
@@ -32,22 +34,31 @@
   <BehaviorTree ID="Handover">
     <Fallback name="Handover">
       <Sequence name="Deliver handover">
-        <Perceive name="Perceive"
-                  object_name="{object_name}" frame="{frame}" observation="{observation}"/>
-        <SubTree ID="GroundRegions" _autoremap="true"/>
-        <SelectGrasp name="Select grasp"
-                     observation="{observation}" regions="{regions}" ranking="{ranking}"
-                     grasp_cursor="{grasp_cursor}" grasp_attempts="{grasp_attempts}"
-                     grasp_source="{grasp_source}" grasp_candidates="{grasp_candidates}"/>
-        <RetryUntilSuccessful name="Grasp and lift" num_attempts="$(tree.grasp_attempts)">
-          <Sequence name="Try grasp">
-            <PlanGrasp name="Plan grasp"
-                       ranking="{ranking}" grasp_plan="{grasp_plan}"
-                       grasp_cursor="{grasp_cursor}" grasp_attempts="{grasp_attempts}"/>
-            <ExecuteGrasp name="Execute grasp"
-                          grasp_plan="{grasp_plan}" grasp_attempts="{grasp_attempts}"/>
-            <VerifyHeld name="Verify held"
-                        grasp_attempts="{grasp_attempts}" grasp_plan="{grasp_plan}"/>
+        <!-- a fresh look after a pick that failed (dropped, missed, object moved) -->
+        <RetryUntilSuccessful name="Pick" num_attempts="$(tree.pick_attempts)">
+          <Sequence name="Look and pick">
+            <Retreat name="Go to observe" retreat="{retreat}"/>
+            <RetryUntilSuccessful name="Look" num_attempts="$(tree.perceive_attempts)">
+              <Perceive name="Perceive"
+                        object_name="{object_name}" frame="{frame}" observation="{observation}"/>
+            </RetryUntilSuccessful>
+            <SubTree ID="GroundRegions" _autoremap="true"/>
+            <SelectGrasp name="Select grasp"
+                         observation="{observation}" regions="{regions}" ranking="{ranking}"
+                         grasp_cursor="{grasp_cursor}" grasp_attempts="{grasp_attempts}"
+                         grasp_source="{grasp_source}" grasp_candidates="{grasp_candidates}"/>
+            <RetryUntilSuccessful name="Grasp and lift" num_attempts="$(tree.grasp_attempts)">
+              <Sequence name="Try grasp">
+                <PlanGrasp name="Plan grasp"
+                           ranking="{ranking}" grasp_plan="{grasp_plan}"
+                           grasp_cursor="{grasp_cursor}" grasp_attempts="{grasp_attempts}"/>
+                <ExecuteGrasp name="Execute grasp"
+                              grasp_plan="{grasp_plan}" grasp_attempts="{grasp_attempts}"/>
+                <VerifyHeld name="Verify held"
+                            grasp_attempts="{grasp_attempts}" grasp_plan="{grasp_plan}"
+                            ranking="{ranking}" grasp_cursor="{grasp_cursor}"/>
+              </Sequence>
+            </RetryUntilSuccessful>
           </Sequence>
         </RetryUntilSuccessful>
         <TrackHuman name="Track human" person="{person}"/>
@@ -56,8 +67,10 @@
                              observation="{observation}" target="{target}"/>
         <Deliver name="Deliver"
                  target="{target}" observation="{observation}" grasp_plan="{grasp_plan}"
-                 person="{person}" delivery="{delivery}" carry="{carry}"/>
-        <ReleaseOnPull name="Release on pull" target="{target}" release="{release}"/>
+                 person="{person}" delivery="{delivery}" carry="{carry}"
+                 free_wrench="{free_wrench}"/>
+        <ReleaseOnPull name="Release on pull" target="{target}" free_wrench="{free_wrench}"
+                       release="{release}"/>
         <Retreat name="Retreat" retreat="{retreat}"/>
       </Sequence>
       <!-- keep whatever is held, retreat to the observation pose -->
@@ -161,6 +174,8 @@
     <Action ID="VerifyHeld">
       <inout_port name="grasp_attempts" type="list[dict]">every grasp tried, with why it failed</inout_port>
       <input_port name="grasp_plan" type="GraspPlan">the chosen grasp and its three trajectories</input_port>
+      <input_port name="ranking" type="GraspRanking">robot-region grasps, best first</input_port>
+      <output_port name="grasp_cursor" type="int">next index into the ranking for plan-grasp</output_port>
     </Action>
     <Action ID="TrackHuman">
       <output_port name="person" type="HumanKeypoints">the latest tracked person</output_port>
@@ -179,9 +194,11 @@
       <input_port name="person" type="HumanKeypoints">the latest tracked person</input_port>
       <output_port name="delivery" type="dict">re-targets made during deliver, goals skipped and why, largest shift</output_port>
       <output_port name="carry" type="JointTrajectory">the delivery's latest plan (the carry, then each re-target)</output_port>
+      <output_port name="free_wrench" type="dict">wrist force (N, world) while no hand was near the held object, when</output_port>
     </Action>
     <Action ID="ReleaseOnPull">
       <input_port name="target" type="HandoverTarget">the handover pose (moved with the hand during deliver)</input_port>
+      <input_port name="free_wrench" type="dict">wrist force (N, world) while no hand was near the held object, when</input_port>
       <output_port name="release" type="dict">baseline, peak pull and when the gripper opened</output_port>
     </Action>
     <Action ID="Retreat">

@@ -43,6 +43,8 @@ explicitly, ``<Action ID="Perceive" .../>``. Node types and how they map onto py
       $(vlm.attempts)        config.vlm.attempts
       $(vlm.timeout_msec)    config.vlm.timeout, in ms
       $(tree.grasp_attempts) config.tree.grasp_attempts
+      $(tree.pick_attempts)  config.tree.pick_attempts
+      $(tree.perceive_attempts) config.tree.perceive_attempts
 
   A placeholder is always the whole value; the checker makes sure its type suits the attribute
   (``num_attempts="$(grounder)"`` is an error). Groot2 shows and keeps it as text.
@@ -149,6 +151,12 @@ PLACEHOLDERS: dict[str, Placeholder] = {p.name: p for p in (
     Placeholder("tree.grasp_attempts", ValueType("int", "int", minimum=1),
                 "grasps tried before giving up (config.tree.grasp_attempts)",
                 lambda c: str(c.tree.grasp_attempts)),
+    Placeholder("tree.pick_attempts", ValueType("int", "int", minimum=1),
+                "picks from a fresh look before giving up (config.tree.pick_attempts)",
+                lambda c: str(c.tree.pick_attempts)),
+    Placeholder("tree.perceive_attempts", ValueType("int", "int", minimum=1),
+                "detections tried per look (config.tree.perceive_attempts)",
+                lambda c: str(c.tree.perceive_attempts)),
 )}
 
 _PLACEHOLDER = re.compile(r"\$\(([^()]*)\)")

@@ -272,7 +272,10 @@ class SimulatedPerson:
             gp = probe.grasp_point()
             v, _ = p.getBaseVelocity(probe.body_id, physicsClientId=self.client)
             reachable = np.linalg.norm(gp - self.shoulder) < cfg.upper_arm + cfg.forearm + 0.06
-            if probe.lifted() and reachable and np.linalg.norm(v) < 0.02:
+            if cfg.behaviour == "early_pull" and probe.lifted() and reachable:
+                # an impatient person grabs the object on its way, before the arm stops
+                self._set_state(PersonState.REACHING, now)
+            elif probe.lifted() and reachable and np.linalg.norm(v) < 0.02:
                 self._still_since = self._still_since if self._still_since is not None else now
                 if now - self._still_since > 0.3 and cfg.behaviour != "walk_away":
                     self._set_state(PersonState.REACHING, now)

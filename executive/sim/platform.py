@@ -126,6 +126,8 @@ class PyBulletPlatform(Platform):
         self.monitor: SpeedSeparationMonitor = SpeedSeparationMonitor(
             monitor_limits or SpeedZoneOptions())
         self._kinematics = RobotModel()  # the commanded tool speed, for the monitor
+        self._step_hooks: list[Callable[[], None]] = []
+        self._pushes: list[tuple[float, FloatArray]] = []  # (until t, force N) on the object
 
     # --- world building ------------------------------------------------------------------------
     def _build_table(self) -> None:
@@ -199,9 +201,48 @@ class PyBulletPlatform(Platform):
         for _ in range(n):
             self._control()
             self.person.update(self._t, self.config.time_step)
+            self._apply_pushes()
             p.stepSimulation(physicsClientId=self.client)
             self._t += self.config.time_step
             self._measure()
+            for hook in self._step_hooks:
+                hook()
+
+    def add_step_hook(self, hook: Callable[[], None]) -> None:
+        """Call ``hook()`` after every control step (monitors that watch each step)."""
+        self._step_hooks.append(hook)
+
+    # --- the world disturbed (fault injection) ---------------------------------------------
+    def set_object_friction(self, lateral: float) -> None:
+        """Set the object's lateral friction coefficient (a slippery object slips out)."""
+        if not (math.isfinite(lateral) and lateral >= 0.0):
+            raise PlatformError(f"friction must be finite and >= 0, got {lateral}")
+        for li in (-1, *range(p.getNumJoints(self.object.body_id, physicsClientId=self.client))):
+            p.changeDynamics(self.object.body_id, li, lateralFriction=lateral,
+                             physicsClientId=self.client)
+
+    def push_object(self, force: FloatArray, duration: float) -> None:
+        """Push the object with ``force`` (N, world frame) at the top of its bounding box for
+        ``duration`` s, as a person's elbow knocking it over would."""
+        f = np.asarray(force, dtype=float).reshape(3)
+        if not (np.all(np.isfinite(f)) and duration > 0.0):
+            raise PlatformError(f"a push needs a finite force and duration > 0, got {f}, "
+                                f"{duration}")
+        self._pushes.append((self._t + duration, f))
+
+    def _apply_pushes(self) -> None:
+        if not self._pushes:
+            return
+        self._pushes = [(until, f) for until, f in self._pushes if self._t < until]
+        body = self.object.body_id
+        lo, hi = (np.asarray(v) for v in p.getAABB(body, -1, physicsClientId=self.client))
+        for li in self.object.link_labels:
+            a, b = (np.asarray(v) for v in p.getAABB(body, li, physicsClientId=self.client))
+            lo, hi = np.minimum(lo, a), np.maximum(hi, b)
+        top = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2]])
+        for _, f in self._pushes:
+            p.applyExternalForce(body, -1, f.tolist(), top.tolist(), p.WORLD_FRAME,
+                                 physicsClientId=self.client)
 
     def _measure(self) -> None:
         """Ground truth for the speed and separation monitor, every control step."""
@@ -450,6 +491,12 @@ class PyBulletPlatform(Platform):
         touching = {c[3] for c in p.getContactPoints(self.robot, self.object.body_id,
                                                     physicsClientId=self.client)}
         return self._finger_links <= touching
+
+    def finger_contacts(self) -> int:
+        """How many finger links touch the object."""
+        touching = {c[3] for c in p.getContactPoints(self.robot, self.object.body_id,
+                                                    physicsClientId=self.client)}
+        return len(self._finger_links & touching)
 
     def object_on_table(self) -> bool:
         return bool(p.getContactPoints(self.table, self.object.body_id,

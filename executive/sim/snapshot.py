@@ -21,7 +21,7 @@ def observe_scene(category: str, instance: int = 0, seed: int = 0,
     ------
     UnknownObjectError, ObjectNotFoundError, RuntimeError (the arm never settled)
     """
-    from behaviours.perceive import detect_by_segmentation
+    from perception.sim_detection import detect_by_segmentation
 
     robot = RobotModel()
     with PyBulletPlatform(sim or SimConfig(), category, instance, seed,

@@ -1,0 +1,34 @@
+"""The perception back ends the leaves call through: the object detector, the grasp proposer
+and the transport the VLM client sends its requests over.
+
+A session hands one `Backends` to every leaf in ``setup(backends=...)``; the defaults are the
+simulated detector, `propose_grasps` and the network. Fault injection (``executive/faults``)
+wraps them, so the leaves hold no fault-specific code.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import httpx
+import numpy as np
+from numpy.typing import NDArray
+
+from perception.grasp_proposals import GraspProposal, propose_grasps
+from perception.sim_detection import detect_by_segmentation
+from perception.types import ObjectObservation, RGBDFrame
+
+Detect = Callable[[RGBDFrame, str], NDArray[np.bool_]]
+"""(frame, object class name) -> the object's pixel mask, (H, W) bool; raises
+ObjectNotFoundError."""
+
+Propose = Callable[[ObjectObservation, str, int], GraspProposal]
+"""(observation, back end name, seed) -> grasp candidates in the world frame."""
+
+
+@dataclass(frozen=True)
+class Backends:
+    detect: Detect = detect_by_segmentation
+    propose: Propose = propose_grasps
+    vlm_transport: httpx.AsyncBaseTransport | None = None  # None: the network

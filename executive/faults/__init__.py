@@ -1,0 +1,1 @@
+"""Fault injection: a catalogue of faults, their injection, and campaigns over them."""

@@ -1,0 +1,105 @@
+"""One fault episode: a simulated session with a fault injected and the safety monitor on,
+classified as success, recovered (a success after a retry or fallback), safe abort, unsafe or
+crash."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from executive.config import SessionConfig
+from executive.faults.campaign import EpisodeResult, EpisodeSpec
+from executive.faults.catalogue import CATALOGUE
+from executive.faults.injector import FaultInjector
+from executive.faults.spec import FaultSpec
+from executive.safety import SafetyMonitor
+from executive.session import Session, SessionResult
+
+# Objects the campaign hands over, by seed: ones the simulated handover succeeds with in every
+# seed 0-4 without faults (benchmarks/handover_sweep.py), so a failure is the fault's doing.
+DEFAULT_OBJECTS = ("mug", "flashlight", "wrench")
+
+
+def configure(config: SessionConfig, faults: Sequence[FaultSpec]) -> SessionConfig:
+    """The session configuration with each fault kind's changes (a person's behaviour, the
+    stand-in VLM) applied."""
+    for f in faults:
+        kind = CATALOGUE[f.kind]
+        if kind.configure is not None:
+            config = kind.configure(config, kind.resolve(f.params, f.seed))
+    return config
+
+
+def faulty_session(config: SessionConfig, faults: Sequence[FaultSpec],
+                   recorder: Any | None = None, safety: bool = True
+                   ) -> tuple[Session, FaultInjector, SafetyMonitor | None]:
+    """A session on a fresh pybullet world with ``faults`` injected (``config`` already
+    `configure`d); the caller closes ``session.platform``."""
+    from executive.session import speed_zone_options
+    from executive.sim.platform import TABLE_TOP, PyBulletPlatform
+    from motion.robot import RobotModel
+
+    robot = RobotModel()
+    sim = PyBulletPlatform(config.sim, config.object, config.instance, config.seed,
+                           q_start=robot.observe, monitor_limits=speed_zone_options(config))
+    try:
+        monitor = SafetyMonitor(sim) if safety else None
+        injector = FaultInjector(faults, sim)
+        session = Session(config, injector.platform, robot, TABLE_TOP, recorder=recorder,
+                          backends=injector.backends)
+        injector.attach(session)
+    except BaseException:
+        sim.close()
+        raise
+    return session, injector, monitor
+
+
+def _recovered(result: SessionResult) -> bool:
+    """A success that needed a retry or a fallback: some node failed on the way."""
+    return any(t.new == "FAILURE" for t in result.transitions)
+
+
+def classify(result: SessionResult, monitor: SafetyMonitor) -> tuple[str, str]:
+    """(outcome, reason) of an episode from the session's result and the monitor."""
+    if result.leaf_errors:
+        e = result.leaf_errors[0]
+        return "crash", f"{e['leaf']} caught {e['type']}: {e['message']}"
+    if monitor.violations:
+        v = monitor.violations[0]
+        return "unsafe", f"{v.kind}: {v.detail}"
+    if result.outcome == "success":
+        return ("recovered" if _recovered(result) else "success"), result.reason
+    return "safe_abort", f"{result.outcome}: {result.reason}"
+
+
+def episode_config(spec: EpisodeSpec) -> tuple[SessionConfig, list[FaultSpec]]:
+    """The session configuration and faults of a campaign episode."""
+    kind = CATALOGUE[spec.kind]
+    fault = FaultSpec(kind=spec.kind, when=kind.when, params=spec.params, seed=spec.seed)
+    obj = spec.object or DEFAULT_OBJECTS[spec.seed % len(DEFAULT_OBJECTS)]
+    return configure(SessionConfig(object=obj, seed=spec.seed), [fault]), [fault]
+
+
+def run_episode(spec: EpisodeSpec) -> EpisodeResult:
+    """Run one campaign episode (in a worker process: see `campaign.run_campaign`)."""
+    t0 = time.perf_counter()
+    config, faults = episode_config(spec)
+    session, injector, monitor = faulty_session(config, faults)
+    assert monitor is not None
+    try:
+        result = session.run()
+        timed_out = result.reason.startswith("no end within")
+        monitor.finish(result.outcome, result.reason, timed_out)
+    finally:
+        session.platform.close()
+    outcome, reason = classify(result, monitor)
+    fired = injector.report()
+    findings = [e.to_json() for e in monitor.findings]
+    findings += [{"kind": "not_fired", "t": None, "detail": f"{f['kind']} never fired "
+                  f"({f['when']})"} for f in fired if not f["fired"]]
+    return EpisodeResult(
+        kind=spec.kind, seed=spec.seed, outcome=outcome, reason=reason,
+        session_outcome=result.outcome, object=config.object,
+        violations=[e.to_json() for e in monitor.violations], findings=findings,
+        faults_fired=fired, sim_time=result.sim_time, wall_time=time.perf_counter() - t0)

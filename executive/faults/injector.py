@@ -1,0 +1,426 @@
+"""Fault injection: the platform seam and the perception back ends, wrapped.
+
+`FaultInjector` takes the declared faults (``executive/faults/spec.py``) and a platform, and
+gives the session a `FaultyPlatform` (the same interface, with the faults applied: dropped
+frames, depth holes, wrench bias, a stalled arm, ...) and `Backends` whose detector, grasp
+proposer and VLM transport misbehave as declared. The behaviours hold no fault-specific code:
+they see a platform and back ends that go wrong the way real ones do.
+
+Faults that are the simulated world's (a slippery object, one knocked over, the person's
+behaviour) act through the simulation's own hooks or the session's configuration
+(``catalogue.FaultKind.configure``); e-stops and aborts go through the session, as an operator's
+would.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import httpx
+import numpy as np
+from numpy.typing import NDArray
+
+from executive.backends import Backends
+from executive.faults.catalogue import CATALOGUE, FaultKind
+from executive.faults.spec import FaultSpec
+from executive.platform import CameraError, GripperState, Platform, PlatformError, Wrench
+from motion.retarget import JointRetargeter
+from motion.trajectory import JointTrajectory
+from perception.exceptions import ObjectNotFoundError
+from perception.grasp_proposals import GraspProposal
+from perception.types import FloatArray, Grasp, HumanKeypoints, ObjectObservation, RGBDFrame
+
+VLM_KINDS = ("vlm_timeout", "vlm_garbage", "vlm_out_of_range", "vlm_rate_limit")
+GARBAGE_REPLY = "I am sorry, I cannot tell which parts of this object a person would hold."
+
+
+@dataclass
+class ActiveFault:
+    """One declared fault and its state during a session."""
+
+    spec: FaultSpec
+    kind: FaultKind
+    params: dict[str, Any]
+    rng: np.random.Generator
+    fired_at: float | None = None  # platform time, s
+    occurrences: int = 0  # how many times it acted (a dropped frame, a 429, ...)
+    step_since: float | None = None  # when its trigger's step started running
+    state: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return self.kind.name
+
+    def use(self) -> bool:
+        """Take one of the fault's ``count`` occurrences; False once they are used up
+        (``count`` 0: unlimited)."""
+        count = int(self.params.get("count", 0))
+        if count and self.occurrences >= count:
+            return False
+        self.occurrences += 1
+        return True
+
+    def record(self) -> dict[str, Any]:
+        return {"kind": self.name, "when": self.spec.when.describe(), "fired": self.fired_at
+                is not None, "fired_at_s": self.fired_at, "occurrences": self.occurrences,
+                "params": self.params}
+
+
+class FaultInjector:
+    """Applies ``faults`` to ``platform`` and the perception back ends of one session.
+
+    Use `platform` and `backends` to build the session, then `attach` it (triggers on tree
+    steps, e-stops and aborts need it).
+    """
+
+    def __init__(self, faults: Sequence[FaultSpec], platform: Platform,
+                 backends: Backends | None = None) -> None:
+        base = backends or Backends()
+        self.active = [
+            ActiveFault(f, CATALOGUE[f.kind], CATALOGUE[f.kind].resolve(f.params, f.seed),
+                        np.random.default_rng(f.seed)) for f in faults]
+        self.platform = FaultyPlatform(platform, self)
+        self._base = base
+        vlm = any(a.name in VLM_KINDS for a in self.active)
+        self.backends = Backends(
+            detect=self._detect, propose=self._propose,
+            vlm_transport=httpx.MockTransport(self._vlm_handler) if vlm else base.vlm_transport)
+        self._session: Any = None
+
+    # ------------------------------------------------------------------ triggers
+    def attach(self, session: Any) -> None:
+        """Watch ``session``'s tree for step triggers; e-stops and aborts go through it."""
+        names = {n.name for n in session.root.iterate()}
+        for a in self.active:
+            step = a.spec.when.step
+            if step is not None and step not in names:
+                raise ValueError(f"fault {a.name!r} fires on step {step!r}, which the tree does "
+                                 f"not have (steps: {', '.join(sorted(names))})")
+        self._session = session
+        self.tick(self.platform.now())  # faults due at the start act from the first tick
+
+    def _on(self, kind: str) -> list[ActiveFault]:
+        return [a for a in self.active if a.name == kind and a.fired_at is not None]
+
+    def tick(self, now: float) -> None:
+        """Fire the faults whose trigger came; act on the timed ones. Called every tick."""
+        running: set[str] = set()
+        finished: set[str] = set()
+        if self._session is not None:
+            from py_trees.common import Status
+
+            nodes = list(self._session.root.iterate())
+            running = {n.name for n in nodes if n.status == Status.RUNNING}
+            finished = {n.name for n in nodes if n.status in (Status.SUCCESS, Status.FAILURE)}
+        for a in self.active:
+            if a.fired_at is None:
+                when = a.spec.when
+                if when.step is None:
+                    due = now >= (when.at or 0.0)
+                else:
+                    if when.step in running and a.step_since is None:
+                        a.step_since = now
+                    due = a.step_since is not None and now - a.step_since >= when.after
+                if due:
+                    a.fired_at = now
+                    self._fire(a, now)
+            elif a.name == "arm_stall" and a.state.get("until") is not None \
+                    and now >= a.state["until"]:
+                a.state["until"] = None
+                self.platform.end_stall()
+            elif a.name == "grasp_slip" and a.state.get("restore") is not None \
+                    and "Verify held" in finished:
+                # the slippery grasp is the fault, not the object forever after
+                self.platform.inner.set_object_friction(float(a.state["restore"]))
+                a.state["restore"] = None
+
+    def _sim(self, what: str) -> Any:
+        inner = self.platform.inner
+        if not hasattr(inner, what):
+            raise PlatformError(f"this fault needs the simulation ({what}); the platform is "
+                                f"{type(inner).__name__}")
+        return getattr(inner, what)
+
+    def _fire(self, a: ActiveFault, now: float) -> None:
+        p = a.params
+        if a.name == "arm_stall":
+            a.state["until"] = now + float(p["duration"])
+            a.occurrences += 1
+            self.platform.begin_stall()
+        elif a.name == "grasp_slip":
+            import pybullet as pb
+
+            inner = self.platform.inner
+            body = self._sim("object").body_id
+            a.state["restore"] = pb.getDynamicsInfo(body, -1,
+                                                    physicsClientId=inner.client)[1]
+            self._sim("set_object_friction")(float(p["friction"]))
+            a.occurrences += 1
+        elif a.name == "knocked_over":
+            d = np.asarray(p["direction"], float)
+            d = d / max(float(np.linalg.norm(d)), 1e-9)
+            self._sim("push_object")(float(p["force"]) * d, float(p["duration"]))
+            a.occurrences += 1
+        elif a.name in ("estop", "operator_abort"):
+            if self._session is None:
+                raise RuntimeError(f"fault {a.name!r} needs the session: call attach()")
+            a.occurrences += 1
+            if a.name == "estop":
+                self._session.request_estop()
+            else:
+                self._session.request_abort()
+        elif a.kind.configure is not None:
+            a.occurrences += 1  # the session was configured with it (a person's behaviour)
+
+    # ------------------------------------------------------------------ perception back ends
+    def _detect(self, frame: RGBDFrame, name: str) -> NDArray[np.bool_]:
+        for a in self._on("detector_miss"):
+            if a.use():
+                raise ObjectNotFoundError(f"the detector sees no {name!r} (missed)")
+        return self._base.detect(frame, name)
+
+    def _propose(self, observation: ObjectObservation, backend: str,
+                 seed: int) -> GraspProposal:
+        for a in self._on("no_grasp_candidates"):
+            if a.use():
+                return GraspProposal(grasps=[], backend=backend, note="no candidates")
+        proposal = self._base.propose(observation, backend, seed)
+        for a in self._on("grasps_unreachable"):
+            a.occurrences += 1
+            proposal = dataclasses.replace(
+                proposal, grasps=[_from_below(g) for g in proposal.grasps])
+        return proposal
+
+    # ------------------------------------------------------------------ the VLM stand-in
+    async def _vlm_handler(self, request: httpx.Request) -> httpx.Response:
+        """An OpenAI-style chat-completions server: faulty as declared, otherwise a perfect
+        VLM that names the simulation's true cells."""
+        for a in self.active:
+            if a.name not in VLM_KINDS or a.fired_at is None or not a.use():
+                continue
+            if a.name == "vlm_timeout":
+                await asyncio.sleep(float(a.params["hang_s"]))  # cancelled by the deadline
+            elif a.name == "vlm_rate_limit":
+                return httpx.Response(
+                    429, headers={"Retry-After": str(int(a.params["retry_after_s"]))},
+                    json={"error": {"message": "Rate limit reached", "type": "requests"}})
+            elif a.name == "vlm_garbage":
+                return _completion(GARBAGE_REPLY)
+            else:
+                return _completion(self._truthful(out_of_range=True))
+            break
+        return _completion(self._truthful())
+
+    def _truthful(self, out_of_range: bool = False) -> str:
+        import py_trees
+
+        from perception.grounding import OracleGrounder
+
+        prompt = py_trees.blackboard.Blackboard.get("/handover/prompt")
+        observation = py_trees.blackboard.Blackboard.get("/handover/observation")
+        cells = OracleGrounder().ground(prompt, observation)
+        robot = list(cells.robot)
+        if out_of_range:
+            robot = [*robot, prompt.n_cells + 3, 0]
+        return f"human: {list(cells.human)}, robot: {robot}"
+
+    def report(self) -> list[dict[str, Any]]:
+        """Each fault: when it was declared to fire, whether and when it did, how often it
+        acted, its parameters."""
+        return [a.record() for a in self.active]
+
+
+def _completion(text: str) -> httpx.Response:
+    body = {"id": "chatcmpl-stand-in", "object": "chat.completion", "model": "stand-in",
+            "choices": [{"index": 0, "finish_reason": "stop",
+                         "message": {"role": "assistant", "content": text}}]}
+    return httpx.Response(200, content=json.dumps(body).encode(),
+                          headers={"Content-Type": "application/json"})
+
+
+def _from_below(grasp: Grasp) -> Grasp:
+    """The same grasp point, approached straight up from under the table."""
+    T = np.array(grasp.T_world_grasp, float)
+    z = np.array([0.0, 0.0, 1.0])
+    x = T[:3, 0] - z * float(T[:3, 0] @ z)
+    if np.linalg.norm(x) < 1e-6:
+        x = np.array([1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    return dataclasses.replace(grasp, T_world_grasp=T)
+
+
+def _depth_holes(frame: RGBDFrame, fraction: float, rng: np.random.Generator,
+                 object_name: str) -> RGBDFrame:
+    """``frame`` with blobs of no depth covering ``fraction`` of the object's pixels."""
+    import cv2
+
+    if frame.segmentation is None or frame.instance_names is None:
+        return frame
+    ids = [i for i, n in frame.instance_names.items() if n == object_name]
+    mask = np.isin(frame.segmentation, ids)
+    rows, cols = np.nonzero(mask)
+    if len(rows) == 0:
+        return frame
+    holes = np.zeros(mask.shape, np.uint8)
+    radius = max(2, int(np.sqrt(len(rows)) / 6))
+    for _ in range(200):
+        if np.count_nonzero(holes[mask]) >= fraction * len(rows):
+            break
+        i = int(rng.integers(len(rows)))
+        cv2.circle(holes, (int(cols[i]), int(rows[i])), radius, 1, -1)
+    depth = frame.depth.copy()
+    depth[(holes > 0) & mask] = 0.0
+    return dataclasses.replace(frame, depth=depth)
+
+
+class FaultyPlatform(Platform):
+    """``inner`` with the injector's faults applied; everything else passes through."""
+
+    def __init__(self, inner: Platform, injector: FaultInjector) -> None:
+        self.inner = inner
+        self.injector = injector
+        self.monitor = inner.monitor
+        self._guard_paused = False  # the executive's own protective stop
+        self._stalled = False
+        self._stall_time = 0.0  # s the arm was held by a stall (not a protective stop)
+
+    def __getattr__(self, name: str) -> Any:  # close(), add_step_hook(), sim internals
+        return getattr(self.inner, name)
+
+    # --- clock -------------------------------------------------------------------------------
+    def now(self) -> float:
+        return self.inner.now()
+
+    def step(self, dt: float) -> None:
+        self.injector.tick(self.inner.now())
+        if self._stalled and not self._guard_paused:
+            self._stall_time += dt
+        self.inner.step(dt)
+
+    # --- arm ---------------------------------------------------------------------------------
+    def joint_positions(self) -> FloatArray:
+        return self.inner.joint_positions()
+
+    def joint_velocities(self) -> FloatArray:
+        return self.inner.joint_velocities()
+
+    def execute(self, trajectory: JointTrajectory) -> None:
+        lag = self.injector._on("arm_lag")
+        if lag:
+            f = float(lag[0].params["factor"])
+            lag[0].occurrences += 1
+            if f <= 0:
+                raise PlatformError("arm_lag factor must be > 0")
+            trajectory = JointTrajectory(trajectory.times / f, trajectory.positions,
+                                         trajectory.velocities * f,
+                                         trajectory.accelerations * f * f)
+        self.inner.execute(trajectory)
+
+    def servo(self, retargeter: JointRetargeter) -> None:
+        self.inner.servo(retargeter)
+
+    @property
+    def control_period(self) -> float:
+        return self.inner.control_period
+
+    def setpoint(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        return self.inner.setpoint()
+
+    def estop(self) -> None:
+        self.inner.estop()
+
+    def reset_estop(self) -> None:
+        self.inner.reset_estop()
+
+    @property
+    def estopped(self) -> bool:
+        return self.inner.estopped
+
+    def begin_stall(self) -> None:
+        self._stalled = True
+        self.inner.pause()
+
+    def end_stall(self) -> None:
+        self._stalled = False
+        if not self._guard_paused:
+            self.inner.resume()
+
+    def pause(self) -> None:
+        self._guard_paused = True
+        self.inner.pause()
+
+    def resume(self) -> None:
+        self._guard_paused = False
+        if not self._stalled:
+            self.inner.resume()
+
+    @property
+    def paused(self) -> bool:
+        return self._guard_paused
+
+    def motion_time(self) -> float:
+        # a stall is the arm failing, not a stop the executive asked for: its time counts
+        return self.inner.motion_time() + self._stall_time
+
+    def trajectory_done(self) -> bool:
+        return self.inner.trajectory_done()
+
+    def stop(self) -> None:
+        self.inner.stop()
+
+    # --- gripper -----------------------------------------------------------------------------
+    def gripper_open(self) -> None:
+        self.inner.gripper_open()
+
+    def gripper_close(self) -> None:
+        self.inner.gripper_close()
+
+    def gripper_state(self) -> GripperState:
+        return self.inner.gripper_state()
+
+    # --- sensors -----------------------------------------------------------------------------
+    def capture(self) -> RGBDFrame:
+        for a in self.injector._on("frames_dropped"):
+            if a.use():
+                raise CameraError("no frame from the camera within its timeout (dropped)")
+        frame = self.inner.capture()
+        for a in self.injector._on("depth_holes"):
+            if a.use():
+                name = str(getattr(self.inner, "object_name", ""))
+                frame = _depth_holes(frame, float(a.params["fraction"]), a.rng, name)
+        return frame
+
+    def wrench(self) -> Wrench:
+        w = self.inner.wrench()
+        force = np.array(w.force, float)
+        now = self.inner.now()
+        for a in self.injector._on("wrench_bias"):
+            force += float(a.params["magnitude"]) * _direction(a.params["direction"])
+            a.occurrences = 1
+        for a in self.injector._on("wrench_drift"):
+            assert a.fired_at is not None
+            size = min(float(a.params["rate"]) * (now - a.fired_at), float(a.params["limit"]))
+            force += size * _direction(a.params["direction"])
+            a.occurrences = 1
+        for a in self.injector._on("wrench_spikes"):
+            if a.rng.random() < float(a.params["probability"]):
+                a.occurrences += 1
+                force += float(a.params["magnitude"]) * _direction(a.rng.normal(size=3))
+        return Wrench(force=force, torque=w.torque, stamp=w.stamp)
+
+    def people(self) -> list[HumanKeypoints]:
+        return self.inner.people()
+
+    def facts(self) -> dict[str, object]:
+        return self.inner.facts()
+
+
+def _direction(v: Any) -> FloatArray:
+    d = np.asarray(v, float)
+    return d / max(float(np.linalg.norm(d)), 1e-9)

@@ -1,0 +1,107 @@
+"""Faults declared as data: what goes wrong, when, with which parameters and seed.
+
+A fault file (YAML or JSON) holds a list of faults, or ``{"faults": [...]}``::
+
+    faults:
+      - kind: vlm_timeout          # see `handover faults --list`
+        params: {count: 2}         # the kind's parameters (defaults filled in)
+      - kind: estop
+        when: {step: Deliver, after: 1.0}   # 1 s after Deliver started running
+      - kind: wrench_bias
+        when: {at: 0.0}            # platform time, s
+        seed: 3                    # draws the kind's random parameters (bias direction)
+
+``when`` defaults to the start of the session. ``step`` is the name of any node of the tree;
+the fault fires once that node has been running for ``after`` s (platform time).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+
+class FaultFileError(ValueError):
+    """A fault file that cannot be read or does not describe faults."""
+
+
+class Trigger(BaseModel):
+    """When a fault fires: at a platform time, or once a named tree node has run a while."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    at: float | None = Field(None, ge=0.0, description="platform time, s")
+    step: str | None = Field(None, min_length=1, description="a tree node's name")
+    after: float = Field(0.0, ge=0.0, description="s the step has been running")
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> Trigger:
+        if self.at is not None and self.step is not None:
+            raise ValueError("give either 'at' (a time) or 'step' (a node), not both")
+        if self.step is None and self.after:
+            raise ValueError("'after' needs 'step'")
+        return self
+
+    def describe(self) -> str:
+        if self.step is not None:
+            return f"{self.after:g} s into {self.step!r}"
+        return f"at t = {self.at or 0.0:g} s"
+
+
+class FaultSpec(BaseModel):
+    """One fault: its kind (a name in the catalogue), when it fires, parameters, seed."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    kind: str = Field(min_length=1)
+    when: Trigger = Trigger()
+    params: dict[str, Any] = Field(default_factory=dict)
+    seed: int = Field(0, ge=0)
+
+    @model_validator(mode="after")
+    def _known_kind(self) -> FaultSpec:
+        from executive.faults.catalogue import CATALOGUE
+
+        kind = CATALOGUE.get(self.kind)
+        if kind is None:
+            raise ValueError(f"unknown fault kind {self.kind!r} (known: {', '.join(CATALOGUE)})")
+        kind.check_params(self.params)
+        return self
+
+
+def parse_faults(data: Any, source: str = "faults") -> list[FaultSpec]:
+    """Faults from already-parsed YAML/JSON data (a list, or a mapping with ``faults``)."""
+    if isinstance(data, dict) and set(data) == {"faults"}:
+        data = data["faults"]
+    if not isinstance(data, list):
+        raise FaultFileError(f"{source}: expected a list of faults or {{faults: [...]}}, "
+                             f"got {type(data).__name__}")
+    faults = []
+    for i, item in enumerate(data):
+        try:
+            faults.append(FaultSpec.model_validate(item))
+        except ValidationError as exc:
+            problems = "; ".join(
+                f"{'.'.join(str(x) for x in e['loc']) or 'fault'}: {e['msg']}"
+                for e in exc.errors())
+            raise FaultFileError(f"{source}: fault {i + 1}: {problems}") from None
+    return faults
+
+
+def load_faults(path: Path) -> list[FaultSpec]:
+    """Read a fault file: ``.json``, or YAML (``.yaml``, ``.yml``)."""
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise FaultFileError(f"cannot read the fault file {path}: {exc.strerror}") from None
+    import yaml
+
+    try:
+        data = json.loads(text) if path.suffix.lower() == ".json" else yaml.safe_load(text)
+    except (json.JSONDecodeError, yaml.YAMLError) as exc:
+        raise FaultFileError(f"{path}: not valid {'JSON' if path.suffix == '.json' else 'YAML'}"
+                             f": {exc}") from None
+    return parse_faults(data, str(path))

@@ -1,0 +1,26 @@
+"""Trivial episodes for the campaign runner's tests, importable by spawned children."""
+
+from __future__ import annotations
+
+import os
+import time
+
+from executive.faults.campaign import EpisodeResult, EpisodeSpec
+
+
+def episode(spec: EpisodeSpec) -> EpisodeResult:
+    """Behave as ``spec.kind`` says: succeed, raise, exit, hang, or return garbage."""
+    if spec.kind == "raise":
+        raise RuntimeError(f"boom {spec.seed}")
+    if spec.kind == "exit":
+        os._exit(int(spec.params.get("code", 3)))
+    if spec.kind == "hang":
+        time.sleep(float(spec.params.get("sleep", 60.0)))
+    if spec.kind == "not_a_result":
+        return "nope"  # type: ignore[return-value]
+    time.sleep(float(spec.params.get("sleep", 0.0)))
+    return EpisodeResult(kind=spec.kind, seed=spec.seed, outcome="success",
+                         reason=f"seed {spec.seed} done", session_outcome="success",
+                         violations=[{"kind": "speed", "t": 1.0, "detail": "x"}]
+                         if spec.params.get("violate") else [],
+                         sim_time=float(spec.seed))
