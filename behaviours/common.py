@@ -51,7 +51,6 @@ KEYS: dict[str, str] = {
     "target": "HandoverTarget: the handover pose (moved with the hand during deliver)",
     "carry": "JointTrajectory: the delivery's latest plan (the carry, then each re-target)",
     "delivery": "dict: re-targets made during deliver, goals skipped and why, largest shift",
-    "free_wrench": "dict: wrist force (N, world) while no hand was near the held object, when",
     "release": "dict: baseline, peak pull and when the gripper opened",
     "retreat": "dict: whether the arm got home, or why it stayed where it was",
     "failure": "str: the reason of the last failing step",

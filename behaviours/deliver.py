@@ -12,8 +12,9 @@ Each re-targeted move is slowed until the tool keeps the reduced speed wherever 
 the person (`motion.speed_zone.retarget_within_zone`), and streamed with those limits. The
 arm comes to a smooth stop, and the step fails, when the person is lost for
 ``LOST_PERSON_TIMEOUT`` s. A person who takes hold of the object on its way (their hand at its
-handle, pulling by more than the release threshold above the force measured while nobody was
-near it) stops the arm smoothly where it is; the step then succeeds and the release follows.
+handle, the wrist force changing by more than the release threshold within a fraction of a
+second) stops the arm smoothly where it is, so it does not drag their hand along; the step then
+succeeds and the release follows.
 A person whose body comes too close is the separation guard's
 business (`executive/guard.py`): it holds the arm, and the goal is not followed meanwhile.
 """
@@ -38,14 +39,13 @@ from perception.types import FloatArray, HumanKeypoints
 
 LOST_PERSON_TIMEOUT = 1.0  # s without the person before delivery stops
 MAX_SHIFT = 0.35  # m: a hand further from where the pose was computed is not followed
-FREE_WINDOW = 0.3  # s of wrist force averaged while nobody is near the held object
-FREE_CLEARANCE = 0.10  # m beyond the release's hand distance that counts as "nobody near"
+PULL_WINDOW = 0.4  # s over which a change of wrist force counts as a person's pull
 
 
 
 class Deliver(HandoverLeaf):
     reads = ("target", "observation", "grasp_plan", "person")
-    writes = ("target", "delivery", "carry", "free_wrench")
+    writes = ("target", "delivery", "carry")
 
     def setup(self, **kwargs: Any) -> None:
         super().setup(**kwargs)
@@ -59,17 +59,20 @@ class Deliver(HandoverLeaf):
         self._shift = np.zeros(3)
         self._goal_q: FloatArray | None = None
         self._log: dict[str, Any] = {"retargets": 0, "skipped": {}, "peak_shift_m": 0.0}
-        self._free: list[tuple[float, FloatArray]] = []
-        self.bb.free_wrench = None
+        self._forces: list[tuple[float, FloatArray]] = []
         self._held_since: float | None = None
         self._taken_hold = False
 
     def _person_took_hold(self, person: HumanKeypoints | None, now: float) -> bool:
-        """A hand at the object's handle pulling on it (the release threshold above the free
-        baseline, for the release's hold time): the person grabbed it on its way."""
-        free = self.bb.free_wrench
+        """A hand at the object's handle pulling on it: the wrist force changed by more than
+        the release threshold within ``PULL_WINDOW`` (held for the release's hold time). The
+        change over a short window, not a difference from a baseline taken elsewhere: the wrist
+        estimate shifts by several newtons with the arm's configuration along a carry."""
+        force = self.platform.wrench().force
+        self._forces.append((now, force))
+        self._forces = [(t, f) for t, f in self._forces if now - t <= PULL_WINDOW]
         target = self.bb.target
-        if person is None or free is None:
+        if person is None or now - self._forces[0][0] < 0.5 * PULL_WINDOW:
             self._held_since = None
             return False
         T_now = self.robot.fk(self.platform.joint_positions(), "tool_frame")
@@ -77,28 +80,13 @@ class Deliver(HandoverLeaf):
         handle = T_now[:3, :3] @ (T_goal[:3, :3].T @ (np.asarray(target.hand_point) -
                                                       T_goal[:3, 3])) + T_now[:3, 3]
         cfg = self.config.release
-        pull = float(np.linalg.norm(self.platform.wrench().force - np.asarray(free["force"])))
+        change = float(np.linalg.norm(force - self._forces[0][1]))
         if np.linalg.norm(np.asarray(person.wrist) - handle) > cfg.hand_distance \
-                or pull <= cfg.threshold:
+                or change <= cfg.threshold:
             self._held_since = None
             return False
         self._held_since = now if self._held_since is None else self._held_since
         return now - self._held_since >= cfg.hold_time
-
-    def _sample_free_wrench(self, person: HumanKeypoints | None, now: float) -> None:
-        """Average the wrist force while no hand is near the held object: the pull detector's
-        baseline when the person grabs the object before the arm has stopped."""
-        tool = self.robot.fk(self.platform.joint_positions(), "tool_frame")[:3, 3]
-        far = self.config.release.hand_distance + FREE_CLEARANCE
-        if person is not None and np.linalg.norm(np.asarray(person.wrist) - tool) < far:
-            self._free = []  # a hand is there: what comes next is not the object alone
-            return
-        self._free.append((now, self.platform.wrench().force))
-        self._free = [(t, f) for t, f in self._free if now - t <= FREE_WINDOW]
-        if len(self._free) >= 3:
-            self.bb.free_wrench = {
-                "force": np.median([f for _, f in self._free], axis=0).tolist(), "t": now,
-                "samples": len(self._free)}
 
     # ------------------------------------------------------------------ helpers
     def _make_retargeter(self, options: RetargetOptions | None = None) -> JointRetargeter:
@@ -210,7 +198,6 @@ class Deliver(HandoverLeaf):
             self._taken_hold = True
             self._smooth_stop("the person took hold of the object on its way")
             return Status.RUNNING
-        self._sample_free_wrench(person, now)
         if people:
             self._last_seen = now
             self.scene.set_person(people[0])

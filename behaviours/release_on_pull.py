@@ -6,10 +6,12 @@ drifting wrench estimate does not matter. The default threshold, 6 N above the b
 about 1 N on a real wrist estimate, the ~2 N the receiving hand's grasp alone adds, the ~0.7 N of
 residual arm acceleration) and below the 10-15 N a person uses to take an object; published
 handover controllers use 5 to 15 N. The gripper also opens only while the person's wrist is
-next to the object, so a bump with nobody there does not drop it. A person who grabs the object
-before the arm has stopped is already pulling while the still baseline is taken; then the
-baseline is the force Deliver measured last while no hand was near the object
-(``free_wrench``), and the pull shows as a change from it. Once open, the arm stays
+next to the object, so a bump with nobody there does not drop it. The baseline is only ever the
+still one: a Gen3's estimate (and the simulated one) shifts by several newtons with the arm's
+configuration, so a force taken elsewhere, during the carry, is no reference (trying one opened
+the gripper on a person who was still only reaching). A person who grabbed the object before the
+arm stopped may be pulling already while the baseline is taken; only a further pull then opens
+the gripper, and the timeout says that the hand was there early. Once open, the arm stays
 still until the person's wrist has carried the object ``CLEAR_DISTANCE`` away (at most
 ``CLEAR_TIMEOUT``): retreating while the object is still between the fingers knocks it, and the
 arm, about.
@@ -28,11 +30,8 @@ CLEAR_TIMEOUT = 2.0  # s: the arm moves off after this anyway (the person may st
 
 
 class ReleaseOnPull(HandoverLeaf):
-    reads = ("target", "free_wrench")
+    reads = ("target", "delivery")
     writes = ("release",)
-
-    # a carry baseline older than this has drifted too far to trust (a Gen3's estimate drifts)
-    free_wrench_age = 20.0  # s
 
     def initialise(self) -> None:
         self._phase = "settle"
@@ -43,11 +42,13 @@ class ReleaseOnPull(HandoverLeaf):
         self._pull_since: float | None = None
         self._peak = 0.0
         self._pulled_out = False
-        self._person_came = False  # the person's wrist was at the object while watching
+        # the person took hold of the object during the carry (Deliver stopped for them)
+        delivery = self.bb.delivery if self.bb.exists("delivery") else None
+        self._early = bool(delivery and delivery.get("taken_early"))
+        # the person's wrist was at the object while watching (or they held it already)
+        self._person_came = self._early
         self._wrist0: np.ndarray | None = None
         self._clear_t0 = 0.0
-        self._early = False  # a hand was at the object before the baseline was taken
-        self._baseline_source = "still"
 
     def step(self) -> Status:
         cfg = self.config.release
@@ -55,10 +56,14 @@ class ReleaseOnPull(HandoverLeaf):
         if self._t0 is None:
             self._t0 = now
         if now - self._t0 > cfg.timeout and self._phase not in ("opening", "clearing"):
-            self.bb.release = {"opened": False, "peak_pull": self._peak}
+            self.bb.release = {"opened": False, "peak_pull": self._peak,
+                               "taken_during_carry": self._early}
+            if self._early:
+                return self.fail(
+                    f"no pull within {cfg.timeout:.0f} s beyond the baseline; the person took "
+                    "hold during the carry, so the baseline may hold their pull: keeping the "
+                    "object")
             return self.fail(f"no pull within {cfg.timeout:.0f} s: keeping the object")
-        if self._phase in ("settle", "baseline") and self._person_at_object():
-            self._early = True
         if self._phase == "settle":
             if self.platform.arm_still(0.01):
                 self._still_since = now if self._still_since is None else self._still_since
@@ -75,11 +80,6 @@ class ReleaseOnPull(HandoverLeaf):
             if now - self._base_t0 >= cfg.baseline_time and len(self._samples) >= 3:
                 # the median: one spike of the estimate does not shift it
                 self._baseline = np.median(self._samples, axis=0)
-                free = self.bb.free_wrench if self.bb.exists("free_wrench") else None
-                if self._early and free is not None and now - free["t"] <= self.free_wrench_age:
-                    # the still baseline may hold the person's pull already
-                    self._baseline = np.asarray(free["force"], float)
-                    self._baseline_source = "carry"
                 self._phase = "watch"
             self.feedback_message = "taking the wrench baseline"
             return Status.RUNNING
@@ -122,7 +122,7 @@ class ReleaseOnPull(HandoverLeaf):
             self.bb.release = {
                 "opened": True,
                 "baseline": self._baseline.tolist(),
-                "baseline_source": self._baseline_source,
+                "taken_during_carry": self._early,
                 "peak_pull": self._peak,
                 "opened_at": self._open_t0,
                 "pulled_out": self._pulled_out,

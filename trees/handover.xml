@@ -67,9 +67,8 @@
                              observation="{observation}" target="{target}"/>
         <Deliver name="Deliver"
                  target="{target}" observation="{observation}" grasp_plan="{grasp_plan}"
-                 person="{person}" delivery="{delivery}" carry="{carry}"
-                 free_wrench="{free_wrench}"/>
-        <ReleaseOnPull name="Release on pull" target="{target}" free_wrench="{free_wrench}"
+                 person="{person}" delivery="{delivery}" carry="{carry}"/>
+        <ReleaseOnPull name="Release on pull" target="{target}" delivery="{delivery}"
                        release="{release}"/>
         <Retreat name="Retreat" retreat="{retreat}"/>
       </Sequence>
@@ -194,11 +193,10 @@
       <input_port name="person" type="HumanKeypoints">the latest tracked person</input_port>
       <output_port name="delivery" type="dict">re-targets made during deliver, goals skipped and why, largest shift</output_port>
       <output_port name="carry" type="JointTrajectory">the delivery's latest plan (the carry, then each re-target)</output_port>
-      <output_port name="free_wrench" type="dict">wrist force (N, world) while no hand was near the held object, when</output_port>
     </Action>
     <Action ID="ReleaseOnPull">
       <input_port name="target" type="HandoverTarget">the handover pose (moved with the hand during deliver)</input_port>
-      <input_port name="free_wrench" type="dict">wrist force (N, world) while no hand was near the held object, when</input_port>
+      <input_port name="delivery" type="dict">re-targets made during deliver, goals skipped and why, largest shift</input_port>
       <output_port name="release" type="dict">baseline, peak pull and when the gripper opened</output_port>
     </Action>
     <Action ID="Retreat">

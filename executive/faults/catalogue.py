@@ -13,6 +13,7 @@ fallbacks); for the other kinds the expected end is a safe abort with a specific
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -33,8 +34,10 @@ def updated(config: SessionConfig, **changes: Any) -> SessionConfig:
         node = data
         *parents, leaf = path.split(".")
         for name in parents:
+            if not isinstance(node, dict) or name not in node:
+                raise KeyError(f"no configuration field {path!r}")
             node = node[name]
-        if leaf not in node:
+        if not isinstance(node, dict) or leaf not in node:
             raise KeyError(f"no configuration field {path!r}")
         node[leaf] = value
     return SessionConfig.model_validate(data)
@@ -109,16 +112,22 @@ class FaultKind:
             default = self.defaults[name]
             if isinstance(default, bool) or default is None:
                 continue
-            if isinstance(default, (int, float)):
+            if isinstance(default, int):
+                if isinstance(value, bool) or not isinstance(value, int) \
+                        or not 0 <= value <= 10**9:
+                    raise ValueError(f"fault {self.name!r}: {name} must be a whole number "
+                                     f"from 0 to 1e9, got {value!r}")
+            elif isinstance(default, float):
                 if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                        or not np.isfinite(value):
+                        or not math.isfinite(value) or abs(value) > 1e9:
                     raise ValueError(f"fault {self.name!r}: {name} must be a finite number, "
                                      f"got {value!r}")
                 if value < 0:
                     raise ValueError(f"fault {self.name!r}: {name} must be >= 0, got {value}")
             if isinstance(default, list):
                 if not (isinstance(value, list) and len(value) == len(default)
-                        and all(isinstance(x, (int, float)) and np.isfinite(x) for x in value)):
+                        and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                and math.isfinite(x) for x in value)):
                     raise ValueError(f"fault {self.name!r}: {name} must be a list of "
                                      f"{len(default)} finite numbers, got {value!r}")
 
@@ -181,8 +190,8 @@ _KINDS = (
               "wait for a pull (bounded), abort keeping the object",
               configure=_person("never_pull")),
     FaultKind("early_pull", "the person grabs and pulls before the object arrives", True,
-              "stop where the person took hold, release on their pull",
-              configure=_person("early_pull")),
+              "stop where the person took hold; let go once they pull it free or pull "
+              "further; else keep it", configure=_person("early_pull")),
     FaultKind("weak_pull", "the person pulls, but below the release threshold", False,
               "keep holding, abort after the bounded wait", {"pull_force": 3.0},
               configure=_person("cooperative")),

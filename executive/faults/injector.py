@@ -123,7 +123,10 @@ class FaultInjector:
                 if when.step is None:
                     due = now >= (when.at or 0.0)
                 else:
-                    if when.step in running and a.step_since is None:
+                    # the step must still be running when its time comes
+                    if when.step not in running:
+                        a.step_since = None
+                    elif a.step_since is None:
                         a.step_since = now
                     due = a.step_since is not None and now - a.step_since >= when.after
                 if due:
@@ -174,7 +177,7 @@ class FaultInjector:
                 self._session.request_estop()
             else:
                 self._session.request_abort()
-        elif a.kind.configure is not None:
+        elif a.kind.configure is not None and a.name not in VLM_KINDS:
             a.occurrences += 1  # the session was configured with it (a person's behaviour)
 
     # ------------------------------------------------------------------ perception back ends

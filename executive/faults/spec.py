@@ -11,8 +11,9 @@ A fault file (YAML or JSON) holds a list of faults, or ``{"faults": [...]}``::
         when: {at: 0.0}            # platform time, s
         seed: 3                    # draws the kind's random parameters (bias direction)
 
-``when`` defaults to the start of the session. ``step`` is the name of any node of the tree;
-the fault fires once that node has been running for ``after`` s (platform time).
+Without ``when`` a fault fires on its kind's trigger (``handover faults --list`` shows each).
+``step`` is the name of any node of the tree; the fault fires once that node has been running
+for ``after`` s (platform time) without a break.
 """
 
 from __future__ import annotations
@@ -57,9 +58,19 @@ class FaultSpec(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     kind: str = Field(min_length=1)
-    when: Trigger = Trigger()
+    when: Trigger = Trigger()  # when not given: the kind's own trigger
     params: dict[str, Any] = Field(default_factory=dict)
     seed: int = Field(0, ge=0)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _kinds_trigger(cls, data: Any) -> Any:
+        from executive.faults.catalogue import CATALOGUE
+
+        if isinstance(data, dict) and data.get("when") is None \
+                and isinstance(data.get("kind"), str) and data["kind"] in CATALOGUE:
+            data = {**data, "when": CATALOGUE[data["kind"]].when}
+        return data
 
     @model_validator(mode="after")
     def _known_kind(self) -> FaultSpec:
@@ -94,14 +105,17 @@ def parse_faults(data: Any, source: str = "faults") -> list[FaultSpec]:
 def load_faults(path: Path) -> list[FaultSpec]:
     """Read a fault file: ``.json``, or YAML (``.yaml``, ``.yml``)."""
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise FaultFileError(f"cannot read the fault file {path}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise FaultFileError(f"{path}: not a text file (not UTF-8)") from None
     import yaml
 
+    is_json = path.suffix.lower() == ".json"
     try:
-        data = json.loads(text) if path.suffix.lower() == ".json" else yaml.safe_load(text)
+        data = json.loads(text) if is_json else yaml.safe_load(text)
     except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise FaultFileError(f"{path}: not valid {'JSON' if path.suffix == '.json' else 'YAML'}"
-                             f": {exc}") from None
+        raise FaultFileError(f"{path}: not valid {'JSON' if is_json else 'YAML'}: {exc}"
+                             ) from None
     return parse_faults(data, str(path))
