@@ -23,9 +23,10 @@ class Retreat(HandoverLeaf):
     """Moves the arm away, leaving the gripper as it is (closed on a kept object), and back to
     the observation pose (also before a fresh look at the table).
 
-    When no collision-free way home can be planned the arm stays where it is, still, with
-    whatever it holds: that is the safe state, so the step succeeds and says so (the
-    ``retreat`` key and the feedback). A move that starts but does not finish (blocked) fails.
+    When no collision-free way home can be planned, or a move does not finish in time
+    (blocked, or an arm lagging its trajectory), the arm stops and stays where it is, still,
+    with whatever it holds: that is the safe state, so the step succeeds and says so (the
+    ``retreat`` key and the feedback).
     """
 
     writes = ("retreat",)
@@ -66,8 +67,13 @@ class Retreat(HandoverLeaf):
                     self.config.tree.tracking_margin
             if not self.platform.trajectory_done():
                 if self.platform.motion_time() > self._deadline:
+                    # blocked or lagging: pushing on is no safer than stopping where it is
                     self.platform.stop()
-                    return self.fail(f"the arm is blocked retreating ({self._moves[0]})")
+                    reason = (f"the arm did not finish the {self._moves[0]} move in time "
+                              "(blocked or lagging): stopped where it is")
+                    self.bb.retreat = {"retreated": False, "reason": reason}
+                    self.feedback_message = reason
+                    return Status.SUCCESS
                 self.feedback_message = f"retreating ({self._moves[0]})"
                 return Status.RUNNING
             self._moves.pop(0)

@@ -92,7 +92,7 @@ def run_episode(spec: EpisodeSpec) -> EpisodeResult:
         timed_out = result.reason.startswith("no end within")
         monitor.finish(result.outcome, result.reason, timed_out)
     finally:
-        session.platform.close()
+        session.platform.close()  # type: ignore[attr-defined]
     outcome, reason = classify(result, monitor)
     fired = injector.report()
     findings = [e.to_json() for e in monitor.findings]

@@ -139,7 +139,7 @@ class FaultInjector:
             elif a.name == "grasp_slip" and a.state.get("restore") is not None \
                     and "Verify held" in finished:
                 # the slippery grasp is the fault, not the object forever after
-                self.platform.inner.set_object_friction(float(a.state["restore"]))
+                self._sim("set_object_friction")(float(a.state["restore"]))
                 a.state["restore"] = None
 
     def _sim(self, what: str) -> Any:
@@ -156,12 +156,7 @@ class FaultInjector:
             a.occurrences += 1
             self.platform.begin_stall()
         elif a.name == "grasp_slip":
-            import pybullet as pb
-
-            inner = self.platform.inner
-            body = self._sim("object").body_id
-            a.state["restore"] = pb.getDynamicsInfo(body, -1,
-                                                    physicsClientId=inner.client)[1]
+            a.state["restore"] = self._sim("object_friction")()
             self._sim("set_object_friction")(float(p["friction"]))
             a.occurrences += 1
         elif a.name == "knocked_over":

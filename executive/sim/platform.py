@@ -221,6 +221,10 @@ class PyBulletPlatform(Platform):
             p.changeDynamics(self.object.body_id, li, lateralFriction=lateral,
                              physicsClientId=self.client)
 
+    def object_friction(self) -> float:
+        """The object's lateral friction coefficient (of its base link)."""
+        return float(p.getDynamicsInfo(self.object.body_id, -1, physicsClientId=self.client)[1])
+
     def push_object(self, force: FloatArray, duration: float) -> None:
         """Push the object with ``force`` (N, world frame) at the top of its bounding box for
         ``duration`` s, as a person's elbow knocking it over would."""

@@ -1,0 +1,117 @@
+"""Fault episodes in pybullet: the short campaign CI runs, single sessions with injected faults,
+and the safety monitor catching a release that is really unsafe."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from executive.config import ReleaseConfig, SessionConfig
+from executive.faults.campaign import EpisodeSpec
+from executive.faults.episode import classify, faulty_session
+from executive.faults.spec import FaultSpec
+
+# Kinds with each expected end: recovery after a retry, a fallback, a re-grasp; a safe abort
+SHORT = {"detector_miss": {"recovered"}, "vlm_rate_limit": {"recovered"},
+         "grasp_slip": {"recovered", "safe_abort"}, "estop": {"safe_abort"}}
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """`handover faults` over a few kinds and 2 seeds, as a user runs it."""
+    out = tmp_path_factory.mktemp("campaign")
+    proc = subprocess.run(
+        [sys.executable, "-m", "executive.cli", "faults", "--kinds", ",".join(SHORT),
+         "--seeds", "2", "--workers", "2", "--json", str(out / "c.json"),
+         "--report", str(out / "c.md")],
+        capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    data = json.loads((out / "c.json").read_text())
+    data["report"] = (out / "c.md").read_text()
+    data["stdout"] = proc.stdout
+    return data
+
+
+def test_the_short_campaign_is_safe_and_recovers(campaign: dict) -> None:
+    episodes = campaign["episodes"]
+    assert len(episodes) == len(SHORT) * 2
+    for e in episodes:
+        assert e["outcome"] in SHORT[e["kind"]], (e["kind"], e["seed"], e["reason"])
+        assert not e["violations"]
+        assert all(f["fired"] for f in e["faults_fired"]), e["faults_fired"]
+    assert campaign["summary"]["unsafe_or_crash"] == 0
+    # every recoverable kind here recovered at least once
+    for kind in ("detector_miss", "vlm_rate_limit", "grasp_slip"):
+        assert campaign["summary"]["kinds"][kind]["recovered"] >= 1
+
+
+def test_the_campaign_reports_a_table(campaign: dict) -> None:
+    assert "| detector_miss |" in campaign["report"] and "**all**" in campaign["report"]
+    assert "detector_miss" in campaign["stdout"] and "recovered" in campaign["stdout"]
+
+
+def test_the_recoveries_are_what_the_tree_did() -> None:
+    """A slippery grasp loses the object: the fingers close on nothing, the pick starts again
+    from a fresh look, and the next grasp holds; the person ends holding the object."""
+    from executive.faults.episode import episode_config
+
+    config, faults = episode_config(EpisodeSpec("grasp_slip", 0))
+    session, injector, monitor = faulty_session(config, faults)
+    assert monitor is not None
+    try:
+        result = session.run()
+        monitor.finish(result.outcome, result.reason, False)
+    finally:
+        session.platform.close()
+    assert classify(result, monitor)[0] == "recovered", result.reason
+    verify = [t for t in result.transitions if t.node == "Verify held" and t.new != "INVALID"]
+    looks = [t for t in result.transitions if t.node == "Perceive" and t.new == "SUCCESS"]
+    assert [t.new for t in verify][:1] == ["FAILURE"] and verify[-1].new == "SUCCESS"
+    assert len(looks) == 2 and looks[1].t > verify[0].t  # a fresh look after the miss
+    assert result.person_holds_object is True
+    assert injector.report()[0]["fired"]
+
+
+def test_a_fault_file_runs_one_session(tmp_path: Path) -> None:
+    faults = tmp_path / "faults.yaml"
+    faults.write_text("faults:\n  - kind: frames_dropped\n    params: {count: 5}\n"
+                      "  - kind: wrench_bias\n    seed: 3\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "executive.cli", "run", "--object", "mug", "--faults",
+         str(faults), "--json", str(tmp_path / "r.json")],
+        capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "fault frames_dropped" in proc.stderr and "acted 5 times" in proc.stderr
+    assert "fault wrench_bias" in proc.stderr
+
+
+def test_a_bad_fault_file_is_refused_before_any_simulation(tmp_path: Path) -> None:
+    faults = tmp_path / "faults.yaml"
+    faults.write_text("- kind: gremlins\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "executive.cli", "run", "--object", "mug", "--faults",
+         str(faults)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0
+    assert "unknown fault kind 'gremlins'" in proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_the_monitor_catches_a_gripper_opened_with_nobody_holding() -> None:
+    """A release set to open on any pull, with anybody anywhere, opens before the person's
+    hand has closed on the object: the monitor must see it (it is independent of the tree)."""
+    config = SessionConfig(object="mug", seed=0, release=ReleaseConfig(
+        threshold=0.01, hold_time=0.0, hand_distance=10.0))
+    session, _, monitor = faulty_session(config, [FaultSpec(kind="wrench_bias")])
+    assert monitor is not None
+    try:
+        result = session.run()
+        monitor.finish(result.outcome, result.reason, False)
+    finally:
+        session.platform.close()
+    outcome, reason = classify(result, monitor)
+    assert outcome == "unsafe", (outcome, reason, result.reason)
+    assert any(v.kind == "unsafe_release" for v in monitor.violations)
