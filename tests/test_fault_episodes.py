@@ -4,6 +4,7 @@ and the safety monitor catching a release that is really unsafe."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -28,7 +29,7 @@ def campaign(tmp_path_factory: pytest.TempPathFactory) -> dict:
         [sys.executable, "-m", "executive.cli", "faults", "--kinds", ",".join(SHORT),
          "--seeds", "2", "--workers", "2", "--json", str(out / "c.json"),
          "--report", str(out / "c.md")],
-        capture_output=True, text=True, timeout=900)
+        capture_output=True, text=True, timeout=900, env={**os.environ, "COLUMNS": "200"})
     assert proc.returncode == 0, proc.stdout + proc.stderr
     data = json.loads((out / "c.json").read_text())
     data["report"] = (out / "c.md").read_text()
@@ -50,8 +51,9 @@ def test_the_short_campaign_is_safe_and_recovers(campaign: dict) -> None:
 
 
 def test_the_campaign_reports_a_table(campaign: dict) -> None:
-    assert "| detector_miss |" in campaign["report"] and "**all**" in campaign["report"]
-    assert "detector_miss" in campaign["stdout"] and "recovered" in campaign["stdout"]
+    report = campaign["report"]
+    assert "| `detector_miss` | 2 | 0 | 2 |" in report and "**all**" in report
+    assert "recovered" in campaign["stdout"]  # the table printed at the end
 
 
 def test_the_recoveries_are_what_the_tree_did() -> None:
