@@ -59,9 +59,17 @@ class Deliver(HandoverLeaf):
         self._shift = np.zeros(3)
         self._goal_q: FloatArray | None = None
         self._log: dict[str, Any] = {"retargets": 0, "skipped": {}, "peak_shift_m": 0.0}
-        self._forces: list[tuple[float, FloatArray]] = []
+        self._forces: list[tuple[float, FloatArray, FloatArray]] = []  # (t, force, q)
         self._held_since: float | None = None
         self._taken_hold = False
+
+    def _handle(self, T_world_tool_now: FloatArray) -> FloatArray:
+        """Where the part the person holds is now, world frame, m (the target's hand point
+        carried along with the tool)."""
+        target = self.bb.target
+        T_goal = np.asarray(target.T_world_tool, float)
+        local = T_goal[:3, :3].T @ (np.asarray(target.hand_point, float) - T_goal[:3, 3])
+        return T_world_tool_now[:3, :3] @ local + T_world_tool_now[:3, 3]
 
     def _person_took_hold(self, person: HumanKeypoints | None, now: float) -> bool:
         """A hand at the object's handle pulling on it: the wrist force changed by more than
@@ -69,23 +77,24 @@ class Deliver(HandoverLeaf):
         change over a short window, not a difference from a baseline taken elsewhere: the wrist
         estimate shifts by several newtons with the arm's configuration along a carry."""
         force = self.platform.wrench().force
-        self._forces.append((now, force))
-        self._forces = [(t, f) for t, f in self._forces if now - t <= PULL_WINDOW]
-        target = self.bb.target
+        q = self.platform.joint_positions()
+        self._forces.append((now, force, q))
+        self._forces = [x for x in self._forces if now - x[0] <= PULL_WINDOW]
         if person is None or now - self._forces[0][0] < 0.5 * PULL_WINDOW:
             self._held_since = None
             return False
-        T_now = self.robot.fk(self.platform.joint_positions(), "tool_frame")
-        T_goal = np.asarray(target.T_world_tool, float)
-        handle = T_now[:3, :3] @ (T_goal[:3, :3].T @ (np.asarray(target.hand_point) -
-                                                      T_goal[:3, 3])) + T_now[:3, 3]
+        handle = self._handle(self.robot.fk(q, "tool_frame"))
         cfg = self.config.release
         change = float(np.linalg.norm(force - self._forces[0][1]))
         if np.linalg.norm(np.asarray(person.wrist) - handle) > cfg.hand_distance \
                 or change <= cfg.threshold:
             self._held_since = None
             return False
-        self._held_since = now if self._held_since is None else self._held_since
+        if self._held_since is None:
+            self._held_since = now
+            # the force just before the pull, and where the arm was: the release's reference
+            self._log["force_before_hold"] = self._forces[0][1].tolist()
+            self._log["q_before_hold"] = self._forces[0][2].tolist()
         return now - self._held_since >= cfg.hold_time
 
     # ------------------------------------------------------------------ helpers
@@ -185,6 +194,13 @@ class Deliver(HandoverLeaf):
                 self.platform.stop()
                 if self._taken_hold:
                     self._log["taken_early"] = True
+                    # the handover happens here: the release watches the hand at the handle
+                    q = self.platform.joint_positions()
+                    target = self.bb.target
+                    T_now = self.robot.fk(q, "tool_frame")
+                    target.hand_point = self._handle(T_now)
+                    target.T_world_tool = T_now
+                    target.q_robot = q
                     self.feedback_message = "the person took hold on the way: stopped there"
                     return Status.SUCCESS
                 return self.fail(self._stopping)

@@ -11,7 +11,11 @@ still one: a Gen3's estimate (and the simulated one) shifts by several newtons w
 configuration, so a force taken elsewhere, during the carry, is no reference (trying one opened
 the gripper on a person who was still only reaching). A person who grabbed the object before the
 arm stopped may be pulling already while the baseline is taken; only a further pull then opens
-the gripper, and the timeout says that the hand was there early. Once open, the arm stays
+the gripper, and the timeout says that the hand was there early. The exception: when Deliver
+stopped for a person who took hold, the force it measured just before their pull, at nearly the
+same configuration (``EARLY_REFERENCE_RANGE``), is the reference, and the pull must then last
+``EARLY_HOLD_TIME``, above a threshold raised by what the estimate can shift over the
+configuration change (``ESTIMATE_SHIFT``). Once open, the arm stays
 still until the person's wrist has carried the object ``CLEAR_DISTANCE`` away (at most
 ``CLEAR_TIMEOUT``): retreating while the object is still between the fingers knocks it, and the
 arm, about.
@@ -27,6 +31,14 @@ from behaviours.execute_grasp import VerifyHeld
 
 CLEAR_DISTANCE = 0.10  # m the person's wrist moves away with the object before the arm does
 CLEAR_TIMEOUT = 2.0  # s: the arm moves off after this anyway (the person may stand still)
+# A person who took hold during the carry: the force just before their pull is the reference
+# while the arm stopped within this of where it was then (largest joint change) ...
+EARLY_REFERENCE_RANGE = 0.5  # rad
+# ... the threshold grows by what the estimate can shift over that change (the simulated one
+# moved by ~13 N over ~0.9 rad of a carry) ...
+ESTIMATE_SHIFT = 15.0  # N/rad
+# ... and the pull must last this long (a bump does not)
+EARLY_HOLD_TIME = 0.5  # s
 
 
 class ReleaseOnPull(HandoverLeaf):
@@ -45,8 +57,13 @@ class ReleaseOnPull(HandoverLeaf):
         # the person took hold of the object during the carry (Deliver stopped for them)
         delivery = self.bb.delivery if self.bb.exists("delivery") else None
         self._early = bool(delivery and delivery.get("taken_early"))
+        self._before_hold = None if not self._early or delivery is None else (
+            delivery.get("force_before_hold"), delivery.get("q_before_hold"))
         # the person's wrist was at the object while watching (or they held it already)
         self._person_came = self._early
+        self._hold_needed = 0.0
+        self._threshold = self.config.release.threshold
+        self._baseline_source = "still"
         self._wrist0: np.ndarray | None = None
         self._clear_t0 = 0.0
 
@@ -80,6 +97,17 @@ class ReleaseOnPull(HandoverLeaf):
             if now - self._base_t0 >= cfg.baseline_time and len(self._samples) >= 3:
                 # the median: one spike of the estimate does not shift it
                 self._baseline = np.median(self._samples, axis=0)
+                self._hold_needed = cfg.hold_time
+                if self._early and self._before_hold is not None and None not in \
+                        self._before_hold:
+                    force, q = (np.asarray(x, float) for x in self._before_hold)
+                    moved = float(np.abs(self.platform.joint_positions() - q).max())
+                    if moved <= EARLY_REFERENCE_RANGE:
+                        # the still baseline holds the person's pull already
+                        self._baseline, self._hold_needed = force, max(cfg.hold_time,
+                                                                       EARLY_HOLD_TIME)
+                        self._threshold = cfg.threshold + ESTIMATE_SHIFT * moved
+                        self._baseline_source = "before the person's hold"
                 self._phase = "watch"
             self.feedback_message = "taking the wrench baseline"
             return Status.RUNNING
@@ -96,16 +124,16 @@ class ReleaseOnPull(HandoverLeaf):
                 self.platform.gripper_open()
                 self.scene.detach()
                 self._phase, self._open_t0, self._pulled_out = "opening", now, True
-            elif pull > cfg.threshold and at_object:
+            elif pull > self._threshold and at_object:
                 self._pull_since = now if self._pull_since is None else self._pull_since
-                if now - self._pull_since >= cfg.hold_time:
+                if now - self._pull_since >= self._hold_needed:
                     self.platform.gripper_open()
                     self.scene.detach()
                     self._phase = "opening"
                     self._open_t0 = now
             else:
                 self._pull_since = None
-            self.feedback_message = f"pull {pull:.1f} N (threshold {cfg.threshold:.1f} N)"
+            self.feedback_message = f"pull {pull:.1f} N (threshold {self._threshold:.1f} N)"
             return Status.RUNNING
         if self._phase == "opening":
             opened_for = now - self._open_t0
@@ -123,6 +151,7 @@ class ReleaseOnPull(HandoverLeaf):
                 "opened": True,
                 "baseline": self._baseline.tolist(),
                 "taken_during_carry": self._early,
+                "baseline_source": self._baseline_source,
                 "peak_pull": self._peak,
                 "opened_at": self._open_t0,
                 "pulled_out": self._pulled_out,

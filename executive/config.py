@@ -96,6 +96,8 @@ class MotionConfig(_Model):
                                   description="to the person but the receiving hand, m")
     retarget_threshold: float = Field(0.02, gt=0.0, le=0.5,
                                       description="hand motion that moves the goal, m")
+    max_protective_stop: float = Field(
+        20.0, gt=0.0, description="a protective stop this long ends the session, s")
 
 
 class VLMConfig(_Model):

@@ -42,6 +42,11 @@ class SeparationGuard:
         self._scene = CollisionScene(self.robot, CollisionOptions())
         self._held: FloatArray | None = None
         self._clear_since: float | None = None
+        self._stopped_at: float | None = None  # when the current protective stop began
+
+    def stopped_for(self, now: float) -> float:
+        """How long the current protective stop has held the arm, s (0 when none)."""
+        return 0.0 if self._stopped_at is None else now - self._stopped_at
 
     def step(self, platform: Platform, held_points_tool: FloatArray | None) -> float:
         """One check; returns the distance measured [m] (inf without a person)."""
@@ -58,6 +63,7 @@ class SeparationGuard:
         if d < o.min_separation and not platform.paused:
             platform.pause()
             self._clear_since = None
+            self._stopped_at = now
             self.events.append({"t": now, "event": "protective stop", "distance_m": d,
                                 "between": f"{part} and {body}"})
         elif platform.paused:
@@ -65,6 +71,7 @@ class SeparationGuard:
                 self._clear_since = now if self._clear_since is None else self._clear_since
                 if now - self._clear_since >= o.resume_after:
                     platform.resume()
+                    self._stopped_at = None
                     self.events.append({"t": now, "event": "resumed", "distance_m": d})
             else:
                 self._clear_since = None

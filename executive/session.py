@@ -149,7 +149,9 @@ class Session:
         self.structure = tree_structure(self.root)
         self._ticks = 0
         self._logged: dict[str, int] = {}  # blackboard key -> id of the value last recorded
-        self._stop_request: str | None = None  # "abort" or "estop", set from any thread
+        # "abort" or "estop", set from any thread; "protective" when a stop lasted too long
+        self._stop_request: str | None = None
+        self._protective_reason = ""
         self.recording_error: str | None = None
         self.injector: Any | None = None  # the fault injector, when faults are injected
 
@@ -278,8 +280,9 @@ class Session:
         self.root.stop(Status.INVALID)
         if request == "estop":
             self.platform.estop()
-        else:
+        elif request == "abort":
             self.platform.stop()
+        # a protective stop keeps the arm paused where it is
         self.transitions.record(self.root)
         return True
 
@@ -300,6 +303,15 @@ class Session:
         while not self._honour_stop() and self.tick_once():
             if on_tick is not None:
                 on_tick(self)
+            held = self.guard.stopped_for(self.platform.now())
+            if held > self.config.motion.max_protective_stop and self._stop_request is None:
+                # the person stays too close: end with the arm still (paused), holding
+                last = self.guard.events[-1] if self.guard.events else {}
+                self._protective_reason = (
+                    f"a protective stop held the arm for {held:.0f} s (the person's body "
+                    f"{last.get('distance_m', 0.0):.3f} m from {last.get('between', 'the arm')}"
+                    "): ended with the arm still")
+                self._stop_request = "protective"
             if self.platform.now() - t_start > self.config.tree.max_duration:
                 timed_out = True
                 self.root.stop(Status.INVALID)
@@ -317,6 +329,8 @@ class Session:
             outcome, reason = "estopped", "emergency stop: the arm stopped where it was"
         elif self._stop_request == "abort":
             outcome, reason = "aborted", "stopped by the operator: the arm stopped where it was"
+        elif self._stop_request == "protective":
+            outcome, reason = "safe_abort", self._protective_reason
         elif timed_out:
             outcome, reason = "failure", f"no end within {self.config.tree.max_duration:.0f} s"
         elif handover.status == Status.SUCCESS:
