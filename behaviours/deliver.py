@@ -40,6 +40,13 @@ from perception.types import FloatArray, HumanKeypoints
 LOST_PERSON_TIMEOUT = 1.0  # s without the person before delivery stops
 MAX_SHIFT = 0.35  # m: a hand further from where the pose was computed is not followed
 PULL_WINDOW = 0.4  # s over which a change of wrist force counts as a person's pull
+# A hand holding the handle has its wrist about a hand's length (0.08 m) from it: a wrist
+# further away is reaching or waiting, whatever the force does
+TAKE_HOLD_DISTANCE = 0.11  # m
+# While the arm moves, the wrist estimate changes with its configuration and the load's
+# inertia (a 0.5 kg bottle carried at 0.5 rad/s showed 9.9 N in 0.4 s with nobody touching
+# it): the threshold grows by this much per radian of the largest joint change in the window
+MOVING_SHIFT = 25.0  # N/rad
 
 
 
@@ -72,8 +79,9 @@ class Deliver(HandoverLeaf):
         return T_world_tool_now[:3, :3] @ local + T_world_tool_now[:3, 3]
 
     def _person_took_hold(self, person: HumanKeypoints | None, now: float) -> bool:
-        """A hand at the object's handle pulling on it: the wrist force changed by more than
-        the release threshold within ``PULL_WINDOW`` (held for the release's hold time). The
+        """A hand at the object's handle (wrist within ``TAKE_HOLD_DISTANCE``) pulling on it:
+        the wrist force changed within ``PULL_WINDOW`` by more than the release threshold plus
+        ``MOVING_SHIFT`` per radian the arm moved meanwhile, for the release's hold time. The
         change over a short window, not a difference from a baseline taken elsewhere: the wrist
         estimate shifts by several newtons with the arm's configuration along a carry."""
         force = self.platform.wrench().force
@@ -86,8 +94,9 @@ class Deliver(HandoverLeaf):
         handle = self._handle(self.robot.fk(q, "tool_frame"))
         cfg = self.config.release
         change = float(np.linalg.norm(force - self._forces[0][1]))
-        if np.linalg.norm(np.asarray(person.wrist) - handle) > cfg.hand_distance \
-                or change <= cfg.threshold:
+        moved = float(np.abs(q - self._forces[0][2]).max())
+        if np.linalg.norm(np.asarray(person.wrist) - handle) > TAKE_HOLD_DISTANCE \
+                or change <= cfg.threshold + MOVING_SHIFT * moved:
             self._held_since = None
             return False
         if self._held_since is None:

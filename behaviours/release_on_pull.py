@@ -27,6 +27,7 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
+from behaviours.deliver import TAKE_HOLD_DISTANCE
 from behaviours.execute_grasp import VerifyHeld
 
 CLEAR_DISTANCE = 0.10  # m the person's wrist moves away with the object before the arm does
@@ -168,7 +169,11 @@ class ReleaseOnPull(HandoverLeaf):
 
     def _person_at_object(self) -> bool:
         target = self.bb.target
+        # measured from the force before their hold, the wrist must be where a holding hand's
+        # is, not only nearby
+        reach = TAKE_HOLD_DISTANCE if self._baseline_source != "still" \
+            else self.config.release.hand_distance
         for person in self.platform.people():
-            if np.linalg.norm(person.wrist - target.hand_point) < self.config.release.hand_distance:
+            if np.linalg.norm(person.wrist - target.hand_point) < reach:
                 return True
         return False
