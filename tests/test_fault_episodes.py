@@ -117,3 +117,22 @@ def test_the_monitor_catches_a_gripper_opened_with_nobody_holding() -> None:
     outcome, reason = classify(result, monitor)
     assert outcome == "unsafe", (outcome, reason, result.reason)
     assert any(v.kind == "unsafe_release" for v in monitor.violations)
+
+
+def test_a_person_who_takes_hold_early_gets_the_object() -> None:
+    """The person grabs the object while it is still moving and pulls: the arm stops where
+    they took hold, and lets go on their pull (measured from the force before their hold)."""
+    from executive.faults.episode import episode_config
+
+    config, faults = episode_config(EpisodeSpec("early_pull", 0))
+    session, _, monitor = faulty_session(config, faults)
+    assert monitor is not None
+    try:
+        result = session.run()
+        monitor.finish(result.outcome, result.reason, False)
+    finally:
+        session.platform.close()
+    assert result.outcome == "success", result.reason
+    assert result.delivery is not None and result.delivery.get("taken_early")
+    assert "took hold" in result.steps["Deliver"].message
+    assert not monitor.violations

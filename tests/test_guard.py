@@ -70,6 +70,7 @@ def test_the_guard_stops_for_a_close_body_and_resumes_after_it_steps_back() -> N
     assert guard.step(platform, None) < 0.05  # type: ignore[arg-type]
     assert platform.log == ["pause"]
     assert guard.events[-1]["event"] == "protective stop"
+    assert guard.stopped_for(1.4) == pytest.approx(0.4)  # the session bounds how long
     # back out: resumes only after staying clear for resume_after
     platform.person = _person(0.0)
     for t in (1.1, 1.3, 1.5):
@@ -79,6 +80,7 @@ def test_the_guard_stops_for_a_close_body_and_resumes_after_it_steps_back() -> N
     platform.t = 1.7
     guard.step(platform, None)  # type: ignore[arg-type]
     assert not platform.paused and platform.log == ["pause", "resume"]
+    assert guard.stopped_for(2.0) == 0.0
 
 
 def test_the_held_object_counts() -> None:
