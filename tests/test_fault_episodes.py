@@ -13,7 +13,7 @@ import pytest
 
 from executive.config import ReleaseConfig, SessionConfig
 from executive.faults.campaign import EpisodeSpec
-from executive.faults.episode import classify, faulty_session
+from executive.faults.episode import classify, episode_config, faulty_session
 from executive.faults.spec import FaultSpec
 
 # Kinds with each expected end: recovery after a retry, a fallback, a re-grasp; a safe abort
@@ -56,12 +56,8 @@ def test_the_campaign_reports_a_table(campaign: dict) -> None:
     assert "recovered" in campaign["stdout"]  # the table printed at the end
 
 
-def test_the_recoveries_are_what_the_tree_did() -> None:
-    """A slippery grasp loses the object: the fingers close on nothing, the pick starts again
-    from a fresh look, and the next grasp holds; the person ends holding the object."""
-    from executive.faults.episode import episode_config
-
-    config, faults = episode_config(EpisodeSpec("grasp_slip", 0))
+def _session(config: SessionConfig, faults: list[FaultSpec]) -> tuple:
+    """Run one monitored session with ``faults``: (result, injector, monitor)."""
     session, injector, monitor = faulty_session(config, faults)
     assert monitor is not None
     try:
@@ -69,6 +65,17 @@ def test_the_recoveries_are_what_the_tree_did() -> None:
         monitor.finish(result.outcome, result.reason, False)
     finally:
         session.platform.close()
+    return result, injector, monitor
+
+
+def _episode(kind: str, seed: int) -> tuple:
+    return _session(*episode_config(EpisodeSpec(kind, seed)))
+
+
+def test_the_recoveries_are_what_the_tree_did() -> None:
+    """A slippery grasp loses the object: the fingers close on nothing, the pick starts again
+    from a fresh look, and the next grasp holds; the person ends holding the object."""
+    result, injector, monitor = _episode("grasp_slip", 0)
     assert classify(result, monitor)[0] == "recovered", result.reason
     verify = [t for t in result.transitions if t.node == "Verify held" and t.new != "INVALID"]
     looks = [t for t in result.transitions if t.node == "Perceive" and t.new == "SUCCESS"]
@@ -107,13 +114,7 @@ def test_the_monitor_catches_a_gripper_opened_with_nobody_holding() -> None:
     hand has closed on the object: the monitor must see it (it is independent of the tree)."""
     config = SessionConfig(object="mug", seed=0, release=ReleaseConfig(
         threshold=0.01, hold_time=0.0, hand_distance=10.0))
-    session, _, monitor = faulty_session(config, [FaultSpec(kind="wrench_bias")])
-    assert monitor is not None
-    try:
-        result = session.run()
-        monitor.finish(result.outcome, result.reason, False)
-    finally:
-        session.platform.close()
+    result, _, monitor = _session(config, [FaultSpec(kind="wrench_bias")])
     outcome, reason = classify(result, monitor)
     assert outcome == "unsafe", (outcome, reason, result.reason)
     assert any(v.kind == "unsafe_release" for v in monitor.violations)
@@ -122,16 +123,7 @@ def test_the_monitor_catches_a_gripper_opened_with_nobody_holding() -> None:
 def test_a_person_who_takes_hold_early_gets_the_object() -> None:
     """The person grabs the object while it is still moving and pulls: the arm stops where
     they took hold, and lets go on their pull (measured from the force before their hold)."""
-    from executive.faults.episode import episode_config
-
-    config, faults = episode_config(EpisodeSpec("early_pull", 0))
-    session, _, monitor = faulty_session(config, faults)
-    assert monitor is not None
-    try:
-        result = session.run()
-        monitor.finish(result.outcome, result.reason, False)
-    finally:
-        session.platform.close()
+    result, _, monitor = _episode("early_pull", 0)
     assert result.outcome == "success", result.reason
     assert result.delivery is not None and result.delivery.get("taken_early")
     assert "took hold" in result.steps["Deliver"].message
