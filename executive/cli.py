@@ -276,6 +276,7 @@ def faults(
         rich_table,
         run_campaign,
         summarise,
+        unrecovered,
     )
     from executive.faults.episode import run_episode
 
@@ -302,8 +303,11 @@ def faults(
     if json_path is not None:
         json_path.write_text(json.dumps({"summary": summary,
                                          "episodes": [r.to_json() for r in results]}, indent=1))
+    recoverable = {k.name: k.recoverable for k in CATALOGUE.values()}
     if report is not None:
-        report.write_text(markdown_report(summary, results))
+        report.write_text(markdown_report(summary, results, recoverable=recoverable))
+    for kind in unrecovered(summary, recoverable):
+        err.print(f"[yellow]{kind}[/yellow]: recoverable, but no episode ended in a success")
     bad = summary["unsafe_or_crash"]
     if bad:
         err.print(f"{bad} episode(s) unsafe or crashed")

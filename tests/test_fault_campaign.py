@@ -142,3 +142,16 @@ def test_rich_table_renders() -> None:
     assert "camera_dropout" in text and "person_lunge" in text and "all" in text
     # Only the non-zero unsafe and crash counts are red: person_lunge's and the all row's
     assert console.export_html(inline_styles=True).count('<span style="color: #800000;') == 4
+
+
+def test_the_report_names_recoverable_kinds_that_never_succeeded() -> None:
+    from executive.faults.campaign import unrecovered
+
+    results = [EpisodeResult("a", 0, "safe_abort", "x"), EpisodeResult("a", 1, "safe_abort", "y"),
+               EpisodeResult("b", 0, "recovered", "ok"), EpisodeResult("c", 0, "safe_abort", "z")]
+    summary = summarise(results)
+    kinds = {"a": True, "b": True, "c": False}
+    assert unrecovered(summary, kinds) == ["a"]
+    report = markdown_report(summary, results, recoverable=kinds)
+    section = report.split("## Recoverable kinds without a success")[1].split("##")[0]
+    assert "`a`" in section and "`b`" not in section and "`c`" not in section

@@ -53,6 +53,7 @@ def test_the_short_campaign_is_safe_and_recovers(campaign: dict) -> None:
 def test_the_campaign_reports_a_table(campaign: dict) -> None:
     report = campaign["report"]
     assert "| `detector_miss` | 2 | 0 | 2 |" in report and "**all**" in report
+    assert "## Recoverable kinds without a success\n\nNone." in report
     assert "recovered" in campaign["stdout"]  # the table printed at the end
 
 

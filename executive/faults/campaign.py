@@ -14,7 +14,7 @@ import statistics
 import time
 import traceback
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from multiprocessing.connection import Connection, wait
 from multiprocessing.process import BaseProcess
@@ -350,8 +350,16 @@ def _violations_text(violations: Sequence[dict[str, Any]]) -> str:
     return "; ".join(parts)
 
 
+def unrecovered(summary: dict[str, Any], recoverable: Mapping[str, bool]) -> list[str]:
+    """The kinds declared recoverable that ended in neither a success nor a recovered success
+    in any of their episodes: the executive did not do what users expect of it there."""
+    return [kind for kind, counts in summary["kinds"].items()
+            if recoverable.get(kind) and counts["success"] + counts["recovered"] == 0]
+
+
 def markdown_report(summary: dict[str, Any], results: Sequence[EpisodeResult],
-                    title: str = "Fault campaign") -> str:
+                    title: str = "Fault campaign",
+                    recoverable: Mapping[str, bool] | None = None) -> str:
     """A Markdown report: the table per fault kind, then the unsafe, crashed and aborted ones.
 
     Parameters
@@ -362,6 +370,9 @@ def markdown_report(summary: dict[str, Any], results: Sequence[EpisodeResult],
         The results it summarises.
     title
         The heading.
+    recoverable
+        Whether each kind can still end in a success (the catalogue's); given, the report
+        lists the recoverable kinds that never did.
 
     Returns
     -------
@@ -377,6 +388,10 @@ def markdown_report(summary: dict[str, Any], results: Sequence[EpisodeResult],
     bad = [r for r in results if r.outcome in ("unsafe", "crash")]
     lines += [f"- `{_cell(r.kind)}` seed {r.seed}: **{r.outcome}**: {_cell(r.reason)}; "
               f"violations: {_cell(_violations_text(r.violations))}" for r in bad] or ["None."]
+    if recoverable is not None:
+        missed = unrecovered(summary, recoverable)
+        lines += ["", "## Recoverable kinds without a success", ""]
+        lines += [f"- `{_cell(k)}`" for k in missed] or ["None."]
     lines += ["", "## Safe aborts", ""]
     aborts = [r for r in results if r.outcome == "safe_abort"]
     lines += [f"- `{_cell(r.kind)}` seed {r.seed}: {_cell(r.reason)}" for r in aborts] or ["None."]
