@@ -734,3 +734,10 @@ def test_classify() -> None:
     assert classify(_result(), _monitor()) == ("success", "handed over")
     assert classify(_result("estopped", "e-stop"), _monitor()) == ("safe_abort",
                                                                    "estopped: e-stop")
+
+
+def test_world_faults_are_refused_on_a_platform_without_the_simulation() -> None:
+    from executive.platform import PlatformError
+
+    with pytest.raises(PlatformError, match="simulated world"):
+        _inject({"kind": "grasp_slip"})

@@ -36,6 +36,8 @@ from perception.grasp_proposals import GraspProposal
 from perception.types import FloatArray, Grasp, HumanKeypoints, ObjectObservation, RGBDFrame
 
 VLM_KINDS = ("vlm_timeout", "vlm_garbage", "vlm_out_of_range", "vlm_rate_limit")
+# kinds that act on the simulated world, and the simulation hook each needs
+SIM_HOOKS = {"grasp_slip": "set_object_friction", "knocked_over": "push_object"}
 GARBAGE_REPLY = "I am sorry, I cannot tell which parts of this object a person would hold."
 
 
@@ -84,6 +86,11 @@ class FaultInjector:
         self.active = [
             ActiveFault(f, CATALOGUE[f.kind], CATALOGUE[f.kind].resolve(f.params, f.seed),
                         np.random.default_rng(f.seed)) for f in faults]
+        for a in self.active:  # refuse before anything runs, not when the fault fires
+            hook = SIM_HOOKS.get(a.name)
+            if hook is not None and not hasattr(platform, hook):
+                raise PlatformError(f"fault {a.name!r} acts on the simulated world; the "
+                                    f"platform is {type(platform).__name__}")
         self.platform = FaultyPlatform(platform, self)
         self._base = base
         vlm = any(a.name in VLM_KINDS for a in self.active)
