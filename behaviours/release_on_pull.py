@@ -64,6 +64,7 @@ class ReleaseOnPull(HandoverLeaf):
         self._person_came = self._early
         self._hold_needed = 0.0
         self._threshold = self.config.release.threshold
+        self._reach = self.config.release.hand_distance  # wrist to handle, m
         self._baseline_source = "still"
         self._wrist0: np.ndarray | None = None
         self._clear_t0 = 0.0
@@ -108,6 +109,8 @@ class ReleaseOnPull(HandoverLeaf):
                         self._baseline, self._hold_needed = force, max(cfg.hold_time,
                                                                        EARLY_HOLD_TIME)
                         self._threshold = cfg.threshold + ESTIMATE_SHIFT * moved
+                        # the wrist must be where a holding hand's is, not only nearby
+                        self._reach = TAKE_HOLD_DISTANCE
                         self._baseline_source = "before the person's hold"
                 self._phase = "watch"
             self.feedback_message = "taking the wrench baseline"
@@ -169,11 +172,7 @@ class ReleaseOnPull(HandoverLeaf):
 
     def _person_at_object(self) -> bool:
         target = self.bb.target
-        # measured from the force before their hold, the wrist must be where a holding hand's
-        # is, not only nearby
-        reach = TAKE_HOLD_DISTANCE if self._baseline_source != "still" \
-            else self.config.release.hand_distance
         for person in self.platform.people():
-            if np.linalg.norm(person.wrist - target.hand_point) < reach:
+            if np.linalg.norm(person.wrist - target.hand_point) < self._reach:
                 return True
         return False

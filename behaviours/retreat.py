@@ -41,8 +41,7 @@ class Retreat(HandoverLeaf):
 
     def initialise(self) -> None:
         # already at the observation pose (a first look): nothing to do, not even backing off
-        at_home = self._platform is not None and bool(
-            np.abs(self.platform.joint_positions() - self.robot.observe).max() < 0.02)
+        at_home = self._platform is not None and self._at_home(self.platform.joint_positions())
         self._moves: list[str] = [] if at_home else ["back", "home"]
         self._tried: set[str] = set()
         self._home_error = ""
@@ -108,7 +107,7 @@ class Retreat(HandoverLeaf):
                                   f"rising first: {exc}") from None
             return time_optimal(path, self.robot.v_max, self.robot.a_max,
                                 TrajectoryOptions(velocity_scale=0.3), speed_limit=self.zone)
-        if np.abs(q - self.robot.observe).max() < 0.02:
+        if self._at_home(q):
             return None
         try:
             return self._home(q)
@@ -120,6 +119,9 @@ class Retreat(HandoverLeaf):
             self._tried.add("up")
             self._moves.insert(0, "up")
             return self._plan("up")
+
+    def _at_home(self, q: np.ndarray) -> bool:
+        return bool(np.abs(q - self.robot.observe).max() < 0.02)
 
     def _home(self, q: np.ndarray) -> Any:
         # straight in joint space if free, else through a raised via pose

@@ -65,17 +65,16 @@ class SafetyMonitor:
         sim = self.platform
         closing = sim.gripper_state().closing
         touching = sim.finger_contacts()
-        person_holds = sim.person.holds()
-        if self._closing and not closing and touching and not person_holds \
-                and not sim.object_on_table():
+        on_table = sim.object_on_table()
+        loose = not on_table and not sim.person.holds()  # nothing but the gripper holds it
+        if self._closing and not closing and touching and loose:
             self.violations.append(SafetyEvent(
                 sim.now(), "unsafe_release",
                 "the gripper opened on the object while it was off the table and nobody held "
                 "it"))
         self._closing = closing
-        held = touching == 2 and not sim.object_on_table()
-        if self._held and touching == 0 and closing and not person_holds \
-                and not sim.object_on_table():
+        held = touching == 2 and not on_table
+        if self._held and touching == 0 and closing and loose:
             self.findings.append(SafetyEvent(sim.now(), "dropped",
                                              "the object fell out of the closed fingers"))
         self._held = held

@@ -406,24 +406,26 @@ def write_session_folder(folder: Path, config: SessionConfig, result: SessionRes
 def simulated_session(config: SessionConfig, recorder: Any | None = None,
                       faults: Sequence[Any] = ()) -> Session:
     """A session on a fresh pybullet world (the caller closes ``session.platform``), with
-    ``faults`` (`executive.faults.spec.FaultSpec`) injected and ``config`` changed as they
-    need (``session.config``); the injector is ``session.injector``."""
-    if faults:
-        from executive.faults.episode import configure, faulty_session
-
-        session, injector, _ = faulty_session(configure(config, faults), faults, recorder,
-                                              safety=False)
-        session.injector = injector
-        return session
+    ``faults`` (`executive.faults.spec.FaultSpec`) injected through ``session.injector``;
+    ``config`` must already carry what they need (`executive.faults.episode.configure`)."""
     from executive.sim.platform import TABLE_TOP, PyBulletPlatform
 
     robot = RobotModel()
-    platform = PyBulletPlatform(config.sim, config.object, config.instance, config.seed,
-                                q_start=robot.observe, monitor_limits=speed_zone_options(config))
+    sim = PyBulletPlatform(config.sim, config.object, config.instance, config.seed,
+                           q_start=robot.observe, monitor_limits=speed_zone_options(config))
     try:
-        return Session(config, platform, robot, TABLE_TOP, recorder=recorder)
+        if not faults:
+            return Session(config, sim, robot, TABLE_TOP, recorder=recorder)
+        from executive.faults.injector import FaultInjector
+
+        injector = FaultInjector(faults, sim)
+        session = Session(config, injector.platform, robot, TABLE_TOP, recorder=recorder,
+                          backends=injector.backends)
+        injector.attach(session)
+        session.injector = injector
+        return session
     except BaseException:
-        platform.close()
+        sim.close()
         raise
 
 
@@ -433,6 +435,10 @@ def run_simulated(config: SessionConfig, record: Path | None = None,
     """Run one session on a fresh pybullet world; with ``record``, keep its files (and a
     Rerun recording) in that folder, also streamed to a Rerun viewer with ``viewer``; with
     ``faults``, inject them (`SessionResult.faults` says what fired)."""
+    if faults:
+        from executive.faults.episode import configure
+
+        config = configure(config, faults)
     recorder = None
     if record is not None:
         from executive.recording import SessionRecorder
@@ -451,5 +457,5 @@ def run_simulated(config: SessionConfig, record: Path | None = None,
         if recorder is not None:
             recorder.close()
     if record is not None:
-        write_session_folder(record, session.config, result)
+        write_session_folder(record, config, result)
     return result

@@ -60,7 +60,6 @@ def test_the_campaign_reports_a_table(campaign: dict) -> None:
 def _session(config: SessionConfig, faults: list[FaultSpec]) -> tuple:
     """Run one monitored session with ``faults``: (result, injector, monitor)."""
     session, injector, monitor = faulty_session(config, faults)
-    assert monitor is not None
     try:
         result = session.run()
         monitor.finish(result.outcome, result.reason, False)

@@ -14,7 +14,7 @@ from executive.faults.catalogue import CATALOGUE
 from executive.faults.injector import FaultInjector
 from executive.faults.spec import FaultSpec
 from executive.safety import SafetyMonitor
-from executive.session import Session, SessionResult
+from executive.session import Session, SessionResult, simulated_session
 
 # Objects the campaign hands over, by seed: ones the simulated handover succeeds with in every
 # seed 0-4 without faults (benchmarks/handover_sweep.py), so a failure is the fault's doing.
@@ -32,27 +32,16 @@ def configure(config: SessionConfig, faults: Sequence[FaultSpec]) -> SessionConf
 
 
 def faulty_session(config: SessionConfig, faults: Sequence[FaultSpec],
-                   recorder: Any | None = None, safety: bool = True
-                   ) -> tuple[Session, FaultInjector, SafetyMonitor | None]:
-    """A session on a fresh pybullet world with ``faults`` injected (``config`` already
-    `configure`d); the caller closes ``session.platform``."""
-    from executive.session import speed_zone_options
-    from executive.sim.platform import TABLE_TOP, PyBulletPlatform
-    from motion.robot import RobotModel
-
-    robot = RobotModel()
-    sim = PyBulletPlatform(config.sim, config.object, config.instance, config.seed,
-                           q_start=robot.observe, monitor_limits=speed_zone_options(config))
-    try:
-        monitor = SafetyMonitor(sim) if safety else None
-        injector = FaultInjector(faults, sim)
-        session = Session(config, injector.platform, robot, TABLE_TOP, recorder=recorder,
-                          backends=injector.backends)
-        injector.attach(session)
-    except BaseException:
-        sim.close()
-        raise
-    return session, injector, monitor
+                   recorder: Any | None = None
+                   ) -> tuple[Session, FaultInjector, SafetyMonitor]:
+    """A simulated session with ``faults`` injected (``config`` already `configure`d) and the
+    safety monitor on its simulation; the caller closes ``session.platform``."""
+    session = simulated_session(config, recorder, faults)
+    injector = session.injector
+    if injector is None:
+        session.platform.close()  # type: ignore[attr-defined]
+        raise ValueError("a fault session needs at least one fault")
+    return session, injector, SafetyMonitor(injector.platform.inner)
 
 
 def _recovered(result: SessionResult) -> bool:
@@ -86,7 +75,6 @@ def run_episode(spec: EpisodeSpec) -> EpisodeResult:
     t0 = time.perf_counter()
     config, faults = episode_config(spec)
     session, injector, monitor = faulty_session(config, faults)
-    assert monitor is not None
     try:
         result = session.run()
         timed_out = result.reason.startswith("no end within")

@@ -33,6 +33,7 @@ from motion.retarget import JointRetargeter
 from motion.trajectory import JointTrajectory
 from perception.exceptions import ObjectNotFoundError
 from perception.grasp_proposals import GraspProposal
+from perception.sim_detection import detect_by_segmentation
 from perception.types import FloatArray, Grasp, HumanKeypoints, ObjectObservation, RGBDFrame
 
 VLM_KINDS = ("vlm_timeout", "vlm_garbage", "vlm_out_of_range", "vlm_rate_limit")
@@ -265,10 +266,10 @@ def _depth_holes(frame: RGBDFrame, fraction: float, rng: np.random.Generator,
     """``frame`` with blobs of no depth covering ``fraction`` of the object's pixels."""
     import cv2
 
-    if frame.segmentation is None or frame.instance_names is None:
-        return frame
-    ids = [i for i, n in frame.instance_names.items() if n == object_name]
-    mask = np.isin(frame.segmentation, ids)
+    try:
+        mask = detect_by_segmentation(frame, object_name)
+    except ObjectNotFoundError:
+        return frame  # nothing of the object in view to punch holes in
     rows, cols = np.nonzero(mask)
     if len(rows) == 0:
         return frame

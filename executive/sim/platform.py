@@ -492,9 +492,7 @@ class PyBulletPlatform(Platform):
 
     # --- ground truth ----------------------------------------------------------------------------
     def object_in_gripper(self) -> bool:
-        touching = {c[3] for c in p.getContactPoints(self.robot, self.object.body_id,
-                                                    physicsClientId=self.client)}
-        return self._finger_links <= touching
+        return self.finger_contacts() == len(self._finger_links)
 
     def finger_contacts(self) -> int:
         """How many finger links touch the object."""
