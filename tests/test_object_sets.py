@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import tempfile
+import xml.etree.ElementTree as ET
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -356,6 +358,280 @@ def test_an_urdf_without_json_is_a_warning_not_an_error(tmp_path: Path) -> None:
     # first.urdf (written beside first.json, but not the one it names) and orphan.urdf
     assert objects.warnings == ("first.urdf has no JSON description and is not used",
                                 "orphan.urdf has no JSON description and is not used")
+
+
+# --- paths stay inside the set -----------------------------------------------------------------
+
+def _outside_mesh(tmp_path: Path) -> Path:
+    """A real mesh file beside (not inside) the set folder ``tmp_path / "set"``."""
+    outside = tmp_path.resolve() / "elsewhere"
+    outside.mkdir(parents=True, exist_ok=True)
+    (outside / "slab.obj").write_text(slab_obj())
+    return outside / "slab.obj"
+
+
+def _refused(folder: Path, file: Path, *fragments: str) -> None:
+    with pytest.raises(ObjectSetError) as info:
+        load_object_set(folder)
+    message = str(info.value)
+    assert message.startswith(f"{file}: ") and "\n" not in message, message
+    for fragment in fragments:
+        assert fragment in message, message
+
+
+def test_an_absolute_mesh_path_outside_the_set_is_refused(tmp_path: Path) -> None:
+    folder = tmp_path.resolve() / "set"
+    write_slab(folder)
+    mesh = _outside_mesh(tmp_path)
+    (folder / "slab.urdf").write_text(SLAB_URDF.replace("meshes/slab.obj", str(mesh)))
+    _refused(folder, folder / "slab.urdf", f"link 'slab' mesh {str(mesh)!r} resolves to {mesh}",
+             f"outside the set's folder {folder}")
+    (folder / "slab.urdf").write_text(SLAB_URDF.replace("meshes/slab.obj", f"file://{mesh}"))
+    _refused(folder, folder / "slab.urdf", "outside the set's folder")
+
+
+def test_a_dotdot_mesh_path_outside_the_set_is_refused(tmp_path: Path) -> None:
+    folder = tmp_path.resolve() / "set"
+    write_slab(folder)
+    _outside_mesh(tmp_path)
+    (folder / "slab.urdf").write_text(SLAB_URDF.replace("meshes/slab.obj",
+                                                        "meshes/../../elsewhere/slab.obj"))
+    _refused(folder, folder / "slab.urdf", "link 'slab' mesh 'meshes/../../elsewhere/slab.obj'",
+             f"resolves to {tmp_path.resolve() / 'elsewhere' / 'slab.obj'}", "outside")
+
+
+def test_a_dotdot_path_that_stays_inside_is_accepted(tmp_path: Path) -> None:
+    folder = tmp_path / "set"
+    write_slab(folder)
+    (folder / "slab.urdf").write_text(SLAB_URDF.replace("meshes/slab.obj",
+                                                        "meshes/../meshes/slab.obj"))
+    assert load_object_set(folder).get("slab").name == "slab"
+
+
+def test_a_texture_outside_the_set_is_refused(tmp_path: Path) -> None:
+    folder = tmp_path.resolve() / "set"
+    write_slab(folder)
+    texture = '<material name="m"><texture filename="../elsewhere/skin.png"/></material>'
+    (folder / "slab.urdf").write_text(SLAB_URDF.replace(
+        "</geometry></visual>", f"</geometry>{texture}</visual>"))
+    _refused(folder, folder / "slab.urdf", "link 'slab' texture '../elsewhere/skin.png'",
+             "outside the set's folder")
+
+
+@pytest.mark.parametrize("how", ["absolute", "dotdot"])
+def test_a_urdf_key_outside_the_set_is_refused(tmp_path: Path, how: str) -> None:
+    folder = tmp_path.resolve() / "set"
+    outside = tmp_path.resolve() / "elsewhere"
+    write_tongs(outside)  # a perfectly good URDF, just not the set's
+    name = str(outside / "tongs.urdf") if how == "absolute" else "../elsewhere/tongs.urdf"
+    path = write_tongs(folder, _spec(urdf=name))
+    _refused(folder, path, f"urdf {name!r} resolves to {outside / 'tongs.urdf'}",
+             f"outside the set's folder {folder}")
+
+
+def test_a_symlinked_urdf_pointing_outside_is_refused(tmp_path: Path) -> None:
+    folder = tmp_path.resolve() / "set"
+    outside = tmp_path.resolve() / "elsewhere"
+    write_tongs(outside)
+    path = write_tongs(folder)
+    (folder / "tongs.urdf").unlink()
+    (folder / "tongs.urdf").symlink_to(outside / "tongs.urdf")
+    _refused(folder, path, f"urdf 'tongs.urdf' resolves to {outside / 'tongs.urdf'}", "outside")
+
+
+def test_a_symlinked_mesh_pointing_outside_is_refused(tmp_path: Path) -> None:
+    folder = tmp_path.resolve() / "set"
+    write_slab(folder)
+    mesh = _outside_mesh(tmp_path)
+    (folder / "meshes" / "slab.obj").unlink()
+    (folder / "meshes" / "slab.obj").symlink_to(mesh)
+    _refused(folder, folder / "slab.urdf", f"mesh 'meshes/slab.obj' resolves to {mesh}",
+             "outside")
+    # a whole symlinked meshes folder is the same escape
+    (folder / "meshes" / "slab.obj").unlink()
+    (folder / "meshes").rmdir()
+    (folder / "meshes").symlink_to(mesh.parent, target_is_directory=True)
+    _refused(folder, folder / "slab.urdf", f"resolves to {mesh}", "outside")
+
+
+def test_a_symlink_inside_the_set_is_accepted(tmp_path: Path) -> None:
+    folder = tmp_path / "set"
+    write_slab(folder)
+    (folder / "meshes" / "copy.obj").symlink_to(folder.resolve() / "meshes" / "slab.obj")
+    (folder / "slab.urdf").write_text(SLAB_URDF.replace("slab.obj", "copy.obj"))
+    assert load_object_set(folder).get("slab").name == "slab"
+
+
+def test_a_symlinked_json_pointing_outside_is_refused(tmp_path: Path) -> None:
+    folder = tmp_path.resolve() / "set"
+    outside = tmp_path.resolve() / "elsewhere"
+    spec = write_tongs(outside)
+    write_tongs(folder)
+    (folder / "tongs.json").unlink()
+    (folder / "tongs.json").symlink_to(spec)
+    _refused(folder, folder / "tongs.json", f"resolves to {spec}", "outside the set's folder")
+
+
+def test_a_symlink_loop_is_an_object_set_error(tmp_path: Path) -> None:
+    folder = tmp_path.resolve() / "set"
+    path = write_tongs(folder)
+    (folder / "tongs.urdf").unlink()
+    (folder / "loop.urdf").symlink_to(folder / "tongs.urdf")
+    (folder / "tongs.urdf").symlink_to(folder / "loop.urdf")
+    _refused(folder, path, "urdf 'tongs.urdf' cannot be resolved", "Symlink loop")
+
+
+# --- physically valid URDFs --------------------------------------------------------------------
+
+_ARM_INERTIA = 'ixx="1e-5" ixy="0" ixz="0" iyy="3e-4" iyz="0" izz="3e-4"'
+
+
+def _tongs(old: str, new: str) -> str:
+    """TONGS_URDF with the first ``old`` (in the arm link, or the first joint) replaced."""
+    assert old in TONGS_URDF, old
+    return TONGS_URDF.replace(old, new, 1)
+
+
+PHYSICS_ERRORS = [
+    ("nan mass", _tongs('value="0.10"', 'value="nan"'),
+     ["link 'arm' inertial mass value must be finite, got 'nan'"]),
+    ("nan mass and inertia", _tongs('value="0.10"', 'value="NaN"').replace(
+        _ARM_INERTIA, _ARM_INERTIA.replace('"1e-5"', '"nan"')),
+     ["link 'arm' inertial mass value must be finite"]),
+    ("nan inertia", _tongs('izz="3e-4"', 'izz="nan"'),
+     ["link 'arm' inertia izz must be finite, got 'nan'"]),
+    ("inf inertia", _tongs('ixy="0"', 'ixy="-inf"'), ["link 'arm' inertia ixy must be finite"]),
+    ("heavy", _tongs('value="0.10"', 'value="heavy"'),
+     ["link 'arm' inertial mass value must be a number, got 'heavy'"]),
+    ("underscore number", _tongs('value="0.10"', 'value="1_0"'),
+     ["inertial mass value must be a number, got '1_0'"]),
+    ("negative mass", _tongs('value="0.10"', 'value="-0.1"'),
+     ["link 'arm' inertial mass value must be > 0 and at most 50.0 kg, got -0.1"]),
+    ("zero mass", _tongs('value="0.10"', 'value="0"'), ["mass value must be > 0"]),
+    ("mass in grams", _tongs('value="0.10"', 'value="100"'), ["at most 50.0 kg, got 100"]),
+    ("no mass", _tongs('<mass value="0.10"/>', ""), ["link 'arm' inertial mass value is missing"]),
+    ("no inertia", _tongs(f"<inertia {_ARM_INERTIA}/>", ""),
+     ["link 'arm' inertial has no <inertia>"]),
+    ("inertia key missing", _tongs('iyz="0" ', ""), ["link 'arm' inertia iyz is missing"]),
+    ("no inertial", _tongs('<inertial><mass value="0.05"/>\n      <inertia ixx="1e-5" ixy="0" '
+                           'ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial>', ""),
+     ["link 'grip' has no <inertial>"]),
+    ("not positive-definite", _tongs('ixy="0"', 'ixy="1e-3"'),
+     ["link 'arm' inertia is not positive-definite (principal moments"]),
+    ("negative moment", _tongs('ixx="1e-5"', 'ixx="-1e-5"'),
+     ["link 'arm' inertia is not positive-definite"]),
+    ("triangle", _tongs(_ARM_INERTIA, 'ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="3e-4"'),
+     ["link 'arm' inertia ixx + iyy < izz (1e-05 + 1e-05 < 0.0003): no rigid body has it"]),
+    # diag(1, 1, 3) turned 45 degrees about x: the diagonal (1, 2, 2) passes, the moments do not
+    ("triangle rotated", _tongs(_ARM_INERTIA,
+                                'ixx="1e-4" ixy="0" ixz="0" iyy="2e-4" iyz="1e-4" izz="2e-4"'),
+     ["link 'arm' inertia principal moments", "break the triangle inequality"]),
+    ("nan origin", _tongs('<origin xyz="0 0 0.01"/>', '<origin xyz="nan 0 0.01"/>'),
+     ["link 'arm' inertial origin xyz must be finite, got 'nan'"]),
+    ("origin 2 numbers", _tongs('<origin xyz="0 0 0.01"/>', '<origin xyz="0 0.01"/>'),
+     ["link 'arm' inertial origin xyz must be 3 numbers, got '0 0.01'"]),
+    ("origin far", _tongs('<origin xyz="0 0 0.01"/>', '<origin xyz="0 0 10"/>'),
+     ["link 'arm' inertial origin xyz '0 0 10' is farther than 2.0 m"]),
+    ("rpy degrees", _tongs('<visual><origin xyz="0 0 0.01"/>',
+                           '<visual><origin xyz="0 0 0.01" rpy="0 0 90"/>'),
+     ["link 'arm' visual origin rpy '0 0 90' is beyond 2 pi"]),
+    ("rpy text", _tongs('<visual><origin xyz="0 0 0.01"/>',
+                        '<visual><origin xyz="0 0 0.01" rpy="a b c"/>'),
+     ["link 'arm' visual origin rpy must be a number, got 'a'"]),
+    ("joint origin nan", _tongs('<origin xyz="-0.13 0 0.01"/>', '<origin xyz="-0.13 0 inf"/>'),
+     ["joint 'arm_to_grip' origin xyz must be finite"]),
+    ("huge box", _tongs('<collision><origin xyz="0 0 0.01"/><geometry><box size="0.18 0.03 0.02"/>',
+                        '<collision><origin xyz="0 0 0.01"/><geometry><box size="180 30 20"/>'),
+     ["link 'arm' collision box size must be > 0 and at most 2.0 m, got '180 30 20'"]),
+    ("zero box", _tongs('<box size="0.18 0.03 0.02"/>', '<box size="0.18 0 0.02"/>'),
+     ["link 'arm' visual box size must be > 0"]),
+    ("box 2 numbers", _tongs('<box size="0.18 0.03 0.02"/>', '<box size="0.18 0.03"/>'),
+     ["link 'arm' visual box size must be 3 numbers"]),
+    ("cylinder radius", _tongs('<box size="0.18 0.03 0.02"/>',
+                               '<cylinder radius="0" length="0.1"/>'),
+     ["link 'arm' visual cylinder radius must be > 0"]),
+    ("cylinder no length", _tongs('<box size="0.18 0.03 0.02"/>', '<cylinder radius="0.01"/>'),
+     ["link 'arm' visual cylinder length is missing"]),
+    ("sphere inf", _tongs('<box size="0.18 0.03 0.02"/>', '<sphere radius="inf"/>'),
+     ["link 'arm' visual sphere radius must be finite"]),
+    ("sphere text", _tongs('<box size="0.18 0.03 0.02"/>', '<sphere radius="big"/>'),
+     ["link 'arm' visual sphere radius must be a number, got 'big'"]),
+]
+
+
+@pytest.mark.parametrize(("urdf", "fragments"), [c[1:] for c in PHYSICS_ERRORS],
+                         ids=[c[0] for c in PHYSICS_ERRORS])
+def test_each_physics_error_names_the_urdf_the_link_and_the_field(
+        tmp_path: Path, urdf: str, fragments: list[str]) -> None:
+    folder = tmp_path.resolve() / "set"
+    write_tongs(folder, urdf=urdf)
+    _refused(folder, folder / "tongs.urdf", *fragments)
+
+
+@pytest.mark.parametrize(("scale", "fragment"), [
+    ("0.001 0.001 0.001", None), ("1 -1 1", "must be > 0 and at most 2.0, got '1 -1 1'"),
+    ("10 10 10", "at most 2.0"), ("1 nan 1", "must be finite"), ("1", "must be 3 numbers")])
+def test_mesh_scale(tmp_path: Path, scale: str, fragment: str | None) -> None:
+    folder = tmp_path.resolve() / "set"
+    write_slab(folder)
+    (folder / "slab.urdf").write_text(SLAB_URDF.replace(
+        'filename="meshes/slab.obj"/></geometry></collision>',
+        f'filename="meshes/slab.obj" scale="{scale}"/></geometry></collision>'))
+    if fragment is None:
+        load_object_set(folder)
+    else:
+        _refused(folder, folder / "slab.urdf", "link 'slab' collision mesh scale", fragment)
+
+
+def test_the_example_urdfs_are_physically_valid() -> None:
+    # every example carries inertials, and the off-diagonal-free ones pass the triangle check
+    assert len(load_object_set(EXAMPLES).objects) == 3
+
+
+def _numeric_attributes(urdf: str) -> list[tuple[int, str]]:
+    """(element index in document order, attribute) for every number the validator reads."""
+    keys = {"mass": ("value",), "inertia": ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"),
+            "origin": ("xyz", "rpy"), "box": ("size",), "cylinder": ("radius", "length"),
+            "sphere": ("radius",), "mesh": ("scale",)}
+    out = []
+    for index, element in enumerate(ET.fromstring(urdf).iter()):
+        out += [(index, key) for key in keys.get(element.tag, ()) if key in element.attrib]
+    return out
+
+
+_MESHED_TONGS = TONGS_URDF.replace(
+    '<visual><geometry><box size="0.02 0.04 0.02"/></geometry></visual>',
+    '<visual><geometry><mesh filename="meshes/slab.obj" scale="0.1 0.1 0.1"/></geometry>'
+    '</visual>').replace(
+    '<visual><geometry><box size="0.08 0.04 0.02"/></geometry></visual>',
+    '<visual><origin rpy="0 0 1.5"/><geometry><cylinder radius="0.01" length="0.08"/>'
+    '</geometry></visual><visual><geometry><sphere radius="0.01"/></geometry></visual>')
+_ATTRIBUTES = _numeric_attributes(_MESHED_TONGS)
+_float_text = st.floats(allow_nan=True, allow_infinity=True).map(repr)
+_junk_text = st.text(st.characters(blacklist_categories=("Cs",)), max_size=12)
+_value = st.one_of(_float_text, _junk_text,
+                   st.lists(_float_text, min_size=1, max_size=4).map(" ".join),
+                   st.sampled_from(["nan", "inf", "-inf", "1e400", "-0", "heavy", "", " ",
+                                    "1_0", "0x10", "1,2,3", "nan nan nan", "1e-300 1 1"]))
+
+
+@settings(max_examples=150, deadline=None)
+@given(changes=st.dictionaries(st.sampled_from(_ATTRIBUTES), _value, min_size=1, max_size=4))
+def test_mutated_numbers_load_or_raise_object_set_error(
+        changes: dict[tuple[int, str], str]) -> None:
+    assert len(_ATTRIBUTES) > 25  # the mutation reaches mass, inertia, origins and shapes
+    root = ET.fromstring(_MESHED_TONGS)
+    elements = list(root.iter())
+    for (index, key), value in changes.items():
+        elements[index].set(key, value)
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp) / "set"
+        write_slab(folder)
+        write_tongs(folder, urdf=ET.tostring(root, encoding="unicode"))
+        try:
+            load_object_set(folder)
+        except ObjectSetError as exc:
+            assert "\n" not in str(exc) and str(exc).startswith(str(folder))
 
 
 # --- HumanBox ----------------------------------------------------------------------------------

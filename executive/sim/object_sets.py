@@ -38,9 +38,15 @@ The JSON object's keys:
 Everything is checked when the folder is loaded (`load_object_set`): unknown or missing keys,
 wrong types, links the URDF does not have, a box that is not a box, a URDF that does not parse
 or names a mesh file that is not there (``package://`` paths are refused: a set must carry its
-own meshes). Each error names the file and the field. `check_physics` also loads every object
-into a pybullet world and lets it settle on a table, which catches a URDF pybullet refuses or
-an object that does not rest in its ``resting_rpy``.
+own meshes). Every file a set names (descriptions, URDFs, meshes, textures) must resolve,
+symlinks followed, to a path inside the set's folder: a set cannot make pybullet open a file
+elsewhere on the machine. Every link needs an ``<inertial>`` with a finite mass in
+(0, 50] kg and a finite, positive-definite inertia whose moments satisfy the triangle
+inequality; every ``<origin>`` is finite, within 2 m and 2 pi rad; every box size, cylinder
+or capsule radius and length, sphere radius and mesh scale is finite, > 0 and at most 2 (m).
+Each error names the file and the field (and the link or joint). `check_physics` also loads
+every object into a pybullet world and lets it settle on a table, which catches a URDF
+pybullet refuses or an object that does not rest in its ``resting_rpy``.
 """
 
 from __future__ import annotations
@@ -70,6 +76,13 @@ __all__ = [
 _KEYS = {"category", "human", "urdf", "resting_rpy", "description"}
 _CATEGORY = re.compile(r"^[a-z0-9][a-z0-9_]*$")
 MAX_EXTENT = 1.0  # m, a hand-held object fits in a 1 m box; larger means a unit mistake
+# URDF bounds: generous for anything a person is handed, tight enough to catch unit mistakes
+# (grams for kilograms, millimetres for metres) before pybullet turns them into a bad session.
+MAX_MASS = 50.0  # kg
+MAX_SIZE = 2.0  # m, a box side, a radius or length, a mesh scale
+MAX_OFFSET = 2.0  # m, the length of any <origin xyz>
+MAX_ANGLE = 2.0 * math.pi + 1e-3  # rad, each <origin rpy> angle
+_TRIANGLE_TOL = 1e-6  # relative to the trace: principal moments from text round
 
 
 class ObjectSetError(ValueError):
@@ -186,12 +199,39 @@ def _vector(path: Path, key: str, value: object, positive: bool = False) -> tupl
     return out
 
 
-def _urdf_links(urdf: Path) -> tuple[str, ...]:
-    """Link names, base (the link no joint has as child) first; checks meshes exist."""
+def _resolve(target: Path, file: Path, what: str) -> Path:
+    """``target`` with symlinks followed; a loop or an unreadable path names ``file``."""
+    try:
+        return target.resolve()
+    except (OSError, RuntimeError) as exc:  # RuntimeError: a symlink loop
+        raise _fail(file, f"{what} cannot be resolved ({exc})") from None
+
+
+def _outside(target: Path, folder: Path, file: Path, what: str) -> Path | None:
+    """``target`` resolved (symlinks followed) when that lies outside ``folder``, else None."""
+    resolved = _resolve(target, file, what)
+    return None if resolved.is_relative_to(folder) else resolved
+
+
+def _is_file(path: Path) -> bool:
+    try:
+        return path.is_file()
+    except OSError:  # a name too long, say: not a file the set can use either
+        return False
+
+
+def _urdf_links(urdf: Path, folder: Path) -> tuple[str, ...]:
+    """Link names, base (the link no joint has as child) first.
+
+    Also checks that every file the URDF names exists and lies inside ``folder`` (the set's
+    resolved folder) and that every number pybullet reads is physically sensible.
+    """
     try:
         root = ET.parse(urdf).getroot()
     except ET.ParseError as exc:
         raise _fail(urdf, f"not valid XML ({exc})") from None
+    except OSError as exc:
+        raise _fail(urdf, f"cannot be read ({exc.strerror})") from None
     if root.tag != "robot":
         raise _fail(urdf, f"the root element must be <robot>, got <{root.tag}>")
     links = [str(link.get("name", "")) for link in root.findall("link")]
@@ -207,17 +247,149 @@ def _urdf_links(urdf: Path) -> tuple[str, ...]:
         if joint.get("type") != "fixed":
             raise _fail(urdf, f"joint {joint.get('name')!r} is {joint.get('type')!r}: an object "
                               "must be rigid (fixed joints only)")
-    for mesh in root.iter("mesh"):
-        name = str(mesh.get("filename", ""))
+    _check_files(urdf, root, folder)
+    _check_numbers(urdf, root)
+    return (roots[0], *[name for name in links if name != roots[0]])
+
+
+def _check_files(urdf: Path, root: ET.Element, folder: Path) -> None:
+    """Every ``filename`` (meshes, textures) must name a file inside the set's folder."""
+    parents = {child: parent for parent in root.iter() for child in parent}
+    for element in root.iter():
+        name = element.get("filename")
+        if name is None:
+            continue
+        owner = element
+        while owner in parents and owner.tag != "link":
+            owner = parents[owner]
+        where = f"link {owner.get('name')!r} " if owner.tag == "link" else ""
+        what = "mesh" if element.tag == "mesh" else element.tag
         if name.startswith("package://"):
-            raise _fail(urdf, f"mesh {name!r}: package:// paths are not supported; give a path "
-                              "relative to the URDF")
+            raise _fail(urdf, f"{where}{what} {name!r}: package:// paths are not supported; "
+                              "give a path relative to the URDF")
         target = Path(name.removeprefix("file://"))
         if not target.is_absolute():
             target = urdf.parent / target
-        if not target.is_file():
-            raise _fail(urdf, f"mesh file {name!r} does not exist")
-    return (roots[0], *[name for name in links if name != roots[0]])
+        resolved = _outside(target, folder, urdf, f"{where}{what} {name!r}")
+        if resolved is not None:
+            raise _fail(urdf, f"{where}{what} {name!r} resolves to {resolved}, outside the "
+                              f"set's folder {folder}")
+        if element.tag == "mesh" and not _is_file(target):
+            raise _fail(urdf, f"{where}mesh file {name!r} does not exist")
+
+
+def _number(urdf: Path, where: str, text: str | None) -> float:
+    """One finite number from an attribute; ``where`` names the link/joint and field."""
+    if text is None:
+        raise _fail(urdf, f"{where} is missing")
+    try:
+        if "_" in text:  # float() takes "1_000"; pybullet's URDF reader does not
+            raise ValueError(text)
+        value = float(text)
+    except ValueError:
+        raise _fail(urdf, f"{where} must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise _fail(urdf, f"{where} must be finite, got {text!r}")
+    return value
+
+
+def _numbers(urdf: Path, where: str, text: str | None, count: int = 3) -> tuple[float, ...]:
+    """``count`` finite numbers from a space-separated attribute."""
+    if text is None:
+        raise _fail(urdf, f"{where} is missing")
+    parts = text.split()
+    if len(parts) != count:
+        raise _fail(urdf, f"{where} must be {count} numbers, got {text!r}")
+    return tuple(_number(urdf, where, part) for part in parts)
+
+
+def _check_origin(urdf: Path, owner: str, element: ET.Element | None) -> None:
+    origin = None if element is None else element.find("origin")
+    if origin is None:
+        return
+    xyz = _numbers(urdf, f"{owner} origin xyz", origin.get("xyz", "0 0 0"))
+    if math.hypot(*xyz) > MAX_OFFSET:
+        raise _fail(urdf, f"{owner} origin xyz {origin.get('xyz')!r} is farther than "
+                          f"{MAX_OFFSET} m: give metres")
+    rpy = _numbers(urdf, f"{owner} origin rpy", origin.get("rpy", "0 0 0"))
+    if max(abs(a) for a in rpy) > MAX_ANGLE:
+        raise _fail(urdf, f"{owner} origin rpy {origin.get('rpy')!r} is beyond 2 pi: give "
+                          "radians")
+
+
+def _check_size(urdf: Path, where: str, values: tuple[float, ...], unit: str = " m") -> None:
+    if not all(0.0 < v <= MAX_SIZE for v in values):
+        shown = " ".join(f"{v:g}" for v in values)
+        raise _fail(urdf, f"{where} must be > 0 and at most {MAX_SIZE}{unit}, got {shown!r}")
+
+
+def _check_geometry(urdf: Path, owner: str, geometry: ET.Element | None) -> None:
+    if geometry is None:
+        return
+    for shape in geometry:
+        where = f"{owner} {shape.tag}"
+        if shape.tag == "box":
+            _check_size(urdf, f"{where} size", _numbers(urdf, f"{where} size",
+                                                        shape.get("size")))
+        elif shape.tag in ("cylinder", "capsule"):
+            for key in ("radius", "length"):
+                value = _number(urdf, f"{where} {key}", shape.get(key))
+                _check_size(urdf, f"{where} {key}", (value,))
+        elif shape.tag == "sphere":
+            value = _number(urdf, f"{where} radius", shape.get("radius"))
+            _check_size(urdf, f"{where} radius", (value,))
+        elif shape.tag == "mesh" and shape.get("scale") is not None:
+            _check_size(urdf, f"{where} scale", _numbers(urdf, f"{where} scale",
+                                                         shape.get("scale")), unit="")
+
+
+def _check_inertial(urdf: Path, owner: str, inertial: ET.Element | None) -> None:
+    # pybullet gives a link without <inertial> 1 kg and a 1 kg m^2 inertia: wrong for any
+    # object a person is handed, so every link must say what it weighs
+    if inertial is None:
+        raise _fail(urdf, f"{owner} has no <inertial> (mass and inertia)")
+    mass_element = inertial.find("mass")
+    mass = _number(urdf, f"{owner} inertial mass value",
+                   None if mass_element is None else mass_element.get("value"))
+    if not 0.0 < mass <= MAX_MASS:
+        raise _fail(urdf, f"{owner} inertial mass value must be > 0 and at most {MAX_MASS} kg, "
+                          f"got {mass:g}")
+    inertia_element = inertial.find("inertia")
+    if inertia_element is None:
+        raise _fail(urdf, f"{owner} inertial has no <inertia>")
+    keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+    i = {k: _number(urdf, f"{owner} inertia {k}", inertia_element.get(k)) for k in keys}
+    matrix = np.array([[i["ixx"], i["ixy"], i["ixz"]],
+                       [i["ixy"], i["iyy"], i["iyz"]],
+                       [i["ixz"], i["iyz"], i["izz"]]])
+    moments = np.linalg.eigvalsh(matrix)
+    if not moments[0] > 0.0:
+        raise _fail(urdf, f"{owner} inertia is not positive-definite (principal moments "
+                          f"{', '.join(f'{m:.3g}' for m in moments)})")
+    trace = float(moments.sum())
+    for a, b, c in (("ixx", "iyy", "izz"), ("iyy", "izz", "ixx"), ("izz", "ixx", "iyy")):
+        if i[a] + i[b] < i[c] - _TRIANGLE_TOL * trace:
+            raise _fail(urdf, f"{owner} inertia {a} + {b} < {c} ({i[a]:g} + {i[b]:g} < "
+                              f"{i[c]:g}): no rigid body has it")
+    # the diagonal can pass in a rotated frame while the principal moments do not
+    if moments[2] - moments[0] - moments[1] > _TRIANGLE_TOL * trace:
+        raise _fail(urdf, f"{owner} inertia principal moments "
+                          f"{', '.join(f'{m:.3g}' for m in moments)} break the triangle "
+                          "inequality: no rigid body has them")
+    _check_origin(urdf, f"{owner} inertial", inertial)
+
+
+def _check_numbers(urdf: Path, root: ET.Element) -> None:
+    """Each link's inertial, visual and collision numbers and each joint's origin."""
+    for link in root.findall("link"):
+        owner = f"link {link.get('name')!r}"
+        _check_inertial(urdf, owner, link.find("inertial"))
+        for kind in ("visual", "collision"):
+            for element in link.findall(kind):
+                _check_origin(urdf, f"{owner} {kind}", element)
+                _check_geometry(urdf, f"{owner} {kind}", element.find("geometry"))
+    for joint in root.findall("joint"):
+        _check_origin(urdf, f"joint {joint.get('name')!r}", joint)
 
 
 def _load_one(spec_path: Path) -> ExternalObject:
@@ -239,10 +411,14 @@ def _load_one(spec_path: Path) -> ExternalObject:
     urdf_name = data.get("urdf", spec_path.stem + ".urdf")
     if not isinstance(urdf_name, str) or not urdf_name:
         raise _fail(spec_path, f"urdf must be a file name, got {urdf_name!r}")
-    urdf = (spec_path.parent / urdf_name).resolve()
-    if not urdf.is_file():
+    folder = spec_path.parent.resolve()
+    urdf = _resolve(spec_path.parent / urdf_name, spec_path, f"urdf {urdf_name!r}")
+    if not urdf.is_relative_to(folder):
+        raise _fail(spec_path, f"urdf {urdf_name!r} resolves to {urdf}, outside the set's "
+                               f"folder {folder}")
+    if not _is_file(urdf):
         raise _fail(spec_path, f"urdf {urdf_name!r} does not exist beside it")
-    links = _urdf_links(urdf)
+    links = _urdf_links(urdf, folder)
     human = data.get("human")
     if not isinstance(human, dict) or len(human) != 1 or next(iter(human)) not in ("links",
                                                                                    "box"):
@@ -298,10 +474,19 @@ def load_object_set(folder: Path | str) -> ObjectSet:
     specs = sorted(folder.glob("*.json"))
     if not specs:
         raise ObjectSetError(f"object set {folder} holds no <name>.json object description")
+    resolved = folder.resolve()
+    for spec in specs:
+        # a symlinked description would let a set read a file anywhere on the machine
+        outside = _outside(spec, resolved, spec, "the file")
+        if outside is not None:
+            raise _fail(spec, f"resolves to {outside}, outside the set's folder {resolved}")
+        if not _is_file(spec):
+            raise _fail(spec, "is not a file")
     objects = tuple(_load_one(s) for s in specs)
     used = {o.urdf for o in objects}
     warnings = tuple(f"{u.name} has no JSON description and is not used"
-                     for u in sorted(folder.glob("*.urdf")) if u.resolve() not in used)
+                     for u in sorted(folder.glob("*.urdf"))
+                     if _resolve(u, u, "the file") not in used)
     return ObjectSet(folder.resolve(), objects, warnings)
 
 
