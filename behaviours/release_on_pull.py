@@ -1,27 +1,31 @@
-"""Release on pull: open only when the person pulls on the object.
+"""Release on pull: open only on evidence that the person's hand pulls the object.
 
-The wrist reading is compared with a baseline taken once the arm is still, so a biased or
-drifting wrench estimate does not matter. The default threshold, 6 N above the baseline held for
-0.1 s, sits above what is not a pull (sensor noise of a few tenths of a newton in simulation and
-about 1 N on a real wrist estimate, the ~2 N the receiving hand's grasp alone adds, the ~0.7 N of
-residual arm acceleration) and below the 10-15 N a person uses to take an object; published
-handover controllers use 5 to 15 N. The gripper also opens only while the person's wrist is
-next to the object, so a bump with nobody there does not drop it. The baseline is only ever the
-still one: a Gen3's estimate (and the simulated one) shifts by several newtons with the arm's
-configuration, so a force taken elsewhere, during the carry, is no reference (trying one opened
-the gripper on a person who was still only reaching). A person who grabbed the object before the
-arm stopped may be pulling already while the baseline is taken; only a further pull then opens
-the gripper, and the timeout says that the hand was there early. The exception: when Deliver
-stopped for a person who took hold, the force it measured just before their pull, at nearly the
-same configuration (``EARLY_REFERENCE_RANGE``), is the reference, and the pull must then last
-``EARLY_HOLD_TIME``, above a threshold raised by what the estimate can shift over the
-configuration change (``ESTIMATE_SHIFT``). Once open, the arm stays
-still until the person's wrist has carried the object ``CLEAR_DISTANCE`` away (at most
-``CLEAR_TIMEOUT``): retreating while the object is still between the fingers knocks it, and the
-arm, about.
+The wrist reading is compared with a baseline taken once the arm is still (the median of
+``release.baseline_time`` of readings), so a biased or drifting wrench estimate does not matter.
+The evidence is `perception.pull_detection.PullDetector`'s: a change above ``release.threshold``
+(6 N) held for ``release.hold_time``, pointing within 60 degrees of the way a pull towards the
+person's body would, with their wrist at the object (``release.hand_distance``), the arm still
+and the object clear of the table. A push from a hand, a surface taking the weight or a bias
+along anything else keeps the gripper closed, and the feedback says which evidence is missing.
+The threshold sits above what is not a pull (sensor noise of a few tenths of a newton in
+simulation and about 1 N on a real wrist estimate, the 2-5 N the receiving hand's grasp alone
+adds, the ~0.7 N of residual arm acceleration) and below the 10-15 N a person uses to take an
+object; published handover controllers use 5 to 15 N. The baseline is only ever the still one:
+a Gen3's estimate (and the simulated one) shifts by several newtons with the arm's
+configuration, so a force taken elsewhere, during the carry, is no reference. A person who
+grabbed the object before the arm stopped may be pulling already while the baseline is taken;
+only a further pull then opens the gripper. The exception: when Deliver stopped for a person who
+took hold, the force it measured just before their pull, at nearly the same configuration
+(``EARLY_REFERENCE_RANGE``), is the reference, and the pull must then last ``EARLY_HOLD_TIME``,
+above a threshold raised by what the estimate can shift over the configuration change
+(``ESTIMATE_SHIFT``). Once open, the arm stays still until the person's wrist has carried the
+object ``CLEAR_DISTANCE`` away (at most ``CLEAR_TIMEOUT``): retreating while the object is still
+between the fingers knocks it, and the arm, about.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 from py_trees.common import Status
@@ -29,6 +33,12 @@ from py_trees.common import Status
 from behaviours.common import HandoverLeaf
 from behaviours.deliver import TAKE_HOLD_DISTANCE
 from behaviours.execute_grasp import VerifyHeld
+from perception.pull_detection import (
+    PullDetector,
+    PullDetectorOptions,
+    PullSample,
+    still_baseline,
+)
 
 CLEAR_DISTANCE = 0.10  # m the person's wrist moves away with the object before the arm does
 CLEAR_TIMEOUT = 2.0  # s: the arm moves off after this anyway (the person may stand still)
@@ -40,11 +50,18 @@ EARLY_REFERENCE_RANGE = 0.5  # rad
 ESTIMATE_SHIFT = 15.0  # N/rad
 # ... and the pull must last this long (a bump does not)
 EARLY_HOLD_TIME = 0.5  # s
+# the arm counts as still (nothing of its own motion in the estimate) below this joint speed
+STILL_SPEED = 0.05  # rad/s
 
 
 class ReleaseOnPull(HandoverLeaf):
     reads = ("target", "delivery")
     writes = ("release",)
+
+    def setup(self, **kwargs: Any) -> None:
+        super().setup(**kwargs)
+        self._robot = kwargs.get("robot")
+        self._table_top = float(kwargs.get("table_top", 0.0))
 
     def initialise(self) -> None:
         self._phase = "settle"
@@ -52,7 +69,6 @@ class ReleaseOnPull(HandoverLeaf):
         self._still_since: float | None = None
         self._samples: list[np.ndarray] = []
         self._baseline = np.zeros(3)
-        self._pull_since: float | None = None
         self._peak = 0.0
         self._pulled_out = False
         # the person took hold of the object during the carry (Deliver stopped for them)
@@ -62,12 +78,14 @@ class ReleaseOnPull(HandoverLeaf):
             delivery.get("force_before_hold"), delivery.get("q_before_hold"))
         # the person's wrist was at the object while watching (or they held it already)
         self._person_came = self._early
-        self._hold_needed = 0.0
         self._threshold = self.config.release.threshold
         self._reach = self.config.release.hand_distance  # wrist to handle, m
         self._baseline_source = "still"
         self._wrist0: np.ndarray | None = None
         self._clear_t0 = 0.0
+        self._detector: PullDetector | None = None
+        self._why_not = ""  # the last reason a force change was not taken for a pull
+        self._released_with = None
 
     def step(self) -> Status:
         cfg = self.config.release
@@ -76,7 +94,10 @@ class ReleaseOnPull(HandoverLeaf):
             self._t0 = now
         if now - self._t0 > cfg.timeout and self._phase not in ("opening", "clearing"):
             self.bb.release = {"opened": False, "peak_pull": self._peak,
-                               "taken_during_carry": self._early}
+                               "taken_during_carry": self._early, "not_a_pull": self._why_not}
+            if self._why_not and self._peak > self._threshold:
+                return self.fail(f"no pull within {cfg.timeout:.0f} s: keeping the object (a "
+                                 f"force change was no pull: {self._why_not})")
             if self._early:
                 return self.fail(
                     f"no pull within {cfg.timeout:.0f} s beyond the baseline; the person took "
@@ -97,28 +118,32 @@ class ReleaseOnPull(HandoverLeaf):
         if self._phase == "baseline":
             self._samples.append(self.platform.wrench().force)
             if now - self._base_t0 >= cfg.baseline_time and len(self._samples) >= 3:
-                # the median: one spike of the estimate does not shift it
-                self._baseline = np.median(self._samples, axis=0)
-                self._hold_needed = cfg.hold_time
+                self._baseline = still_baseline(self._samples)
+                q_ref = self.platform.joint_positions()
+                hold = cfg.hold_time
                 if self._early and self._before_hold is not None and None not in \
                         self._before_hold:
                     force, q = (np.asarray(x, float) for x in self._before_hold)
                     moved = float(np.abs(self.platform.joint_positions() - q).max())
                     if moved <= EARLY_REFERENCE_RANGE:
                         # the still baseline holds the person's pull already
-                        self._baseline, self._hold_needed = force, max(cfg.hold_time,
-                                                                       EARLY_HOLD_TIME)
-                        self._threshold = cfg.threshold + ESTIMATE_SHIFT * moved
+                        self._baseline, q_ref = force, q
+                        hold = max(cfg.hold_time, EARLY_HOLD_TIME)
                         # the wrist must be where a holding hand's is, not only nearby
                         self._reach = TAKE_HOLD_DISTANCE
                         self._baseline_source = "before the person's hold"
+                self._detector = PullDetector(PullDetectorOptions(
+                    threshold=cfg.threshold, hold_time=hold, hand_distance=self._reach,
+                    shift_per_rad=ESTIMATE_SHIFT), self._baseline, q_ref)
+                self._threshold = cfg.threshold
                 self._phase = "watch"
             self.feedback_message = "taking the wrench baseline"
             return Status.RUNNING
         if self._phase == "watch":
-            pull = float(np.linalg.norm(self.platform.wrench().force - self._baseline))
-            self._peak = max(self._peak, pull)
-            at_object = self._person_at_object()
+            evidence = self._detector.update(self._sample(now))
+            self._peak = max(self._peak, evidence.change)
+            self._threshold = evidence.threshold
+            at_object = evidence.at_object
             self._person_came |= at_object
             if self.platform.gripper_state().width < VerifyHeld.min_width:
                 if not self._person_came:
@@ -128,16 +153,17 @@ class ReleaseOnPull(HandoverLeaf):
                 self.platform.gripper_open()
                 self.scene.detach()
                 self._phase, self._open_t0, self._pulled_out = "opening", now, True
-            elif pull > self._threshold and at_object:
-                self._pull_since = now if self._pull_since is None else self._pull_since
-                if now - self._pull_since >= self._hold_needed:
-                    self.platform.gripper_open()
-                    self.scene.detach()
-                    self._phase = "opening"
-                    self._open_t0 = now
-            else:
-                self._pull_since = None
-            self.feedback_message = f"pull {pull:.1f} N (threshold {self._threshold:.1f} N)"
+            elif evidence.pull:
+                self.platform.gripper_open()
+                self.scene.detach()
+                self._phase = "opening"
+                self._open_t0 = now
+                self._released_with = evidence
+            self._why_not = evidence.reason or self._why_not
+            doubt = not evidence.candidate and evidence.change > evidence.threshold
+            self.feedback_message = (f"pull {evidence.change:.1f} N (threshold "
+                                     f"{evidence.threshold:.1f} N)"
+                                     + (f": {evidence.reason}" if doubt else ""))
             return Status.RUNNING
         if self._phase == "opening":
             opened_for = now - self._open_t0
@@ -160,19 +186,31 @@ class ReleaseOnPull(HandoverLeaf):
                 "opened_at": self._open_t0,
                 "pulled_out": self._pulled_out,
                 "cleared_after_s": now - self._clear_t0,
+                "pull_alignment": (None if self._released_with is None
+                                   else self._released_with.alignment),
             }
             self.feedback_message = f"released at {self._peak:.1f} N"
             return Status.SUCCESS
         self.feedback_message = "waiting for the object to leave the fingers"
         return Status.RUNNING
 
+    def _sample(self, now: float) -> PullSample:
+        """This tick's reading for the pull detector (world frame)."""
+        q = self.platform.joint_positions()
+        people = self.platform.people()
+        person = people[0] if people else None
+        bottom = None
+        held = self.scene.held_points if self._scene is not None else None
+        if self._robot is not None and held is not None and len(held):
+            T = self._robot.fk(q, "tool_frame")
+            bottom = float((held @ T[:3, :3].T + T[:3, 3])[:, 2].min()) - self._table_top
+        return PullSample(
+            t=now, force=self.platform.wrench().force, q=q,
+            handle=np.asarray(self.bb.target.hand_point, float),
+            wrist=None if person is None else np.asarray(person.wrist, float),
+            shoulder=None if person is None else np.asarray(person.shoulder, float),
+            arm_still=self.platform.arm_still(STILL_SPEED), object_bottom=bottom)
+
     def _wrist(self) -> np.ndarray | None:
         people = self.platform.people()
         return None if not people else np.asarray(people[0].wrist, float)
-
-    def _person_at_object(self) -> bool:
-        target = self.bb.target
-        for person in self.platform.people():
-            if np.linalg.norm(person.wrist - target.hand_point) < self._reach:
-                return True
-        return False

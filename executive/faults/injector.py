@@ -415,9 +415,16 @@ class FaultyPlatform(Platform):
             force += size * _direction(a.params["direction"])
             a.occurrences = 1
         for a in self.injector._on("wrench_spikes"):
-            if a.rng.random() < float(a.params["probability"]):
-                a.occurrences += 1
-                force += float(a.params["magnitude"]) * _direction(a.rng.normal(size=3))
+            # one draw per reading stamp: a second reader (a recorder) sees the same spike
+            # and does not move the fault's random stream
+            if a.state.get("stamp") != w.stamp:
+                spike = None
+                if a.rng.random() < float(a.params["probability"]):
+                    a.occurrences += 1
+                    spike = float(a.params["magnitude"]) * _direction(a.rng.normal(size=3))
+                a.state["stamp"], a.state["spike"] = w.stamp, spike
+            if a.state["spike"] is not None:
+                force += a.state["spike"]
         return Wrench(force=force, torque=w.torque, stamp=w.stamp)
 
     def people(self) -> list[HumanKeypoints]:

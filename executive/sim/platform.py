@@ -98,6 +98,10 @@ class PyBulletPlatform(Platform):
         self.config = config
         self._lock = threading.RLock()
         self.rng = np.random.default_rng(seed)
+        # the wrench noise has its own stream, drawn once per physics step: reading the wrench
+        # (a recorder, a monitor, a second leaf) must never change what the simulation does
+        self._noise_rng = np.random.default_rng([seed, 0x5EED])
+        self._wrench_noise = np.zeros(3)
         # unknown names and malformed sets raise before any simulation starts
         if config.objects_dir is not None:
             from executive.sim.object_sets import load_object_set
@@ -220,6 +224,7 @@ class PyBulletPlatform(Platform):
             self._apply_pushes()
             p.stepSimulation(physicsClientId=self.client)
             self._t += self.config.time_step
+            self._wrench_noise = self._noise_rng.normal(0.0, self.config.wrench_noise, 3)
             self._measure()
             for hook in self._step_hooks:
                 hook()
@@ -518,8 +523,8 @@ class PyBulletPlatform(Platform):
         ls = p.getLinkState(self.robot, self._mount, computeForwardKinematics=1,
                             physicsClientId=self.client)
         R = np.asarray(p.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
-        noise = self.rng.normal(0.0, self.config.wrench_noise, 3)
-        return Wrench(force=R @ f_child + self._bias + noise, torque=R @ m_child, stamp=self._t)
+        return Wrench(force=R @ f_child + self._bias + self._wrench_noise, torque=R @ m_child,
+                      stamp=self._t)
 
     def people(self) -> list[HumanKeypoints]:
         if not self.person.present:
