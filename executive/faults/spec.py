@@ -18,11 +18,13 @@ for ``after`` s (platform time) without a break.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+MAX_TIME = 86_400.0  # s: a trigger later than a day is a unit mistake; sessions last minutes
+_MAX_MESSAGE = 1000  # characters of one field's problem (a value may be quoted in it)
 
 
 class FaultFileError(ValueError):
@@ -34,9 +36,10 @@ class Trigger(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    at: float | None = Field(None, ge=0.0, description="platform time, s")
-    step: str | None = Field(None, min_length=1, description="a tree node's name")
-    after: float = Field(0.0, ge=0.0, description="s the step has been running")
+    at: float | None = Field(None, ge=0.0, le=MAX_TIME, description="platform time, s")
+    step: str | None = Field(None, min_length=1, max_length=200,
+                             description="a tree node's name")
+    after: float = Field(0.0, ge=0.0, le=MAX_TIME, description="s the step has been running")
 
     @model_validator(mode="after")
     def _one_kind(self) -> Trigger:
@@ -57,10 +60,10 @@ class FaultSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    kind: str = Field(min_length=1)
+    kind: str = Field(min_length=1, max_length=100)
     when: Trigger = Trigger()  # when not given: the kind's own trigger
     params: dict[str, Any] = Field(default_factory=dict)
-    seed: int = Field(0, ge=0)
+    seed: int = Field(0, ge=0, le=2**31 - 1)  # as the scene seed
 
     @model_validator(mode="before")
     @classmethod
@@ -83,6 +86,12 @@ class FaultSpec(BaseModel):
         return self
 
 
+def _short(message: str) -> str:
+    """One line, cut to ``_MAX_MESSAGE`` characters (a quoted value can be any size)."""
+    line = " ".join(message.split())
+    return line if len(line) <= _MAX_MESSAGE else line[:_MAX_MESSAGE] + "…"
+
+
 def parse_faults(data: Any, source: str = "faults") -> list[FaultSpec]:
     """Faults from already-parsed YAML/JSON data (a list, or a mapping with ``faults``)."""
     if isinstance(data, dict) and set(data) == {"faults"}:
@@ -96,26 +105,19 @@ def parse_faults(data: Any, source: str = "faults") -> list[FaultSpec]:
             faults.append(FaultSpec.model_validate(item))
         except ValidationError as exc:
             problems = "; ".join(
-                f"{'.'.join(str(x) for x in e['loc']) or 'fault'}: {e['msg']}"
+                f"{'.'.join(str(x) for x in e['loc']) or 'fault'}: {_short(e['msg'])}"
                 for e in exc.errors())
             raise FaultFileError(f"{source}: fault {i + 1}: {problems}") from None
     return faults
 
 
 def load_faults(path: Path) -> list[FaultSpec]:
-    """Read a fault file: ``.json``, or YAML (``.yaml``, ``.yml``)."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise FaultFileError(f"cannot read the fault file {path}: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise FaultFileError(f"{path}: not a text file (not UTF-8)") from None
-    import yaml
+    """Read a fault file: ``.json``, or YAML (``.yaml``, ``.yml``), within the bounds of
+    `executive.safe_load` (size, nesting, number range)."""
+    from executive.safe_load import ConfigFileError, load_data
 
-    is_json = path.suffix.lower() == ".json"
     try:
-        data = json.loads(text) if is_json else yaml.safe_load(text)
-    except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise FaultFileError(f"{path}: not valid {'JSON' if is_json else 'YAML'}: {exc}"
-                             ) from None
+        data = load_data(path, what="fault file")
+    except ConfigFileError as exc:
+        raise FaultFileError(str(exc)) from None
     return parse_faults(data, str(path))
