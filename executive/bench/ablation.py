@@ -53,6 +53,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from perception.redaction import redact_url
 from perception.types import FloatArray, Grasp
 
 Method = Literal["A1", "A2", "A3", "B1", "B2", "LAN", "A3+side", "tree"]
@@ -510,7 +511,8 @@ def summarise(options: AblationOptions, trials: Sequence[TrialResult],
                                      "n": len(rs)}
     config = asdict(options)
     config["objects_dir"] = str(options.objects_dir) if options.objects_dir else None
-    config["vlm"] = {k: v for k, v in options.vlm.items() if k != "api_key"}
+    config["vlm"] = {k: redact_url(v) if k == "base_url" and isinstance(v, str) else v
+                     for k, v in options.vlm.items() if k != "api_key"}
     backends = Counter(t.backend for t in trials if t.backend)
     grounders = Counter(t.grounder for t in trials if t.grounder)
     return {
