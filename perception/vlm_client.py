@@ -3,7 +3,12 @@
 It speaks to any server with an OpenAI-style ``POST {base_url}/chat/completions``: the OpenAI API
 itself, or a local vLLM, Ollama or LM Studio server. The API key is read from an environment
 variable and never leaves the ``Authorization`` header: every error message and log line passes
-through a redaction that replaces it with ``***``.
+through a redaction that replaces it with ``***``, and so do credentials in the base URL's
+user-info part (``http://user:key@host/v1`` is shown as ``http://***@host/v1``).
+
+A reply is read as a stream and given up once it passes ``max_reply_bytes`` (default 1 MiB): a
+server that answers with megabytes fails that try with :class:`VLMReplyTooLargeError` instead of
+filling the memory.
 
 Transient failures (connection refused, dropped or reset, timeouts, HTTP 408, 429, 500, 502, 503,
 504) are retried with jittered exponential backoff; anything else fails at once with a typed
@@ -32,10 +37,13 @@ import httpx
 import numpy as np
 from numpy.typing import NDArray
 
+from perception.redaction import redact_url, url_userinfo
+
 logger = logging.getLogger(__name__)
 
 RETRY_STATUS = frozenset({408, 429, 500, 502, 503, 504})
 _SNIPPET = 200  # characters of a response body quoted in an error message
+MAX_REPLY_BYTES = 1 << 20  # a completion of a few hundred tokens is a few kB
 _IMAGE_MIME = {"png": "image/png", "jpg": "image/jpeg", "jpeg": "image/jpeg", "webp": "image/webp"}
 # Any bearer token, in case a library message quotes a header.
 _BEARER = re.compile(r"(?i)(bearer\s+)[^\s'\",;]+")
@@ -69,6 +77,9 @@ class VLMOptions:
         Sampling temperature, in [0, 2].
     max_tokens : int
         Upper bound on the reply length, tokens.
+    max_reply_bytes : int
+        Most bytes of a response body read (after decompression); a longer body fails the try
+        with `VLMReplyTooLargeError` (a 2xx reply) or is cut (an error status).
     """
 
     base_url: str
@@ -82,12 +93,14 @@ class VLMOptions:
     retry_after_max: float = 30.0
     temperature: float = 0.0
     max_tokens: int = 300
+    max_reply_bytes: int = MAX_REPLY_BYTES
 
     def __post_init__(self) -> None:
         if not isinstance(self.base_url, str) or not re.match(
             r"https?://[^/\s]+", self.base_url
         ):
-            raise ValueError(f"base_url must be an http(s) URL, got {self.base_url!r}")
+            shown = redact_url(self.base_url) if isinstance(self.base_url, str) else self.base_url
+            raise ValueError(f"base_url must be an http(s) URL, got {shown!r}")
         if not isinstance(self.model, str) or not self.model.strip():
             raise ValueError(f"model must be a non-empty string, got {self.model!r}")
         if not isinstance(self.api_key_env, str) or not re.fullmatch(
@@ -108,11 +121,23 @@ class VLMOptions:
         if self.temperature > 2.0:
             raise ValueError(f"temperature must be in [0, 2], got {self.temperature!r}")
         _count("max_tokens", self.max_tokens, 1)
+        _count("max_reply_bytes", self.max_reply_bytes, 1)
+
+    def __repr__(self) -> str:
+        # the dataclass repr would show credentials in the base URL
+        fields = ", ".join(f"{name}={getattr(self, name)!r}" for name in self.__dataclass_fields__
+                           if name != "base_url")
+        return f"VLMOptions(base_url={redact_url(self.base_url)!r}, {fields})"
 
     @property
     def url(self) -> str:
         """The chat-completions endpoint."""
         return self.base_url.rstrip("/") + "/chat/completions"
+
+    @property
+    def shown_url(self) -> str:
+        """`url` as it may be shown: credentials in it replaced by ``***``."""
+        return redact_url(self.url)
 
 
 def _real(name: str, value: object) -> float:
@@ -209,6 +234,16 @@ class VLMRateLimitError(VLMHTTPError):
 
 class VLMProtocolError(VLMError):
     """HTTP 200 without a usable completion: empty or non-JSON body, no message or content."""
+
+
+class VLMReplyTooLargeError(VLMProtocolError):
+    """A 2xx reply longer than ``limit`` bytes (`VLMOptions.max_reply_bytes`); not retried."""
+
+    def __init__(
+        self, message: str, limit: int, attempts: list[HTTPAttempt] | None = None
+    ) -> None:
+        super().__init__(message, attempts)
+        self.limit = limit
 
 
 class _Secret:
@@ -391,11 +426,14 @@ class VLMClient:
             )
         self.options = options
         self._key = _Secret(key)
+        # credentials in the URL are a secret too; a library message might quote them bare
+        self._userinfo = _Secret(url_userinfo(options.base_url))
         self._rng = rng if rng is not None else random.Random()
         self._transport = None if transport is None else _Borrowed(transport)
 
     def __repr__(self) -> str:
-        return f"VLMClient(base_url={self.options.base_url!r}, model={self.options.model!r})"
+        return (f"VLMClient(base_url={redact_url(self.options.base_url)!r}, "
+                f"model={self.options.model!r})")
 
     __str__ = __repr__
 
@@ -405,6 +443,13 @@ class VLMClient:
         return bool(self._key.reveal())
 
     def _redact(self, text: str) -> str:
+        text = text.replace(self.options.url, self.options.shown_url)
+        userinfo = self._userinfo.reveal()
+        if userinfo:
+            text = text.replace(userinfo, "***")
+            _, _, password = userinfo.partition(":")
+            if len(password) >= 4:  # shorter would garble the message more than it hides
+                text = text.replace(password, "***")
         return redact(text, self._key.reveal())
 
     async def complete(
@@ -427,7 +472,8 @@ class VLMClient:
         Raises
         ------
         VLMTimeoutError, VLMConnectionError, VLMHTTPError, VLMRateLimitError, VLMProtocolError
-            The last failure, carrying every try in ``attempts``.
+            The last failure, carrying every try in ``attempts``; `VLMReplyTooLargeError` (a
+            `VLMProtocolError`) for a reply over ``max_reply_bytes``.
         """
         opts = self.options
         payload = {
@@ -492,16 +538,13 @@ class VLMClient:
         """One POST; never raises for a network or HTTP failure (it is returned instead)."""
         start = time.monotonic()
         cut_by_deadline = limit < self.options.timeout
-        response: httpx.Response | None = None
+        fetched: _Fetched | None = None
         error: VLMError | None = None
         retryable = False
         try:
             # wait_for bounds the whole request; httpx's timeout bounds each phase only
-            response = await asyncio.wait_for(
-                http.post(self.options.url, json=payload, headers=headers,
-                          timeout=httpx.Timeout(limit)),
-                timeout=limit,
-            )
+            fetched = await asyncio.wait_for(
+                self._fetch(http, payload, headers, limit), timeout=limit)
         except (asyncio.TimeoutError, httpx.TimeoutException):
             why = "before the deadline" if cut_by_deadline else "(request timeout)"
             error, retryable = VLMTimeoutError(f"no reply within {limit:.3g} s {why}"), True
@@ -512,16 +555,46 @@ class VLMClient:
         except httpx.HTTPError as exc:
             error = VLMConnectionError(self._redact(f"{_describe(exc)} ({self.options.url})"))
         duration = time.monotonic() - start
-        if response is None:
+        if fetched is None:
             assert error is not None
             return _Outcome(HTTPAttempt(None, str(error), wait, duration), error=error,
                             retryable=retryable)
-        return self._judge(response, wait, duration)
+        return self._judge(fetched, wait, duration)
 
-    def _judge(self, response: httpx.Response, wait: float, duration: float) -> _Outcome:
+    async def _fetch(
+        self,
+        http: httpx.AsyncClient,
+        payload: dict[str, Any],
+        headers: dict[str, str],
+        limit: float,
+    ) -> _Fetched:
+        """POST and read the body as a stream, stopping after ``max_reply_bytes``."""
+        cap = self.options.max_reply_bytes
+        async with http.stream("POST", self.options.url, json=payload, headers=headers,
+                               timeout=httpx.Timeout(limit)) as response:
+            declared = response.headers.get("content-length", "")
+            if declared.isdigit() and int(declared) > cap:
+                # said too long up front: not one byte of it is read
+                return _Fetched(response, "", int(declared))
+            body = bytearray()
+            async for chunk in response.aiter_bytes():
+                body += chunk
+                if len(body) > cap:
+                    # leaving the block closes the connection with the rest unread
+                    return _Fetched(response, "", len(body))
+            text = bytes(body).decode(response.encoding or "utf-8", errors="replace")
+            return _Fetched(response, text, None)
+
+    def _judge(self, fetched: _Fetched, wait: float, duration: float) -> _Outcome:
         """Turn a response into a reply or a typed error."""
+        response, body = fetched.response, fetched.body
         status = response.status_code
-        body = response.text
+        cap = self.options.max_reply_bytes
+        if fetched.over is not None and 200 <= status < 300:
+            big = VLMReplyTooLargeError(
+                f"HTTP {status}: reply over max_reply_bytes = {cap} bytes "
+                f"({fetched.over}+ bytes); not read", cap)
+            return _Outcome(HTTPAttempt(status, str(big), wait, duration), error=big)
         if 200 <= status < 300:
             try:
                 text, model = _completion_text(body)
@@ -532,7 +605,9 @@ class VLMClient:
             return _Outcome(HTTPAttempt(status, None, wait, duration), reply=reply)
         retry_after = parse_retry_after(response.headers.get("retry-after"))
         message = f"HTTP {status} {response.reason_phrase}".rstrip()
-        if body.strip():
+        if fetched.over is not None:
+            message += f" (body over max_reply_bytes = {cap} bytes, not read)"
+        elif body.strip():
             message += f": {_cut(body.strip())}"
         message = self._redact(message)
         error: VLMError
@@ -546,6 +621,16 @@ class VLMClient:
             retryable=status in RETRY_STATUS,
             retry_after=retry_after,
         )
+
+
+@dataclass
+class _Fetched:
+    """A response (its body no longer readable), the body text read, and ``over``: how many
+    bytes were seen or announced when the body passed the cap (None when it did not)."""
+
+    response: httpx.Response
+    body: str
+    over: int | None
 
 
 class _BadBody(Exception):

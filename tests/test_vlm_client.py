@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import gzip
 import json
 import logging
 import random
@@ -33,6 +34,7 @@ from perception.vlm_client import (
     VLMOptions,
     VLMProtocolError,
     VLMRateLimitError,
+    VLMReplyTooLargeError,
     VLMTimeoutError,
     backoff_delay,
     encode_image_data_url,
@@ -40,7 +42,9 @@ from perception.vlm_client import (
 )
 from perception.vlm_grounding import SYSTEM_PROMPT, ask_regions, region_messages, region_question
 from tests.vlm_server import (
+    Raw,
     ScriptedVLMServer,
+    completion_json,
     drop,
     empty,
     json_body,
@@ -480,7 +484,8 @@ def test_a_key_unfit_for_a_header_is_refused_without_quoting_it(
     ("api_key_env", "MY KEY"), ("api_key_env", ""), ("timeout", 0.0), ("timeout", float("inf")),
     ("max_retries", -1), ("max_retries", 1.5), ("max_retries", True), ("backoff_base", -0.1),
     ("backoff_max", float("nan")), ("jitter", 1.5), ("jitter", -0.1), ("retry_after_max", -1.0),
-    ("temperature", -0.5), ("temperature", 3.0), ("max_tokens", 0),
+    ("temperature", -0.5), ("temperature", 3.0), ("max_tokens", 0), ("max_reply_bytes", 0),
+    ("max_reply_bytes", 1.5e6), ("max_reply_bytes", True),
 ])
 def test_options_are_validated(field: str, value: Any) -> None:
     kw: dict[str, Any] = {"base_url": "http://127.0.0.1:8000/v1", field: value}
@@ -563,3 +568,105 @@ def test_ask_regions_checks_indices_against_the_grid(vlm_server: ScriptedVLMServ
 def test_recorded_request_bodies_are_json(vlm_server: ScriptedVLMServer) -> None:
     _complete(_client(vlm_server))
     json.dumps(vlm_server.requests[0].body)
+
+
+# --- the reply size cap --------------------------------------------------------------------
+
+
+CAP = 4096
+
+
+def _padded_completion(size: int) -> bytes:
+    """A good completion body of exactly ``size`` bytes (JSON padded with spaces)."""
+    body = completion_json(GOOD, "scripted-vlm", 1)
+    assert len(body) <= size
+    return body + b" " * (size - len(body))
+
+
+def test_a_reply_at_the_cap_is_read(vlm_server: ScriptedVLMServer) -> None:
+    vlm_server.set_script([Raw(200, _padded_completion(CAP),
+                               (("Content-Type", "application/json"),))])
+    assert _complete(_client(vlm_server, max_reply_bytes=CAP)).text == GOOD
+
+
+def test_a_reply_over_the_cap_fails_naming_the_cap(vlm_server: ScriptedVLMServer) -> None:
+    # the server says Content-Length up front: refused before the body is read
+    vlm_server.set_script([Raw(200, _padded_completion(CAP + 1),
+                               (("Content-Type", "application/json"),)), reply(GOOD)])
+    err = _fail(_client(vlm_server, max_reply_bytes=CAP), VLMReplyTooLargeError)
+    assert isinstance(err, VLMProtocolError) and err.limit == CAP
+    assert f"max_reply_bytes = {CAP} bytes" in str(err) and "HTTP 200" in str(err)
+    assert len(vlm_server.requests) == 1  # the same server would send the same again
+    assert [a.status for a in err.attempts] == [200] and err.attempts[0].error == str(err)
+
+
+def test_the_default_cap_is_one_mib() -> None:
+    assert VLMOptions(base_url="http://x/v1").max_reply_bytes == 1 << 20
+
+
+def _endless(pulled: list[int], chunk: bytes) -> httpx.AsyncBaseTransport:
+    """A transport answering 200 with a chunked body that never ends; counts chunks read."""
+
+    async def body() -> Any:
+        yield b'{"choices": [{"message": {"content": "'
+        while True:
+            pulled.append(len(chunk))
+            yield chunk
+
+    def answer(request: httpx.Request) -> httpx.Response:
+        return httpx.Response(200, content=body(), headers={"Content-Type": "application/json"})
+
+    return httpx.MockTransport(answer)
+
+
+def test_a_streamed_reply_is_read_only_up_to_the_cap() -> None:
+    # no Content-Length (chunked): read until past the cap, then the connection is dropped
+    pulled: list[int] = []
+    chunk = b"x" * 1000
+    client = VLMClient(VLMOptions(base_url="http://vlm.invalid/v1", max_reply_bytes=CAP,
+                                  max_retries=2), transport=_endless(pulled, chunk))
+    err = _fail(client, VLMReplyTooLargeError)
+    assert err.limit == CAP and f"{CAP} bytes" in str(err)
+    assert len(err.attempts) == 1  # not retried
+    assert sum(pulled) <= CAP + len(chunk)
+
+
+def test_a_never_ending_reply_is_not_held_in_memory() -> None:
+    import tracemalloc
+
+    pulled: list[int] = []
+    chunk = b"x" * (1 << 16)
+    client = VLMClient(VLMOptions(base_url="http://vlm.invalid/v1"),
+                       transport=_endless(pulled, chunk))
+    tracemalloc.start()
+    try:
+        _fail(client, VLMReplyTooLargeError)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert sum(pulled) <= (1 << 20) + len(chunk)
+    assert peak < 8 << 20, peak  # the cap and a few chunks, not 50 MB
+
+
+def test_the_cap_counts_decompressed_bytes() -> None:
+    # a few kB of gzip that inflates to 2 MB
+    packed = gzip.compress(_padded_completion(2_000_000))
+    assert len(packed) < CAP
+
+    def answer(request: httpx.Request) -> httpx.Response:
+        return httpx.Response(200, content=packed, headers={
+            "Content-Type": "application/json", "Content-Encoding": "gzip"})
+
+    client = VLMClient(VLMOptions(base_url="http://vlm.invalid/v1", max_reply_bytes=CAP),
+                       transport=httpx.MockTransport(answer))
+    _fail(client, VLMReplyTooLargeError)
+
+
+def test_an_error_status_with_a_huge_body_keeps_its_status(vlm_server: ScriptedVLMServer) -> None:
+    vlm_server.set_script([Raw(503, b"e" * (CAP + 1)), reply(GOOD)])
+    out = _complete(_client(vlm_server, max_reply_bytes=CAP))
+    assert out.text == GOOD  # 503 is retried as ever
+    first = out.attempts[0]
+    assert first.status == 503 and first.error is not None
+    assert f"body over max_reply_bytes = {CAP} bytes, not read" in first.error
+    assert "eeee" not in first.error
