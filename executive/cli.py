@@ -512,11 +512,17 @@ def tree(
     from trees.handover import create_tree
 
     if check is not None:
-        from trees.loader import check_tree
+        from trees.loader import TreeFileError, check_tree_text, read_tree_file
 
-        if not check.is_file():
-            raise typer.BadParameter(f"{check} is not a file", param_hint="--check")
-        issues = check_tree(check)
+        # a file that cannot be read safely (a folder, too large, too deep) is a usage error;
+        # what the checker finds in a readable one exits 1
+        try:
+            data = read_tree_file(check)
+        except TreeFileError as exc:
+            (issue,) = exc.issues
+            raise typer.BadParameter(f"{check}:{issue.line}: {issue.message}" if issue.line
+                                     else issue.message, param_hint="--check") from None
+        issues = check_tree_text(data)
         for issue in issues:
             err.print(f"{check}:{issue.line}: {issue.message}", highlight=False, markup=False)
         if issues:

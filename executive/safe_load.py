@@ -37,6 +37,7 @@ __all__ = [
     "load_data",
     "load_json_text",
     "load_yaml_text",
+    "read_bytes",
     "read_text",
 ]
 
@@ -59,8 +60,8 @@ class _BigInt(str):
     """An integer literal too long to convert; reported with its field by `check_values`."""
 
 
-def read_text(path: Path | str, max_bytes: int = MAX_BYTES, what: str = "file") -> str:
-    """The UTF-8 text of the regular file ``path``, at most ``max_bytes`` bytes.
+def read_bytes(path: Path | str, max_bytes: int = MAX_BYTES, what: str = "file") -> bytes:
+    """The bytes of the regular file ``path``, at most ``max_bytes`` of them.
 
     Parameters
     ----------
@@ -73,14 +74,14 @@ def read_text(path: Path | str, max_bytes: int = MAX_BYTES, what: str = "file") 
 
     Returns
     -------
-    str
-        The file's text.
+    bytes
+        The file's content.
 
     Raises
     ------
     ConfigFileError
-        For a missing path, a folder or other non-regular file, a read error, a file larger
-        than ``max_bytes`` or one that is not UTF-8.
+        For a missing path, a folder or other non-regular file, a read error or a file larger
+        than ``max_bytes``.
     """
     path = Path(path)
     cannot = f"cannot read the {what} {path}"
@@ -97,10 +98,22 @@ def read_text(path: Path | str, max_bytes: int = MAX_BYTES, what: str = "file") 
         raise ConfigFileError(f"{cannot}: {exc.strerror or exc}") from None
     if len(data) > max_bytes:
         raise ConfigFileError(f"{cannot}: it is larger than {max_bytes} bytes")
+    return data
+
+
+def read_text(path: Path | str, max_bytes: int = MAX_BYTES, what: str = "file") -> str:
+    """The UTF-8 text of the regular file ``path`` (`read_bytes`, then decoded).
+
+    Raises
+    ------
+    ConfigFileError
+        As `read_bytes`, and for a file that is not UTF-8.
+    """
+    data = read_bytes(path, max_bytes, what)
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError:
-        raise ConfigFileError(f"{path} is not UTF-8 text") from None
+        raise ConfigFileError(f"the {what} {path} is not UTF-8 text") from None
 
 
 def _line(text: str, offset: int) -> int:

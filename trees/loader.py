@@ -99,6 +99,7 @@ __all__ = [
     "check_tree_text",
     "load_tree",
     "load_tree_text",
+    "read_tree_file",
     "tree_nodes_model",
     "tree_to_xml",
 ]
@@ -159,6 +160,8 @@ PLACEHOLDERS: dict[str, Placeholder] = {p.name: p for p in (
                 lambda c: str(c.tree.perceive_attempts)),
 )}
 
+# the checker and the builder recurse once per level; the handover tree is 9 deep
+MAX_DEPTH = 64
 _PLACEHOLDER = re.compile(r"\$\(([^()]*)\)")
 _KEY_REF = re.compile(r"\{([^{}]*)\}")
 _ATTRIBUTE = re.compile(rb"\s+([^\s=/>]+)\s*=\s*(?:\"[^\"]*\"|'[^']*')")
@@ -192,6 +195,10 @@ class _Malformed(Exception):
         self.message = message
 
 
+class _TooDeep(_Malformed):
+    """Elements nested deeper than ``MAX_DEPTH``: the checker and builder recurse per level."""
+
+
 def _parse(data: bytes) -> _Element:
     """The document's element tree, each element and attribute with its line."""
     line_starts = [0] + [m.end() for m in re.finditer(b"\n", data)]
@@ -205,6 +212,8 @@ def _parse(data: bytes) -> _Element:
 
     def start(tag: str, attrs: dict[str, str]) -> None:
         line = parser.CurrentLineNumber
+        if len(stack) >= MAX_DEPTH:  # raised through expat, which stops parsing
+            raise _TooDeep(line, f"elements nested deeper than {MAX_DEPTH} levels")
         attr_lines: dict[str, int] = {}
         offset = parser.CurrentByteIndex
         name = tag.encode("utf-8")
@@ -625,6 +634,31 @@ def _read(path: str | Path) -> bytes:
     return Path(path).read_bytes()
 
 
+def read_tree_file(path: str | Path) -> bytes:
+    """The bytes of the tree file at ``path``, refused before any checking when they cannot be
+    read safely: a folder or other non-regular file, more than 1 MiB, or elements nested deeper
+    than ``MAX_DEPTH``.
+
+    Raises
+    ------
+    TreeFileError
+        With one issue saying why (its line: 0, or where the nesting goes too deep).
+    """
+    from executive.safe_load import ConfigFileError, read_bytes
+
+    try:
+        data = read_bytes(path, what="tree file")
+    except ConfigFileError as exc:
+        raise TreeFileError(str(path), [Issue(0, str(exc))]) from None
+    try:
+        _parse(data)
+    except _TooDeep as exc:
+        raise TreeFileError(str(path), [Issue(exc.line, exc.message)]) from None
+    except _Malformed:
+        pass  # reported, with the other problems, by the checker
+    return data
+
+
 def check_tree_text(text: str | bytes) -> list[Issue]:
     """Every problem in a tree file's text, each with its line, in line order."""
     data = text.encode("utf-8") if isinstance(text, str) else text
@@ -637,9 +671,9 @@ def check_tree(path: str | Path) -> list[Issue]:
     not match the registry... each with its line. Never raises: a file that cannot be read is
     one issue on line 0."""
     try:
-        data = _read(path)
-    except OSError as exc:
-        return [Issue(0, f"cannot read {path}: {exc.strerror or exc}")]
+        data = read_tree_file(path)
+    except TreeFileError as exc:
+        return exc.issues
     return check_tree_text(data)
 
 
