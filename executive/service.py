@@ -10,7 +10,12 @@ flags (`Session.request_abort` / `request_estop`, safe from any thread), honoure
 tick.
 
 Every endpoint but the page (``GET /``) and its static files needs the token, as an
-``Authorization: Bearer <token>`` header or a ``?token=`` query parameter::
+``Authorization: Bearer <token>`` header. Only the page's own URL carries it as ``?token=``:
+the page reads it from there and sends the header, and the API takes no token from a URL
+(a URL leaks into histories and logs, and a cross-origin form can post to it). A request that
+changes something (any method but GET, HEAD and OPTIONS) is refused with 403 when its
+``Origin`` is not the service's own; request bodies are capped at `MAX_BODY_BYTES` (413) and
+checked (422, with a short message that never quotes the input)::
 
     GET  /objects                 the object categories
     POST /sessions                {"object": "mug", "seed": 0, "instance": 0} -> 201
@@ -30,6 +35,7 @@ Run it with ``handover serve`` (`serve`): it binds 127.0.0.1 unless told otherwi
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import secrets
 import threading
@@ -42,10 +48,13 @@ from typing import Annotated, Any
 
 import numpy as np
 from fastapi import Depends, FastAPI, HTTPException, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from py_trees.common import Status
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from starlette.datastructures import Headers
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from executive.config import SessionConfig
 from executive.session import (
@@ -58,6 +67,7 @@ from executive.session import (
 from executive.sim.objects import CATEGORIES, instances_of
 from executive.transitions import node_path, tree_structure
 from executive.tree_view import GraphvizMissingError, render_dot, render_structure
+from perception.redaction import redact_url
 from trees.handover import create_tree
 
 log = logging.getLogger(__name__)
@@ -70,6 +80,9 @@ MASK_ALPHA = 0.45
 JPEG_QUALITY = 85
 MAX_KEPT = 100  # finished sessions kept in memory (the oldest are dropped)
 SVG_CACHE = 8
+MIN_TOKEN_LENGTH = 16  # characters; token_urlsafe(24) makes 32
+MAX_BODY_BYTES = 64 * 1024  # a request body is a few dozen bytes of JSON
+SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
 
 class ServiceError(Exception):
@@ -84,11 +97,13 @@ class ServiceError(Exception):
 class HandoverRequest(BaseModel):
     """Body of ``POST /sessions``."""
 
-    model_config = ConfigDict(extra="forbid")
+    # strict: a JSON integer, not 1.0, "1" or true
+    model_config = ConfigDict(extra="forbid", strict=True)
 
-    object: str = Field(description="object category, see GET /objects")
+    object: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_ -]+$",
+                        description="object category, see GET /objects")
     seed: int = Field(0, ge=0, le=2**31 - 1, description="scene seed")
-    instance: int = Field(0, ge=0, description="which instance of the category")
+    instance: int = Field(0, ge=0, le=2**31 - 1, description="which instance of the category")
 
 
 @dataclass
@@ -226,7 +241,7 @@ class SessionManager:
         try:
             return SessionConfig.model_validate(data)
         except ValidationError as exc:
-            raise ServiceError(422, str(exc)) from None
+            raise ServiceError(422, short_errors(exc.errors())) from None
 
     def _refuse_if_busy(self) -> None:
         """ServiceError 409 while the e-stop is latched or a session runs (lock held)."""
@@ -448,7 +463,7 @@ class SessionManager:
         if result is not None and self.sessions_dir is not None:
             folder = self.sessions_dir / run.id
             try:
-                write_session_folder(folder, run.config, result)
+                write_session_folder(folder, _shown_config(run.config), result)
             except Exception as exc:
                 log.error("session %s: could not write %s: %s", run.id, folder, exc)
                 folder = None
@@ -467,18 +482,144 @@ class SessionManager:
                 self._current = None
 
 
+def _shown_config(config: SessionConfig) -> SessionConfig:
+    """``config`` as it may be written down: credentials in the VLM URL replaced by ``***``."""
+    if not config.vlm.base_url:
+        return config
+    vlm = config.vlm.model_copy(update={"base_url": redact_url(config.vlm.base_url)})
+    return config.model_copy(update={"vlm": vlm})
+
+
+def short_errors(errors: Any) -> str:
+    """Pydantic errors as one short line, ``"seed: Input should be ...; object: ..."``.
+
+    Only where and what: the input is never quoted (it may be megabytes, or not JSON-able,
+    like the ``inf`` that ``1e400`` parses to).
+    """
+    parts = []
+    for error in list(errors)[:5]:
+        loc = [str(p) for p in error.get("loc", ()) if p != "body"]
+        if error.get("type") == "json_invalid":  # its loc is the character offset
+            parts.append(f"body: not valid JSON (at character {'.'.join(loc) or '?'})")
+            continue
+        parts.append(f"{'.'.join(loc) or 'body'}: {str(error.get('msg', 'invalid'))[:120]}")
+    return "; ".join(parts) or "invalid request"
+
+
+def _error(status: int, detail: str) -> tuple[Message, Message]:
+    body = json.dumps({"detail": detail}).encode()
+    return ({"type": "http.response.start", "status": status,
+             "headers": [(b"content-type", b"application/json"),
+                         (b"content-length", str(len(body)).encode())]},
+            {"type": "http.response.body", "body": body})
+
+
+def _origin_key(origin: str) -> str:
+    """``scheme://host:port`` lower-cased, the scheme's default port dropped."""
+    scheme, _, rest = origin.strip().lower().partition("://")
+    host = rest.rstrip("/")
+    for default in ((":80",) if scheme == "http" else (":443",) if scheme == "https" else ()):
+        host = host.removesuffix(default)
+    return f"{scheme}://{host}"
+
+
+class RequestGuard:
+    """ASGI middleware in front of every route: the origin and body checks.
+
+    * A request that changes something (not GET, HEAD or OPTIONS) whose ``Origin`` (or
+      ``Sec-Fetch-Site``) says another site sent it gets 403, before the token is even looked
+      at: a page elsewhere must not reach the e-stop reset, whatever it knows.
+    * A body over ``max_body`` bytes gets 413: by its ``Content-Length`` before it is read, or
+      once that many bytes have come when it has none. A body within it is read here and
+      handed on whole.
+    """
+
+    def __init__(self, app: ASGIApp, max_body: int = MAX_BODY_BYTES) -> None:
+        self.app = app
+        self.max_body = max_body
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        headers = Headers(scope=scope)
+        refusal = self._refusal(scope, headers)
+        if refusal is None:
+            declared = headers.get("content-length")
+            if declared is not None and (not declared.isdigit()
+                                         or int(declared) > self.max_body):
+                refusal = (413, f"the request body is limited to {self.max_body} bytes")
+        if refusal is not None:
+            for message in _error(*refusal):
+                await send(message)
+            return
+        body = bytearray()
+        while True:
+            message = await receive()
+            if message["type"] == "http.disconnect":
+                return  # the client left before it had sent its body
+            body += message.get("body", b"")
+            if len(body) > self.max_body:
+                for reply in _error(413, f"the request body is limited to {self.max_body} "
+                                         "bytes"):
+                    await send(reply)
+                return
+            if not message.get("more_body", False):
+                break
+        handed = False
+
+        async def replay() -> Message:
+            nonlocal handed
+            if not handed:
+                handed = True
+                return {"type": "http.request", "body": bytes(body), "more_body": False}
+            return await receive()  # later calls wait for the disconnect, as before
+
+        await self.app(scope, replay, send)
+
+    @staticmethod
+    def _refusal(scope: Scope, headers: Headers) -> tuple[int, str] | None:
+        if scope["method"] in SAFE_METHODS:
+            return None
+        origin = headers.get("origin")
+        if origin is not None:
+            own = f"{scope.get('scheme', 'http')}://{headers.get('host', '')}"
+            if _origin_key(origin) != _origin_key(own):
+                return 403, "cross-origin request refused: only the service's own page " \
+                            "may change its state"
+        if headers.get("sec-fetch-site", "same-origin") not in ("same-origin", "none"):
+            return 403, "cross-site request refused: only the service's own page may " \
+                        "change its state"
+        return None
+
+
 # --------------------------------------------------------------------------- the app
 
 def require_token(request: Request) -> None:
-    """401 unless the request carries the app's token (Bearer header or ``?token=``)."""
+    """401 unless the request carries the app's token in an ``Authorization: Bearer`` header.
+
+    A ``?token=`` in the URL is not taken: only the page's own URL carries it, for the page's
+    script to read.
+    """
     token: str = request.app.state.token
-    given = request.query_params.get("token")
     header = request.headers.get("authorization", "")
-    if header[:7].lower() == "bearer ":
-        given = header[7:].strip()
+    given = header[7:].strip() if header[:7].lower() == "bearer " else None
     if given is None or not secrets.compare_digest(given.encode(), token.encode()):
-        raise HTTPException(401, "a valid token is needed (Authorization: Bearer <token> "
-                                 "or ?token=)", headers={"WWW-Authenticate": "Bearer"})
+        raise HTTPException(401, "a valid token is needed (Authorization: Bearer <token>)",
+                            headers={"WWW-Authenticate": "Bearer"})
+
+
+def check_token(token: str) -> None:
+    """ValueError unless ``token`` is fit to guard the robot: at least `MIN_TOKEN_LENGTH`
+    printable ASCII characters without spaces (it travels in a header). The token itself is
+    never quoted."""
+    if not isinstance(token, str) or len(token) < MIN_TOKEN_LENGTH:
+        size = len(token) if isinstance(token, str) else 0
+        raise ValueError(f"the service token must be at least {MIN_TOKEN_LENGTH} characters, "
+                         f"got {size}: a short one is guessed")
+    if not all("\x21" <= c <= "\x7e" for c in token):
+        raise ValueError("the service token must be printable ASCII without spaces (it is "
+                         "sent in an Authorization header)")
 
 
 Auth = Annotated[None, Depends(require_token)]
@@ -492,8 +633,7 @@ def create_app(token: str, sessions_dir: Path | None = None, pace: float = 1.0,
     seconds per wall second (1 real time, 0 as fast as possible); ``sessions_dir``: where each
     session's folder is written; ``config_base``: the configuration every request starts from.
     """
-    if not token:
-        raise ValueError("the service needs a non-empty token")
+    check_token(token)
     manager = SessionManager(sessions_dir, pace, config_base, session_factory)
 
     @contextlib.asynccontextmanager
@@ -505,15 +645,24 @@ def create_app(token: str, sessions_dir: Path | None = None, pace: float = 1.0,
                   docs_url=None, redoc_url=None, openapi_url=None)
     app.state.manager = manager
     app.state.token = token
+    app.add_middleware(RequestGuard)
 
     @app.exception_handler(ServiceError)
     async def service_error(_: Request, exc: ServiceError) -> JSONResponse:
         return JSONResponse({"detail": exc.detail}, status_code=exc.status)
 
+    @app.exception_handler(RequestValidationError)
+    async def invalid_request(_: Request, exc: RequestValidationError) -> JSONResponse:
+        # FastAPI's own reply quotes the input: a 5 MB body back, or a 500 for 1e400 (inf
+        # is no JSON)
+        return JSONResponse({"detail": short_errors(exc.errors())}, status_code=422)
+
     @app.get("/", include_in_schema=False)
     def page() -> FileResponse:
+        # the page's URL holds the token: no Referer with it to anything the page loads
         return FileResponse(WEB_DIR / "index.html", media_type="text/html",
-                            headers={"Cache-Control": "no-store"})
+                            headers={"Cache-Control": "no-store",
+                                     "Referrer-Policy": "no-referrer"})
 
     app.mount("/static", StaticFiles(directory=WEB_DIR), name="static")
 

@@ -13,11 +13,11 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from executive.config import SessionConfig
-from executive.service import create_app, encode_frame
+from executive.config import SessionConfig, VLMConfig
+from executive.service import MAX_BODY_BYTES, _shown_config, create_app, encode_frame
 from executive.sim.objects import CATEGORIES
 
-TOKEN = "test-token"
+TOKEN = "test-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 ORACLE = SessionConfig(grounder="oracle")
 HANDOVER_NODES = ("Handover", "Handover/Deliver handover", "Handover/Deliver handover/Deliver")
@@ -73,7 +73,8 @@ def test_every_endpoint_but_the_page_needs_the_token() -> None:
                                 ).status_code == 401, path
             assert bare.request(method, path + "?token=wrong").status_code == 401, path
         assert bare.get("/objects", headers=AUTH).status_code == 200
-        assert bare.get(f"/objects?token={TOKEN}").status_code == 200
+        # a token in the URL opens nothing: only the page's own URL carries it
+        assert bare.get(f"/objects?token={TOKEN}").status_code == 401
         assert bare.get("/objects", headers={"Authorization": f"bearer {TOKEN}"}
                         ).status_code == 200
         assert not app.state.manager.estopped  # the refused POST /estop did nothing
@@ -88,6 +89,183 @@ def test_every_endpoint_but_the_page_needs_the_token() -> None:
 def test_create_app_needs_a_token() -> None:
     with pytest.raises(ValueError, match="token"):
         create_app("")
+
+
+@pytest.mark.parametrize("token", ["qz", "fifteen-chars-x", "x" * 15])
+def test_a_token_under_16_characters_is_refused(token: str) -> None:
+    with pytest.raises(ValueError, match="at least 16 characters") as info:
+        create_app(token)
+    assert token not in str(info.value)  # the token is never quoted
+
+
+@pytest.mark.parametrize("token", ["sixteen chars ok", "tab\tin-the-token-x", "ünïcode-token-long"])
+def test_a_token_unfit_for_a_header_is_refused(token: str) -> None:
+    with pytest.raises(ValueError, match="printable ASCII") as info:
+        create_app(token)
+    assert token not in str(info.value)
+
+
+# --------------------------------------------------------------------------- cross-origin
+
+STATE_CHANGING = [("POST", "/sessions"), ("POST", "/sessions/x/abort"), ("POST", "/estop"),
+                  ("POST", "/estop/reset"), ("PUT", "/estop"), ("DELETE", "/sessions/x")]
+
+
+def test_a_cross_origin_form_post_cannot_reset_the_estop(client: TestClient) -> None:
+    client.post("/estop")
+    form = {"Content-Type": "text/plain", "Origin": "http://evil.example"}
+    # what a page elsewhere can send without a preflight: a form post, token in the URL
+    bare = TestClient(client.app)
+    r = bare.post(f"/estop/reset?token={TOKEN}", content="x", headers=form)
+    assert r.status_code == 403 and "cross-origin" in r.json()["detail"]
+    # no Origin (an old browser, a plain link): the URL's token still opens nothing
+    r = bare.post(f"/estop/reset?token={TOKEN}", content="x",
+                  headers={"Content-Type": "text/plain"})
+    assert r.status_code == 401
+    assert client.app.state.manager.estopped  # type: ignore[attr-defined]
+    assert client.get("/sessions").json()["estop"] is True
+
+
+@pytest.mark.parametrize(("method", "path"), STATE_CHANGING)
+@pytest.mark.parametrize("headers", [
+    {"Origin": "http://evil.example"}, {"Origin": "null"},
+    {"Origin": "http://testserver.evil.example"}, {"Origin": "https://testserver"},
+    {"Origin": "http://testserver:8080"}, {"Sec-Fetch-Site": "cross-site"},
+    {"Sec-Fetch-Site": "same-site"}], ids=lambda h: "-".join(h.values()))
+def test_state_changes_from_another_origin_are_403(client: TestClient, method: str, path: str,
+                                                   headers: dict[str, str]) -> None:
+    # with the right token too: the origin is checked first
+    r = client.request(method, path, headers=headers, json={"object": "mug"})
+    assert r.status_code == 403, r.text
+    assert not client.app.state.manager.estopped  # type: ignore[attr-defined]
+    assert client.get("/sessions").json()["sessions"] == []
+
+
+def test_the_services_own_origin_may_change_its_state(client: TestClient) -> None:
+    for origin in ("http://testserver", "HTTP://TestServer", "http://testserver:80",
+                   "http://testserver/"):
+        r = client.post("/estop", headers={"Origin": origin, "Sec-Fetch-Site": "same-origin"})
+        assert r.status_code == 200, (origin, r.text)
+    assert client.post("/estop/reset", headers={"Origin": "http://testserver"}
+                       ).json() == {"estop": False}
+
+
+def test_reads_from_another_origin_are_not_refused(client: TestClient) -> None:
+    # no CORS headers are sent, so another site's script cannot read the reply anyway
+    r = client.get("/sessions", headers={"Origin": "http://evil.example"})
+    assert r.status_code == 200 and "access-control-allow-origin" not in r.headers
+
+
+def test_the_page_takes_its_token_from_its_url_and_sends_a_header() -> None:
+    app = create_app(TOKEN, pace=0.0, config_base=ORACLE)
+    with TestClient(app) as bare:
+        page = bare.get(f"/?token={TOKEN}")
+        assert page.status_code == 200 and TOKEN not in page.text
+        assert page.headers["referrer-policy"] == "no-referrer"
+        js = bare.get("/static/app.js").text
+    assert 'Authorization: "Bearer " + token' in js
+    for in_a_url in ('token=" +', "token=${", "token=' +"):  # never put in a URL
+        assert in_a_url not in js
+    # the e-stop is a header-carrying POST from the page's own origin
+    assert 'api("POST", "/estop")' in js and 'api("POST", "/estop/reset")' in js
+
+
+# --------------------------------------------------------------------------- request bodies
+
+def _unbuildable(config: SessionConfig) -> Any:
+    raise AssertionError("a request that should have been refused reached the session")
+
+
+@pytest.fixture
+def no_session() -> Iterator[TestClient]:
+    """A client whose sessions cannot be built: any request that passes validation is a 500."""
+    app = create_app(TOKEN, pace=0.0, config_base=ORACLE, session_factory=_unbuildable)
+    with TestClient(app, headers=AUTH, raise_server_exceptions=False) as c:
+        yield c
+
+
+@pytest.mark.parametrize(("body", "where"), [
+    ('{"object": "mug", "seed": 1e400}', "seed"),
+    ('{"object": "mug", "seed": -1e400}', "seed"),
+    ('{"object": "mug", "seed": NaN}', "seed"),
+    ('{"object": "mug", "seed": Infinity}', "seed"),
+    ('{"object": "mug", "instance": NaN}', "instance"),
+    ('{"object": "mug", "seed": -1}', "seed"),
+    ('{"object": "mug", "seed": 2147483648}', "seed"),
+    ('{"object": "mug", "seed": 1.0}', "seed"),
+    ('{"object": "mug", "seed": 0.5}', "seed"),
+    ('{"object": "mug", "seed": "3"}', "seed"),
+    ('{"object": "mug", "seed": true}', "seed"),
+    ('{"object": "mug", "seed": null}', "seed"),
+    ('{"object": "mug", "instance": -1}', "instance"),
+    ('{"object": "mug", "colour": "red"}', "colour"),
+    ('{"object": 7}', "object"),
+    ('{"object": ""}', "object"),
+    ('{"object": "mug; rm -rf /"}', "object"),
+    ('{"seed": 0}', "object"),
+    ("[1, 2]", "body"),
+    ('"mug"', "body"),
+    ('{"object": "mug",', "body"),
+])
+def test_bad_bodies_are_a_short_422(no_session: TestClient, caplog: pytest.LogCaptureFixture,
+                                    body: str, where: str) -> None:
+    r = no_session.post("/sessions", content=body, headers={"Content-Type": "application/json"})
+    assert r.status_code == 422, r.text
+    detail = r.json()["detail"]
+    assert isinstance(detail, str) and detail.startswith(where) and len(detail) < 300, detail
+    assert '"input"' not in r.text and "Traceback" not in caplog.text
+    assert no_session.get("/sessions").json()["sessions"] == []
+
+
+def test_a_body_not_sent_as_json_is_a_422_without_an_echo(no_session: TestClient) -> None:
+    body = '{"object": "mug", "seed": 99999999999}'
+    r = no_session.post("/sessions", content=body, headers={"Content-Type": "text/plain"})
+    assert r.status_code == 422 and "99999999999" not in r.text
+
+
+def test_a_long_value_is_not_echoed(no_session: TestClient) -> None:
+    r = no_session.post("/sessions", json={"object": "m" * 60_000})
+    assert r.status_code == 422 and len(r.content) < 300 and "mmmm" not in r.text
+
+
+@pytest.mark.parametrize("size", [MAX_BODY_BYTES + 1, 5 * 1024 * 1024])
+def test_a_large_body_is_413(no_session: TestClient, size: int) -> None:
+    body = b'{"object": "' + b"m" * (size - 14) + b'"}'
+    assert len(body) == size
+    r = no_session.post("/sessions", content=body, headers={"Content-Type": "application/json"})
+    assert r.status_code == 413 and len(r.content) < 200
+    assert f"{MAX_BODY_BYTES} bytes" in r.json()["detail"]
+
+
+def test_a_large_body_without_a_length_is_413(no_session: TestClient) -> None:
+    def chunks() -> Iterator[bytes]:  # chunked transfer: no Content-Length
+        yield b'{"object": "'
+        for _ in range(100):
+            yield b"m" * 65536
+        yield b'"}'
+
+    r = no_session.post("/sessions", content=chunks(), headers={"Content-Type": "application/json"})
+    assert r.status_code == 413 and len(r.content) < 200
+
+
+def test_a_body_at_the_cap_is_read(no_session: TestClient) -> None:
+    body = b'{"object": "mug"}' + b" " * (MAX_BODY_BYTES - 17)
+    r = no_session.post("/sessions", content=body, headers={"Content-Type": "application/json"})
+    assert r.status_code == 500  # it passed every check and reached the (unbuildable) session
+    assert "could not start the session" in r.json()["detail"]
+
+
+def test_a_bad_content_length_is_refused(no_session: TestClient) -> None:
+    r = no_session.post("/estop", headers={"Content-Length": "-5"})
+    assert r.status_code == 413
+
+
+def test_session_folders_get_the_vlm_url_without_credentials() -> None:
+    config = SessionConfig(grounder="oracle", vlm=VLMConfig(base_url="http://u:sk-9@host/v1"))
+    shown = _shown_config(config)
+    assert shown.vlm.base_url == "http://***@host/v1" and "sk-9" not in shown.model_dump_json()
+    assert config.vlm.base_url == "http://u:sk-9@host/v1"  # the session still uses the real one
+    assert _shown_config(ORACLE) is ORACLE
 
 
 def test_objects(client: TestClient) -> None:
@@ -301,9 +479,13 @@ def test_serve_makes_and_prints_a_token(monkeypatch: pytest.MonkeyPatch) -> None
     assert ran["access_log"] is False  # the page's image URLs carry the token
     assert f"http://127.0.0.1:9001/?token={token}" in lines[0] and token in lines[1]
     lines.clear()
-    service.serve(host="0.0.0.0", token="given", echo=lines.append)
-    assert ran["app"].state.token == "given" and ran["host"] == "0.0.0.0"
+    service.serve(host="0.0.0.0", token="given-token-of-16", echo=lines.append)
+    assert ran["app"].state.token == "given-token-of-16" and ran["host"] == "0.0.0.0"
     assert lines[0].startswith("warning: listening on 0.0.0.0")
+    ran.clear()
+    with pytest.raises(ValueError, match="at least 16 characters"):
+        service.serve(token="a", echo=lines.append)
+    assert ran == {}  # refused before it listens
 
 
 def test_the_serve_command(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
