@@ -498,10 +498,10 @@ def test_the_serve_command(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> N
     monkeypatch.setattr(service, "serve", lambda **kw: calls.append(kw))
     runner = CliRunner()
     r = runner.invoke(app, ["serve", "--sessions", str(tmp_path / "s"), "--pace", "2",
-                            "--token", "T", "--port", "9002"])
+                            "--token", "serve-token-0123456", "--port", "9002"])
     assert r.exit_code == 0, r.output
     assert calls[0]["host"] == "127.0.0.1" and calls[0]["port"] == 9002
-    assert calls[0]["token"] == "T" and calls[0]["pace"] == 2.0
+    assert calls[0]["token"] == "serve-token-0123456" and calls[0]["pace"] == 2.0
     assert calls[0]["sessions_dir"] == tmp_path / "s" and (tmp_path / "s").is_dir()
     assert runner.invoke(app, ["serve", "--pace", "-1"]).exit_code != 0
     assert runner.invoke(app, ["serve", "--token", " "]).exit_code != 0
