@@ -49,6 +49,7 @@ _MAX_INT_DIGITS = 80  # longer digit strings are refused before int() (which cap
 
 # what the depth scan looks at: brackets, and quotes and backslashes to skip strings
 _JSON_TOKENS = re.compile(r'[\[\]{}"\\]')
+_LIST_ITEM = re.compile(r"(\[\d+\])+$")  # trailing list indices of a field path
 
 
 class ConfigFileError(ValueError):
@@ -84,7 +85,7 @@ def read_bytes(path: Path | str, max_bytes: int = MAX_BYTES, what: str = "file")
         than ``max_bytes``.
     """
     path = Path(path)
-    cannot = f"cannot read the {what} {path}"
+    cannot = f"{path}: cannot read the {what}"
     if path.is_dir():
         raise ConfigFileError(f"{cannot}: it is a folder, not a file")
     if not path.exists():
@@ -113,7 +114,7 @@ def read_text(path: Path | str, max_bytes: int = MAX_BYTES, what: str = "file") 
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError:
-        raise ConfigFileError(f"the {what} {path} is not UTF-8 text") from None
+        raise ConfigFileError(f"{path}: is not UTF-8 text") from None
 
 
 def _line(text: str, offset: int) -> int:
@@ -179,7 +180,7 @@ def load_json_text(text: str, source: str, max_depth: int = MAX_DEPTH,
     try:
         data = json.loads(text, parse_int=_json_int, parse_constant=_json_constant)
     except json.JSONDecodeError as exc:
-        raise ConfigFileError(f"{source}: not valid JSON: {exc}") from None
+        raise ConfigFileError(f"{source}: is not valid JSON ({exc})") from None
     except RecursionError:  # the scan above makes this unreachable; kept as a last guard
         raise ConfigFileError(f"{source}: nested too deeply") from None
     check_values(data, source, max_values)
@@ -251,7 +252,7 @@ def load_yaml_text(text: str, source: str, max_depth: int = MAX_DEPTH,
         data = yaml.load(text, Loader=_yaml_loader(source, max_depth))  # noqa: S506 (safe)
     except yaml.YAMLError as exc:
         reason = " ".join(str(exc).split())
-        raise ConfigFileError(f"{source}: not valid YAML: {reason}") from None
+        raise ConfigFileError(f"{source}: is not valid YAML ({reason})") from None
     except (ValueError, OverflowError) as exc:
         if isinstance(exc, ConfigFileError):
             raise
@@ -296,20 +297,22 @@ def check_values(data: Any, source: str, max_values: int = MAX_VALUES) -> None:
         Naming the first offending field.
     """
     for count, (where, value) in enumerate(_walk(data), start=1):
-        field = f"field {where}" if where else "the document"
         if count > max_values:
             raise ConfigFileError(f"{source}: more than {max_values} values: not a "
                                   "configuration file")
+        field = where or "the document"
         if isinstance(value, _BigInt):
-            raise ConfigFileError(f"{source}: {field}: an integer of {len(value)} characters "
-                                  "is out of range")
+            raise ConfigFileError(f"{source}: {field} is out of range: an integer of "
+                                  f"{len(value)} characters")
         if isinstance(value, bool):
             continue
         if isinstance(value, int) and abs(value) >= INT_LIMIT:
-            raise ConfigFileError(f"{source}: {field}: integer {value} is out of range "
-                                  f"(|x| < 2**63)")
+            raise ConfigFileError(f"{source}: {field} is out of range: {value} (|x| < 2**63)")
         if isinstance(value, float) and not math.isfinite(value):
-            raise ConfigFileError(f"{source}: {field}: {value} is not a finite number")
+            # named by the list it is in ("human.box.center must be finite"), then exactly
+            base = _LIST_ITEM.sub("", where) or "the document"
+            at = f" at {where}" if where != base else ""
+            raise ConfigFileError(f"{source}: {base} must be finite, got {value}{at}")
 
 
 def load_data(path: Path | str, fmt: Literal["json", "yaml"] | None = None,

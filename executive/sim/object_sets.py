@@ -51,7 +51,6 @@ pybullet refuses or an object that does not rest in its ``resting_rpy``.
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import xml.etree.ElementTree as ET
@@ -392,13 +391,19 @@ def _check_numbers(urdf: Path, root: ET.Element) -> None:
         _check_origin(urdf, f"joint {joint.get('name')!r}", joint)
 
 
-def _load_one(spec_path: Path) -> ExternalObject:
+def _read_json(spec_path: Path) -> object:
+    """The description's JSON within executive/safe_load's bounds (size, nesting, numbers; a
+    folder named ``*.json`` refused)."""
+    from executive.safe_load import ConfigFileError, load_data
+
     try:
-        data = json.loads(spec_path.read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise _fail(spec_path, "is not UTF-8 text") from None
-    except json.JSONDecodeError as exc:
-        raise _fail(spec_path, f"is not valid JSON ({exc})") from None
+        return load_data(spec_path, fmt="json", what="object description")
+    except ConfigFileError as exc:
+        raise ObjectSetError(str(exc)) from None
+
+
+def _load_one(spec_path: Path) -> ExternalObject:
+    data = _read_json(spec_path)
     if not isinstance(data, dict):
         raise _fail(spec_path, f"must hold a JSON object, got {type(data).__name__}")
     unknown = sorted(set(data) - _KEYS)
