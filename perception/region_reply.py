@@ -14,6 +14,11 @@ answer, and a short lead-in or explanation around it (``Sure! human: [1,2,3], ro
 all parse; text outside the pairs is ignored. Any ``<side> <sep> <list>`` in the reply counts
 as a pair, explanation included (``robot: (the blade)`` is rejected as a non-integer index).
 
+"Short" is bounded: at most ``MAX_AROUND`` (200) characters before the first pair, after the
+last and between two pairs, each counted without the whitespace at its ends, and at most
+``MAX_REPLY`` (4000) characters in all. A valid answer buried in a long text is rejected: it is
+more likely quoted or made up than meant.
+
 Rules
 -----
 - Any number of indices from 1 to ``n_cells`` per side is accepted (the prompt asks for 3, but
@@ -26,8 +31,8 @@ Rules
 
 Everything else raises :class:`RegionReplyError`, whose message says what was wrong: non-str
 text, ``n_cells < 1``, an index outside ``1..n_cells``, a token that is not a plain integer
-(``2.5``, ``two``, ``1e3``), a missing side, a side without a bracketed list, an empty list, or a
-reply without any indices.
+(``2.5``, ``two``, ``1e3``), a missing side, a side without a bracketed list, an empty list, a
+reply without any indices, or too much text around the answer (or in all).
 """
 
 from __future__ import annotations
@@ -41,6 +46,8 @@ if TYPE_CHECKING:
     from perception.vlm_client import VLMReply
 
 SIDES = ("human", "robot")
+MAX_AROUND = 200  # characters of lead-in, trailing text and text between the pairs
+MAX_REPLY = 4000  # characters in all; the prompt's answer is some 40
 
 # A side key not glued to a longer word ("superhuman", "robots"), optionally quoted.
 _KEY = r"(?<![A-Za-z0-9_])([\"']?)(human|robot)\1(?![A-Za-z0-9_])\s*[:=]\s*"
@@ -91,6 +98,14 @@ def _parse_list(side: str, body: str, n_cells: int) -> tuple[int, ...]:
     return tuple(cells)
 
 
+def _check_around(gap: str, where: str) -> None:
+    """Refuse more than ``MAX_AROUND`` characters of text (ends stripped) around the pairs."""
+    gap = gap.strip()
+    if len(gap) > MAX_AROUND:
+        raise RegionReplyError(f"{len(gap)} characters of text {where} (at most {MAX_AROUND}): "
+                               f"{snippet(gap)}")
+
+
 def parse_region_reply(text: str, n_cells: int) -> tuple[tuple[int, ...], tuple[int, ...]]:
     """Read the human and robot cells from a model reply (rules in the module docstring).
 
@@ -115,8 +130,15 @@ def parse_region_reply(text: str, n_cells: int) -> tuple[tuple[int, ...], tuple[
         raise RegionReplyError(f"reply must be str, got {type(text).__name__}")
     if isinstance(n_cells, bool) or not isinstance(n_cells, int) or n_cells < 1:
         raise RegionReplyError(f"n_cells must be an integer >= 1, got {n_cells!r}")
+    if len(text) > MAX_REPLY:
+        raise RegionReplyError(f"reply of {len(text)} characters is longer than {MAX_REPLY}: "
+                               f"not a short answer: {snippet(text)}")
     found: dict[str, tuple[int, ...]] = {}
+    end = 0  # where the previous pair ended
     for match in _PAIR.finditer(text):
+        _check_around(text[end:match.start()], "before the first pair" if not found
+                      else "between two pairs")
+        end = match.end()
         side = match.group(2).lower()
         body = match.group(3) if match.group(3) is not None else match.group(4)
         cells = _parse_list(side, body, n_cells)
@@ -126,6 +148,8 @@ def parse_region_reply(text: str, n_cells: int) -> tuple[tuple[int, ...], tuple[
                 f"{list(found[side])} and {list(cells)}"
             )
         found[side] = cells
+    if found:
+        _check_around(text[end:], "after the last pair")
     if not found:
         if not re.search(r"[0-9]", text):
             raise RegionReplyError(f"no indices in reply: {snippet(text)}")
