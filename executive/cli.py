@@ -21,9 +21,22 @@ def _validation_message(exc: Exception) -> str:
     from pydantic import ValidationError
 
     if isinstance(exc, ValidationError):
-        return "; ".join(f"{'.'.join(map(str, e['loc'])) or 'config'}: {e['msg']}"
-                         for e in exc.errors())
+        return "; ".join(f"{'.'.join(map(str, e['loc'])) or 'config'}: "
+                         f"{e['msg'].removeprefix('Value error, ')}" for e in exc.errors())
     return str(exc)
+
+
+def _config_error(exc: Exception) -> typer.BadParameter:
+    """A configuration's validation error as a usage error, naming the option where one
+    field maps to one."""
+    from pydantic import ValidationError
+
+    option = None
+    if isinstance(exc, ValidationError) and exc.errors():
+        loc = exc.errors()[0]["loc"]
+        option = {"base_url": "--vlm-base-url", "api_key_env": "--vlm-key-env",
+                  "model": "--vlm-model"}.get(str(loc[-1]) if loc else "")
+    return typer.BadParameter(_validation_message(exc), param_hint=option)
 
 
 def _check_scene(object: str, instance: int, objects_dir: Path | None = None) -> None:
@@ -59,14 +72,73 @@ def _check_cgn() -> None:
                                  param_hint="--grasps")
 
 
+def json_default(value: Any) -> Any:
+    """``json.dumps``'s ``default``: paths as text, numpy values as Python numbers and lists,
+    so a result never fails to be written after the run it reports."""
+    import numpy as np
+
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"Object of type {type(value).__name__} is not JSON serializable")
+
+
+def _writable_folder(folder: Path) -> bool:
+    """Whether a file can be made in ``folder``: tried, since os.access says yes to root on
+    /proc and read-only mounts."""
+    import tempfile
+
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".handover-check-"):
+            pass
+    except OSError:
+        return False
+    return True
+
+
 def _check_out_path(path: Path | None, hint: str) -> None:
+    """Refuse, before anything runs, an output file that could not be written afterwards: its
+    folder missing or not writable, or the path a folder or an unwritable file."""
     if path is None:
         return
-    parent = path.expanduser().resolve().parent
+    path = path.expanduser()
+    if path.is_dir():
+        raise typer.BadParameter(f"{path} is a folder", param_hint=hint)
+    parent = path.resolve().parent
+    if parent.exists() and not parent.is_dir():
+        raise typer.BadParameter(f"{parent} is not a folder", param_hint=hint)
     if not parent.is_dir():
         raise typer.BadParameter(f"folder {parent} does not exist", param_hint=hint)
-    if path.exists() and path.is_dir():
-        raise typer.BadParameter(f"{path} is a folder", param_hint=hint)
+    if path.exists():
+        try:  # append mode: opens for writing without touching the content
+            with path.open("ab"):
+                pass
+        except OSError as exc:
+            raise typer.BadParameter(f"cannot write {path}: {exc.strerror or exc}",
+                                     param_hint=hint) from None
+    elif not _writable_folder(parent):
+        raise typer.BadParameter(f"cannot write files in {parent}", param_hint=hint)
+
+
+def _check_out_dir(path: Path | None, hint: str) -> None:
+    """Refuse, before anything runs, an output folder that could not be made or written: a
+    file in its place or on its way, or a folder that takes no files."""
+    if path is None:
+        return
+    path = path.expanduser()
+    if path.exists() and not path.is_dir():
+        raise typer.BadParameter(f"{path} is not a folder", param_hint=hint)
+    existing = path.absolute()
+    while not existing.exists():  # the folder and its missing parents are made later
+        existing = existing.parent
+    if not existing.is_dir():
+        raise typer.BadParameter(f"{existing} is not a folder: cannot make {path}",
+                                 param_hint=hint)
+    if not _writable_folder(existing):
+        raise typer.BadParameter(f"cannot write files in {existing}", param_hint=hint)
 
 
 @app.command()
@@ -157,8 +229,7 @@ def run(
         except FaultFileError as exc:
             raise typer.BadParameter(str(exc), param_hint="--faults") from None
     _check_out_path(json_path, "--json")
-    if record is not None and record.exists() and not record.is_dir():
-        raise typer.BadParameter(f"{record} is not a folder", param_hint="--record")
+    _check_out_dir(record, "--record")
     if viewer and record is None:
         raise typer.BadParameter("--viewer streams the recording: give --record DIR too",
                                  param_hint="--viewer")
@@ -215,7 +286,12 @@ def run(
             tree=TreeConfig(grid=grid),
         )
     except ValidationError as exc:
-        raise typer.BadParameter(_validation_message(exc)) from None
+        raise _config_error(exc) from None
+    if cfg.vlm.configured:
+        try:
+            cfg.vlm.check_api_key()
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc), param_hint="--vlm-key-env") from None
     with err.status("starting the simulated cell", spinner="dots") as status:
         def progress(session: Any) -> None:
             step, message = session.current_step()
@@ -260,8 +336,8 @@ def run(
     if record is not None:
         err.print(f"session files in {record}")
     if json_path is not None:
-        json_path.write_text(json.dumps({"request": cfg.model_dump(), **result.to_json()},
-                                        indent=2))
+        json_path.write_text(json.dumps({"request": cfg.model_dump(mode="json"),
+                                         **result.to_json()}, indent=2, default=json_default))
     clock = "platform time" if hardware is not None else "simulated"
     line = f"{result.outcome}: {result.reason} ({result.sim_time:.1f} s {clock}, " \
            f"{result.wall_time:.1f} s wall)"
@@ -412,7 +488,8 @@ def faults(
     out.print(rich_table(summary))
     if json_path is not None:
         json_path.write_text(json.dumps({"summary": summary,
-                                         "episodes": [r.to_json() for r in results]}, indent=1))
+                                         "episodes": [r.to_json() for r in results]}, indent=1,
+                                        default=json_default))
     recoverable = {k.name: k.recoverable for k in CATALOGUE.values()}
     if report is not None:
         report.write_text(markdown_report(summary, results, recoverable=recoverable))
@@ -572,11 +649,19 @@ def replay(
         if not f.is_file():
             raise typer.BadParameter(f"{session} holds no {f.name}: not a session folder",
                                      param_hint="SESSION")
+    from executive.safe_load import load_data
+
     try:
-        structure = json.loads(tree_file.read_text())
+        structure = load_data(tree_file, fmt="json", what="session file")
         transitions = read_transitions(log_file)
-    except ValueError as exc:
+    except ValueError as exc:  # ConfigFileError, and the log's own errors
         raise typer.BadParameter(str(exc), param_hint="SESSION") from None
+    except OSError as exc:
+        raise typer.BadParameter(f"cannot read {log_file}: {exc.strerror or exc}",
+                                 param_hint="SESSION") from None
+    except RecursionError:  # a transitions line nested thousands deep
+        raise typer.BadParameter(f"{log_file}: a line is nested too deeply",
+                                 param_hint="SESSION") from None
     if at is not None:
         out.print(replay_at(structure, transitions, at), highlight=False, markup=False,
                   soft_wrap=True)
@@ -603,8 +688,7 @@ def serve(
 ) -> None:
     """Serve the operator page and API: start handovers, watch the tree, STOP."""
     if sessions is not None:
-        if sessions.exists() and not sessions.is_dir():
-            raise typer.BadParameter(f"{sessions} is not a folder", param_hint="--sessions")
+        _check_out_dir(sessions, "--sessions")
         sessions.mkdir(parents=True, exist_ok=True)
     if token is not None and not token.strip():
         raise typer.BadParameter("the token must not be empty", param_hint="--token")

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import os
+import re
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
+from urllib.parse import urlsplit
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 if TYPE_CHECKING:
     from perception.grasp_choice import HandoverChoiceOptions
@@ -117,6 +120,9 @@ class VLMConfig(_Model):
     named by ``api_key_env`` when the client is made.
     """
 
+    # a base URL may carry credentials: errors never quote the input
+    model_config = ConfigDict(extra="forbid", frozen=True, hide_input_in_errors=True)
+
     base_url: str | None = Field(None, description="e.g. https://api.openai.com/v1; None: off")
     model: str = Field("gpt-4o", min_length=1)
     api_key_env: str = Field("HANDOVER_VLM_API_KEY", min_length=1, pattern=r"^[A-Za-z_]\w*$")
@@ -129,9 +135,46 @@ class VLMConfig(_Model):
     retry_after_max: float = Field(30.0, ge=0.0, description="longest Retry-After honoured, s")
     max_tokens: int = Field(300, ge=16, le=4096)
 
+    @field_validator("base_url")
+    @classmethod
+    def _http_url(cls, url: str | None) -> str | None:
+        # refused here, with the field's name, rather than when the client is made mid-session
+        if not url:
+            return url
+        if not url.isprintable() or any(c.isspace() for c in url):
+            raise ValueError("must be one http(s) URL without spaces or control characters")
+        try:
+            parts = urlsplit(url)
+            parts.port  # noqa: B018 (raises ValueError for a port that is not a number)
+        except ValueError as exc:
+            raise ValueError(f"is not a URL ({exc})") from None
+        # urlsplit lowers the scheme; the client takes only lower-case http(s)://
+        if not url.startswith(("http://", "https://")) or not parts.hostname:
+            from perception.redaction import redact_url
+
+            shown = redact_url(url)
+            shown = shown if len(shown) <= 80 else shown[:80] + "…"
+            raise ValueError(f"must be an http:// or https:// URL with a host, got {shown!r}")
+        return url
+
     @property
     def configured(self) -> bool:
         return bool(self.base_url)
+
+    def check_api_key(self) -> None:
+        """Refuse an API key (in ``$api_key_env``) that cannot go into an HTTP header, before
+        the client is made (which would raise mid-session). The key is never quoted.
+
+        Raises
+        ------
+        ValueError
+            Naming the variable, when its value, less surrounding whitespace (which the client
+            strips), is not printable ASCII without spaces.
+        """
+        key = os.environ.get(self.api_key_env, "").strip()
+        if key and not re.fullmatch(r"[\x21-\x7e]+", key):
+            raise ValueError(f"the API key in ${self.api_key_env} must be printable ASCII "
+                             "without spaces or line breaks")
 
     def client_options(self) -> VLMOptions:
         """The client's options (a configured ``base_url`` is required)."""

@@ -115,6 +115,7 @@ def ablation(
     scored with the paper's metric against the simulated person's true region."""
     import os
 
+    from pydantic import ValidationError
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     from executive.bench.ablation import (
@@ -124,7 +125,8 @@ def ablation(
         plan,
         run_ablation,
     )
-    from executive.cli import _check_cgn, _check_out_path
+    from executive.cli import _check_cgn, _check_out_path, _config_error, json_default
+    from executive.config import VLMConfig
     from executive.sim.object_sets import ObjectSetError
 
     if grasps == "cgn":
@@ -134,6 +136,13 @@ def ablation(
     vlm: dict[str, Any] = {}
     if vlm_base_url:
         vlm = {"base_url": vlm_base_url, "model": vlm_model}
+        # the URL and the key are checked here, not by the first trial's client
+        try:
+            VLMConfig(**vlm).check_api_key()
+        except ValidationError as exc:
+            raise _config_error(exc) from None
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc)) from None
     try:
         options = AblationOptions(
             trials=trials, instances=instances, grounder=grounder, grasps=grasps,
@@ -169,7 +178,7 @@ def ablation(
         out.print(f"{report['failed_trials']} trial(s) failed before any choice (counted as "
                   "failures of every method); reasons in the JSON")
     if json_path is not None:
-        json_path.write_text(json.dumps(report, indent=1))
+        json_path.write_text(json.dumps(report, indent=1, default=json_default))
     if report_path is not None:
         report_path.write_text(ablation_markdown(report))
 
@@ -184,7 +193,7 @@ def perf(
 ) -> None:
     """Median and 95th percentile, on this machine, of each stage's time."""
     from executive.bench.perf import PerfOptions, perf_table, run_perf
-    from executive.cli import _check_out_path
+    from executive.cli import _check_out_path, json_default
 
     _check_out_path(json_path, "--json")
     options = PerfOptions.quick() if quick else PerfOptions(repeats=repeats)
@@ -192,4 +201,4 @@ def perf(
         report = run_perf(options, progress=lambda name: status.update(f"measuring {name}"))
     out.print(perf_table(report))
     if json_path is not None:
-        json_path.write_text(json.dumps(report, indent=1))
+        json_path.write_text(json.dumps(report, indent=1, default=json_default))
