@@ -50,8 +50,14 @@ EARLY_REFERENCE_RANGE = 0.5  # rad
 ESTIMATE_SHIFT = 15.0  # N/rad
 # ... and the pull must last this long (a bump does not)
 EARLY_HOLD_TIME = 0.5  # s
+# the force change must point within acos(this) of the person's pull (60 degrees) ...
+MIN_ALIGNMENT = 0.5
+# ... or, measured from the force before a hold taken during the carry, not against it
+EARLY_MIN_ALIGNMENT = 0.0
 # the arm counts as still (nothing of its own motion in the estimate) below this joint speed
 STILL_SPEED = 0.05  # rad/s
+# fingers closing past the object count as pulled out only this soon after a pull was seen
+PULLED_OUT_WINDOW = 0.5  # s
 
 
 class ReleaseOnPull(HandoverLeaf):
@@ -86,6 +92,7 @@ class ReleaseOnPull(HandoverLeaf):
         self._detector: PullDetector | None = None
         self._why_not = ""  # the last reason a force change was not taken for a pull
         self._released_with = None
+        self._candidate_at: float | None = None  # last reading that looked like a pull
 
     def step(self) -> Status:
         cfg = self.config.release
@@ -95,7 +102,7 @@ class ReleaseOnPull(HandoverLeaf):
         if now - self._t0 > cfg.timeout and self._phase not in ("opening", "clearing"):
             self.bb.release = {"opened": False, "peak_pull": self._peak,
                                "taken_during_carry": self._early, "not_a_pull": self._why_not}
-            if self._why_not and self._peak > self._threshold:
+            if self._why_not:
                 return self.fail(f"no pull within {cfg.timeout:.0f} s: keeping the object (a "
                                  f"force change was no pull: {self._why_not})")
             if self._early:
@@ -132,9 +139,14 @@ class ReleaseOnPull(HandoverLeaf):
                         # the wrist must be where a holding hand's is, not only nearby
                         self._reach = TAKE_HOLD_DISTANCE
                         self._baseline_source = "before the person's hold"
+                # a reference taken on the move (a person who took hold during the carry)
+                # carries the load's inertia in an unknown direction: only a push is refused
+                alignment = (MIN_ALIGNMENT if self._baseline_source == "still"
+                             else EARLY_MIN_ALIGNMENT)
                 self._detector = PullDetector(PullDetectorOptions(
                     threshold=cfg.threshold, hold_time=hold, hand_distance=self._reach,
-                    shift_per_rad=ESTIMATE_SHIFT), self._baseline, q_ref)
+                    shift_per_rad=ESTIMATE_SHIFT, min_alignment=alignment),
+                    self._baseline, q_ref)
                 self._threshold = cfg.threshold
                 self._phase = "watch"
             self.feedback_message = "taking the wrench baseline"
@@ -145,9 +157,20 @@ class ReleaseOnPull(HandoverLeaf):
             self._threshold = evidence.threshold
             at_object = evidence.at_object
             self._person_came |= at_object
+            # a pull that takes the object clean out may pass the threshold between readings:
+            # half of it, the right way, with the hand at the object, is evidence enough here
+            if evidence.at_object and evidence.along >= 0.5 * evidence.threshold and \
+                    evidence.alignment >= self._detector.options.min_alignment:
+                self._candidate_at = now
             if self.platform.gripper_state().width < VerifyHeld.min_width:
                 if not self._person_came:
                     return self.fail("the object slipped out of the gripper with nobody at it")
+                pulled = self._early or (self._candidate_at is not None
+                                         and now - self._candidate_at <= PULLED_OUT_WINDOW)
+                if not pulled:
+                    # pushed or knocked, not pulled: it may still rest on the fingers
+                    return self.fail("the object slipped in the gripper without a pull: "
+                                     "keeping the gripper closed")
                 # pulled clean out of the fingers (the person may be away with it already):
                 # nothing is held, so opening is safe and keeps the fingers off it
                 self.platform.gripper_open()
@@ -159,8 +182,9 @@ class ReleaseOnPull(HandoverLeaf):
                 self._phase = "opening"
                 self._open_t0 = now
                 self._released_with = evidence
-            self._why_not = evidence.reason or self._why_not
             doubt = not evidence.candidate and evidence.change > evidence.threshold
+            if doubt:
+                self._why_not = evidence.reason
             self.feedback_message = (f"pull {evidence.change:.1f} N (threshold "
                                      f"{evidence.threshold:.1f} N)"
                                      + (f": {evidence.reason}" if doubt else ""))

@@ -16,7 +16,7 @@ if TYPE_CHECKING:
 
 # early_pull: reaches for the object while it is still moving and pulls at once
 PersonBehaviour = Literal["cooperative", "never_pull", "walk_away", "moves_hand", "absent",
-                          "early_pull"]
+                          "early_pull", "pushes", "lifts"]
 # oracle: simulation ground truth; vlm: the paper's VLM, falling back to geometric;
 # geometric: shape only, offline; auto: vlm when a VLM is configured, else geometric.
 GrounderName = Literal["oracle", "vlm", "geometric", "auto"]
@@ -41,6 +41,8 @@ class PersonConfig(_Model):
     grip_limit: float = Field(60.0, gt=0.0, description="hand lets go above this force, N")
     passive_grip: float = Field(10.0, gt=0.0, description="... while not pulling, N")
     passive_hold: float = Field(1.0, gt=0.0, description="a never_pull hand's holding force, N")
+    push_force: float = Field(12.0, ge=0.0, le=80.0,
+                              description="pushes / lifts: the hand's push on the object, N")
     walk_away_after: float = Field(2.0, ge=0.0, description="s after the object is lifted")
     hand_shift: tuple[float, float, float] = Field(
         (0.0, -0.2, 0.0), description="moves_hand: where the waiting hand moves, m (world)")

@@ -195,6 +195,16 @@ _KINDS = (
     FaultKind("weak_pull", "the person pulls, but below the release threshold", False,
               "keep holding, abort after the bounded wait", {"pull_force": 3.0},
               configure=_person("cooperative")),
+    FaultKind("hand_push", "the person's hand at the object pushes it towards the arm, "
+              "never holding it", False,
+              "keep holding (a push is no pull), abort after the bounded wait",
+              {"push_force": 12.0}, configure=_person("pushes"),
+              draw=lambda r: {"push_force": float(r.uniform(8.0, 16.0))}),
+    FaultKind("hand_lifts", "the person's hand at the object lifts it from below, never "
+              "holding it", False,
+              "keep holding (taking the weight is no pull), abort after the bounded wait",
+              {"push_force": 12.0}, configure=_person("lifts"),
+              draw=lambda r: {"push_force": float(r.uniform(8.0, 16.0))}),
     FaultKind("wrench_bias", "the wrist wrench estimate is biased by 10-20 N", True,
               "detect the pull as a change from the still baseline",
               {"magnitude": 15.0, "direction": [0.0, 0.0, 1.0]},

@@ -24,6 +24,8 @@ GRASP_RADIUS = 0.015  # the hand closes once the palm is this close to the part,
 PULL_RAMP = 0.5  # s from no pull to the full pull force
 OVERLOAD_TIME = 0.1  # s a grip must be overloaded before the hand lets go
 RAIL_FORCE = 40.0  # N a pulling hand resists across its pull with
+PRESS_TIME = 5.0  # s a pressing hand (pushes, lifts) keeps at it before giving up
+PRESS_CONTACT = 0.03  # m: the palm presses only while this close to the part
 PASSIVE_DRAG = 0.05  # a relaxed hand lets go once dragged this far from where it closed, m
 
 
@@ -33,6 +35,7 @@ class PersonState(enum.Enum):
     REACHING = "reaching"
     HOLDING = "holding"
     PULLING = "pulling"
+    PRESSING = "pressing"  # the hand at the object pushes on it, without holding it
     TAKEN = "taken"
     GONE = "gone"
 
@@ -83,6 +86,7 @@ class SimulatedPerson:
         self._move_at: float | None = None
         self._rail: int | None = None
         self.pulled = False
+        self._pressed = False  # a pressing hand gave up: it does not reach again
         self.ever_held = False
         self.bodies: list[int] = []
         self.parts = {}
@@ -253,7 +257,7 @@ class SimulatedPerson:
                              p.WORLD_FRAME, physicsClientId=self.client)
         cfg = self.config
         probe = self._probe
-        if self.state is PersonState.WAITING and probe is not None:
+        if self.state is PersonState.WAITING and probe is not None and not self._pressed:
             if cfg.behaviour == "moves_hand" and probe.lifted():
                 # the waiting hand moves aside while the object is on its way
                 self._move_at = self._move_at or now + cfg.move_hand_after
@@ -286,7 +290,10 @@ class SimulatedPerson:
             hand = self.hand_position()
             err = gp - hand
             dist = float(np.linalg.norm(err))
-            if dist < GRASP_RADIUS:
+            if dist < GRASP_RADIUS and cfg.behaviour in ("pushes", "lifts"):
+                # the hand rests on the object and presses on it, never closing
+                self._set_state(PersonState.PRESSING, now)
+            elif dist < GRASP_RADIUS:
                 self._close_hand()
                 # a hand that will not take the object rests on it, relaxed: it neither pulls
                 # nor carries the object's weight, and it cannot be dragged far
@@ -325,6 +332,25 @@ class SimulatedPerson:
                 p.changeConstraint(self._rail, maxForce=RAIL_FORCE, physicsClientId=self.client)
                 self.pulled = True
                 self._set_state(PersonState.PULLING, now)
+        elif self.state is PersonState.PRESSING and probe is not None:
+            gp = probe.grasp_point()
+            self._drive_to(gp, 60.0)
+            if now - self._state_since > PRESS_TIME or \
+                    np.linalg.norm(gp - self.hand_position()) > PRESS_CONTACT:
+                # they give up (or lost touch) and keep their hand to themselves from now on
+                self._pressed = True
+                self._release_and_rest(now)
+                self._update_segments()
+                return
+            if cfg.behaviour == "lifts":
+                direction = np.array([0.0, 0.0, 1.0])
+            else:  # towards the arm, away from the person's body
+                direction = gp - self.shoulder
+                direction[2] = 0.0
+                direction /= max(float(np.linalg.norm(direction)), 1e-9)
+            ramp = min(1.0, (now - self._state_since) / PULL_RAMP)
+            p.applyExternalForce(probe.body_id, -1, (cfg.push_force * ramp * direction).tolist(),
+                                 gp.tolist(), p.WORLD_FRAME, physicsClientId=self.client)
         elif self.state is PersonState.PULLING:
             # people ramp their pull up over about half a second rather than jerk
             ramp = min(1.0, (now - self._state_since) / PULL_RAMP)
