@@ -253,11 +253,13 @@ def load_yaml_text(text: str, source: str, max_depth: int = MAX_DEPTH,
     except yaml.YAMLError as exc:
         reason = " ".join(str(exc).split())
         raise ConfigFileError(f"{source}: is not valid YAML ({reason})") from None
-    except (ValueError, OverflowError) as exc:
-        if isinstance(exc, ConfigFileError):
-            raise
-        # a scalar its constructor could not convert (a timestamp out of range, ...)
-        raise ConfigFileError(f"{source}: a value YAML cannot convert: {exc}") from None
+    except ConfigFileError:
+        raise
+    except (ValueError, ArithmeticError, LookupError, TypeError, AttributeError) as exc:
+        # PyYAML's constructors fail this way on some scalars: a timestamp out of range, an
+        # empty tagged value ("!!int " is an IndexError)
+        raise ConfigFileError(f"{source}: a value YAML cannot convert "
+                              f"({type(exc).__name__}: {exc})") from None
     except RecursionError:  # the composer's bound makes this unreachable; a last guard
         raise ConfigFileError(f"{source}: nested too deeply") from None
     check_values(data, source, max_values)
