@@ -36,6 +36,7 @@ from behaviours.execute_grasp import VerifyHeld
 from perception.pull_detection import (
     PullDetector,
     PullDetectorOptions,
+    PullEvidence,
     PullSample,
     still_baseline,
 )
@@ -91,7 +92,7 @@ class ReleaseOnPull(HandoverLeaf):
         self._clear_t0 = 0.0
         self._detector: PullDetector | None = None
         self._why_not = ""  # the last reason a force change was not taken for a pull
-        self._released_with = None
+        self._released_with: PullEvidence | None = None
         self._candidate_at: float | None = None  # last reading that looked like a pull
 
     def step(self) -> Status:
@@ -152,6 +153,7 @@ class ReleaseOnPull(HandoverLeaf):
             self.feedback_message = "taking the wrench baseline"
             return Status.RUNNING
         if self._phase == "watch":
+            assert self._detector is not None  # made with the baseline
             evidence = self._detector.update(self._sample(now))
             self._peak = max(self._peak, evidence.change)
             self._threshold = evidence.threshold

@@ -347,7 +347,7 @@ class SimulatedPerson:
             else:  # towards the arm, away from the person's body
                 direction = gp - self.shoulder
                 direction[2] = 0.0
-                direction /= max(float(np.linalg.norm(direction)), 1e-9)
+                direction = direction / max(float(np.linalg.norm(direction)), 1e-9)
             ramp = min(1.0, (now - self._state_since) / PULL_RAMP)
             p.applyExternalForce(probe.body_id, -1, (cfg.push_force * ramp * direction).tolist(),
                                  gp.tolist(), p.WORLD_FRAME, physicsClientId=self.client)
