@@ -336,7 +336,7 @@ def run(
     if record is not None:
         err.print(f"session files in {record}")
     if json_path is not None:
-        json_path.write_text(json.dumps({"request": cfg.model_dump(mode="json"),
+        json_path.write_text(json.dumps({"request": cfg.shown(),
                                          **result.to_json()}, indent=2, default=json_default))
     clock = "platform time" if hardware is not None else "simulated"
     line = f"{result.outcome}: {result.reason} ({result.sim_time:.1f} s {clock}, " \
@@ -690,9 +690,14 @@ def serve(
     if sessions is not None:
         _check_out_dir(sessions, "--sessions")
         sessions.mkdir(parents=True, exist_ok=True)
-    if token is not None and not token.strip():
-        raise typer.BadParameter("the token must not be empty", param_hint="--token")
+    from executive.service import check_token
     from executive.service import serve as run_service
+
+    if token is not None:
+        try:
+            check_token(token)
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc), param_hint="--token") from None
 
     try:
         run_service(host=host, port=port, token=token, sessions_dir=sessions, pace=pace,

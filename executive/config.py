@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import re
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Any, Literal
 from urllib.parse import urlsplit
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -209,6 +209,16 @@ class SessionConfig(_Model):
         if self.grounder == "vlm" and not self.vlm.configured:
             raise ValueError("grounder 'vlm' needs a VLM base URL (vlm.base_url)")
         return self
+
+    def shown(self) -> dict[str, Any]:
+        """The configuration as JSON data that may be written down or printed: credentials
+        in the VLM URL replaced by ``***``."""
+        from perception.redaction import redact_url
+
+        data = self.model_dump(mode="json")
+        if data["vlm"].get("base_url"):
+            data["vlm"]["base_url"] = redact_url(data["vlm"]["base_url"])
+        return data
 
     def choice_options(self) -> HandoverChoiceOptions:
         """How Select grasp ranks the candidates: the selection rule and the tree's

@@ -392,7 +392,7 @@ def write_session_folder(folder: Path, config: SessionConfig, result: SessionRes
     import cv2
 
     folder.mkdir(parents=True, exist_ok=True)
-    payload = {"request": config.model_dump(mode="json"), **result.to_json()}
+    payload = {"request": config.shown(), **result.to_json()}
     (folder / "session.json").write_text(json.dumps(payload, indent=2))
     with (folder / "transitions.jsonl").open("w") as f:
         for tr in result.transitions:

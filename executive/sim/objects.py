@@ -26,6 +26,7 @@ Conventions
 from __future__ import annotations
 
 import math
+import tempfile
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -956,6 +957,22 @@ def _check_settled(client: int, body_id: int, name: str, drop: float, tilt: floa
         raise RuntimeError(f"{name} did not settle: {problem}")
 
 
+def _absolute_mesh_urdf(urdf: Path, folder: Path) -> Path:
+    """A copy of ``urdf`` in ``folder`` with every file it names made absolute: pybullet looks
+    for a relative mesh in the process's working directory before the URDF's own folder, so a
+    relative name could load a file from outside the object set."""
+    import xml.etree.ElementTree as ET
+
+    tree = ET.parse(urdf)
+    for element in tree.getroot().iter():
+        name = element.get("filename")
+        if name is not None and not Path(name).is_absolute():
+            element.set("filename", str((urdf.parent / name).resolve()))
+    out = folder / urdf.name
+    tree.write(out)
+    return out
+
+
 def spawn_external(client: int, obj: ExternalObject, position_xy: tuple[float, float],
                    yaw: float, support_z: float, settle_s: float = 1.0) -> SpawnedObject:
     """Load an object of an external set resting on a horizontal support and let it settle.
@@ -974,10 +991,12 @@ def spawn_external(client: int, obj: ExternalObject, position_xy: tuple[float, f
     q_yaw = p.getQuaternionFromEuler((0.0, 0.0, float(yaw)))
     _, orientation = p.multiplyTransforms((0, 0, 0), q_yaw, (0, 0, 0), q_rest)
     try:
-        body_id = p.loadURDF(str(obj.urdf), basePosition=(0.0, 0.0, 0.0),
-                             baseOrientation=orientation, useFixedBase=False,
-                             flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER,
-                             physicsClientId=client)
+        with tempfile.TemporaryDirectory(prefix="handover-urdf-") as tmp:
+            body_id = p.loadURDF(str(_absolute_mesh_urdf(Path(obj.urdf), Path(tmp))),
+                                 basePosition=(0.0, 0.0, 0.0),
+                                 baseOrientation=orientation, useFixedBase=False,
+                                 flags=p.URDF_USE_INERTIA_FROM_FILE
+                                 | p.URDF_USE_IMPLICIT_CYLINDER, physicsClientId=client)
     except p.error as exc:
         raise RuntimeError(f"{obj.name}: pybullet could not load {obj.urdf} ({exc})") from None
     links = _link_ids(client, body_id)
