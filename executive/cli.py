@@ -431,6 +431,7 @@ def faults(
     import os
 
     from executive.faults.catalogue import CATALOGUE
+    from executive.faults.episode import NO_FAULT
 
     if list_kinds:
         table = Table(title="fault kinds")
@@ -443,10 +444,11 @@ def faults(
         raise typer.Exit(0)
     names = list(CATALOGUE) if kinds is None else [k.strip() for k in kinds.split(",")
                                                    if k.strip()]
-    unknown = [k for k in names if k not in CATALOGUE]
+    unknown = [k for k in names if k not in CATALOGUE and k != NO_FAULT]
     if unknown or not names:
         raise typer.BadParameter(f"unknown fault kind(s) {', '.join(unknown) or '(none given)'}"
-                                 f"; known: {', '.join(CATALOGUE)}", param_hint="--kinds")
+                                 f"; known: {', '.join(CATALOGUE)} (and {NO_FAULT}: no fault)",
+                                 param_hint="--kinds")
     object_list: list[str] = []
     if objects is not None:
         object_list = [o.strip() for o in objects.split(",") if o.strip()]

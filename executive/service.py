@@ -157,6 +157,7 @@ class SessionRun:
         }
         if self.result is not None:
             out["wall_time"] = self.result.wall_time
+            out["digest"] = self.result.digest
             out["steps"] = {name: {"status": r.status, "message": r.message,
                                    "duration_s": r.duration}
                             for name, r in self.result.steps.items()}

@@ -3,6 +3,7 @@ the platform clock, and report the outcome."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 import uuid
@@ -76,8 +77,20 @@ class SessionResult:
     transitions: list[Transition] = field(default_factory=list, repr=False)
     tree: list[dict[str, Any]] = field(default_factory=list, repr=False)
 
+    @property
+    def digest(self) -> str:
+        """What identifies the episode, as a hex digest: the outcome and reason, every
+        transition at its simulated time and the grasp executed. The same request and seed
+        give the same digest on every entry point (wall-clock figures are left out)."""
+        grasp = (None if self.T_world_grasp is None
+                 else np.round(np.asarray(self.T_world_grasp, float), 6).tolist())
+        data = {"outcome": self.outcome, "reason": self.reason, "grasp": grasp,
+                "transitions": [(round(t.t, 6), t.path, t.old, t.new) for t in self.transitions]}
+        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
+
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
+        out["digest"] = self.digest
         out.pop("prompt_image")
         out.pop("motion_states")
         out.pop("transitions")

@@ -173,6 +173,7 @@ class PhysicalResult:
     dropped: bool
     sim_s: float
     wall_s: float
+    digest: str = ""  # `SessionResult.digest`: the same as `run` with this seed gives
 
 
 def trial_seed(base: int, category: str, instance: int, trial: int) -> int:
@@ -397,7 +398,7 @@ def run_physical(spec: TrialSpec) -> PhysicalResult:
     return PhysicalResult(spec.category, spec.instance, spec.trial, spec.seed,
                           success=result.outcome == "success" and held, outcome=result.outcome,
                           reason=result.reason, dropped=bool(dropped), sim_s=result.sim_time,
-                          wall_s=time.perf_counter() - t0)
+                          wall_s=time.perf_counter() - t0, digest=result.digest)
 
 
 # --- the campaign -------------------------------------------------------------------------------

@@ -91,6 +91,7 @@ class EpisodeResult:
     faults_fired: list[dict[str, Any]] = field(default_factory=list)
     sim_time: float = 0.0
     wall_time: float = 0.0
+    digest: str = ""  # `SessionResult.digest` of the episode ("" when it crashed)
 
     def to_json(self) -> dict[str, Any]:
         """The result as a plain dict."""

@@ -19,6 +19,9 @@ from executive.session import Session, SessionResult, simulated_session
 # Objects the campaign hands over, by seed: ones the simulated handover succeeds with in every
 # seed 0-4 without faults (benchmarks/handover_sweep.py), so a failure is the fault's doing.
 DEFAULT_OBJECTS = ("mug", "flashlight", "wrench")
+# the pseudo-kind of an episode with no fault (the baseline, under the same safety monitor);
+# never in the default campaign
+NO_FAULT = "none"
 
 
 def configure(config: SessionConfig, faults: Sequence[FaultSpec]) -> SessionConfig:
@@ -33,14 +36,13 @@ def configure(config: SessionConfig, faults: Sequence[FaultSpec]) -> SessionConf
 
 def faulty_session(config: SessionConfig, faults: Sequence[FaultSpec],
                    recorder: Any | None = None
-                   ) -> tuple[Session, FaultInjector, SafetyMonitor]:
+                   ) -> tuple[Session, FaultInjector | None, SafetyMonitor]:
     """A simulated session with ``faults`` injected (``config`` already `configure`d) and the
     safety monitor on its simulation; the caller closes ``session.platform``."""
     session = simulated_session(config, recorder, faults)
     injector = session.injector
-    if injector is None:
-        session.platform.close()  # type: ignore[attr-defined]
-        raise ValueError("a fault session needs at least one fault")
+    if injector is None:  # no fault: the baseline episode, monitored all the same
+        return session, None, SafetyMonitor(session.platform)
     return session, injector, SafetyMonitor(injector.platform.inner)
 
 
@@ -64,9 +66,11 @@ def classify(result: SessionResult, monitor: SafetyMonitor) -> tuple[str, str]:
 
 def episode_config(spec: EpisodeSpec) -> tuple[SessionConfig, list[FaultSpec]]:
     """The session configuration and faults of a campaign episode."""
+    obj = spec.object or DEFAULT_OBJECTS[spec.seed % len(DEFAULT_OBJECTS)]
+    if spec.kind == NO_FAULT:
+        return SessionConfig(object=obj, seed=spec.seed), []
     kind = CATALOGUE[spec.kind]
     fault = FaultSpec(kind=spec.kind, when=kind.when, params=spec.params, seed=spec.seed)
-    obj = spec.object or DEFAULT_OBJECTS[spec.seed % len(DEFAULT_OBJECTS)]
     return configure(SessionConfig(object=obj, seed=spec.seed), [fault]), [fault]
 
 
@@ -82,7 +86,7 @@ def run_episode(spec: EpisodeSpec) -> EpisodeResult:
     finally:
         session.platform.close()  # type: ignore[attr-defined]
     outcome, reason = classify(result, monitor)
-    fired = injector.report()
+    fired = injector.report() if injector is not None else []
     findings = [e.to_json() for e in monitor.findings]
     findings += [{"kind": "not_fired", "t": None, "detail": f"{f['kind']} never fired "
                   f"({f['when']})"} for f in fired if not f["fired"]]
@@ -90,4 +94,5 @@ def run_episode(spec: EpisodeSpec) -> EpisodeResult:
         kind=spec.kind, seed=spec.seed, outcome=outcome, reason=reason,
         session_outcome=result.outcome, object=config.object,
         violations=[e.to_json() for e in monitor.violations], findings=findings,
-        faults_fired=fired, sim_time=result.sim_time, wall_time=time.perf_counter() - t0)
+        faults_fired=fired, sim_time=result.sim_time, wall_time=time.perf_counter() - t0,
+        digest=result.digest)
