@@ -162,7 +162,8 @@ class Session:
         self.structure = tree_structure(self.root)
         self._ticks = 0
         self._logged: dict[str, int] = {}  # blackboard key -> id of the value last recorded
-        # "abort" or "estop", set from any thread; "protective" when a stop lasted too long
+        # "abort" or "estop", set from any thread; "protective" when a stop lasted too long;
+        # "bound" when a leaf's job ran past its wall-clock bound
         self._stop_request: str | None = None
         self._protective_reason = ""
         self.recording_error: str | None = None
@@ -196,7 +197,13 @@ class Session:
         self.guard.step(self.platform, self.scene.held_points)
         self.tree.tick()
         if self.lockstep and not wait_for_jobs(timeout=self._job_bound):
-            raise RuntimeError(f"a leaf's job took longer than {self._job_bound:.0f} s")
+            # a computation past its bound ends the session as a safe abort, never as an
+            # exception out of it: the arm stops where it is, the gripper stays as it is
+            leaf = self.root.tip()
+            self._protective_reason = (
+                f"{leaf.name if leaf is not None else 'a leaf'}: its job took longer than "
+                f"{self._job_bound:.0f} s (wall clock): ended with the arm still")
+            self._stop_request = "bound"
         self._charge_wall(time.perf_counter() - w0)
         self._ticks += 1
         self.transitions.record(self.root)
@@ -294,7 +301,7 @@ class Session:
         self.root.stop(Status.INVALID)
         if request == "estop":
             self.platform.estop()
-        elif request == "abort":
+        elif request in ("abort", "bound"):
             self.platform.stop()
         # a protective stop keeps the arm paused where it is
         self.transitions.record(self.root)
@@ -343,7 +350,7 @@ class Session:
             outcome, reason = "estopped", "emergency stop: the arm stopped where it was"
         elif self._stop_request == "abort":
             outcome, reason = "aborted", "stopped by the operator: the arm stopped where it was"
-        elif self._stop_request == "protective":
+        elif self._stop_request in ("protective", "bound"):
             outcome, reason = "safe_abort", self._protective_reason
         elif timed_out:
             outcome, reason = "failure", f"no end within {self.config.tree.max_duration:.0f} s"

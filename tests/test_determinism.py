@@ -89,3 +89,31 @@ def test_a_no_fault_campaign_episode_gives_the_same_episode(
     result = run_episode(EpisodeSpec(kind=NO_FAULT, seed=0, object="mug"))
     assert result.outcome == "success", result.reason
     assert result.digest == mug_plain[0]
+
+
+def test_a_leaf_job_past_its_bound_ends_in_a_safe_abort_naming_the_leaf() -> None:
+    import time
+
+    from executive.backends import Backends
+    from executive.session import Session
+    from executive.sim.platform import TABLE_TOP, PyBulletPlatform
+    from motion.robot import RobotModel
+    from perception.grasp_proposals import propose_grasps
+
+    def slow_propose(*args: object, **kwargs: object) -> object:
+        time.sleep(1.5)  # wall clock, past the bound set below
+        return propose_grasps(*args, **kwargs)  # type: ignore[arg-type]
+
+    config = _config("mug", 0)
+    robot = RobotModel()
+    sim = PyBulletPlatform(config.sim, config.object, config.instance, config.seed,
+                           q_start=robot.observe)
+    try:
+        session = Session(config, sim, robot, TABLE_TOP, backends=Backends(propose=slow_propose))
+        session._job_bound = 0.5  # s: a computation this slow stands for a hung one
+        result = session.run()
+    finally:
+        sim.close()
+    assert result.outcome == "safe_abort"
+    assert result.reason.startswith("Select grasp: its job took longer than")
+    assert result.facts["object_on_table"]
