@@ -112,13 +112,20 @@ class TransitionLog(py_trees.visitors.VisitorBase):
 
 def read_transitions(path: Path) -> list[Transition]:
     """Read a ``transitions.jsonl``; ValueError naming the line on a malformed entry."""
+    from executive.safe_load import ConfigFileError, load_json_text, read_text
+
     out = []
-    for i, line in enumerate(path.read_text().splitlines(), start=1):
+    # a session's log may be long; its lines are small and flat, so each is bounded on its own
+    for i, line in enumerate(read_text(path, max_bytes=512 * 2**20, what="transitions log")
+                             .splitlines(), start=1):
         if not line.strip():
             continue
         try:
-            out.append(Transition(**json.loads(line)))
-        except (json.JSONDecodeError, TypeError) as exc:
+            entry = load_json_text(line, f"{path}:{i}", max_depth=4)
+            if not isinstance(entry, dict):
+                raise TypeError(f"expected an object, got {type(entry).__name__}")
+            out.append(Transition(**entry))
+        except (ConfigFileError, TypeError) as exc:
             raise ValueError(f"{path}:{i}: not a transition: {exc}") from None
     return out
 
