@@ -372,9 +372,14 @@ def test_wrench_drift_grows_then_saturates() -> None:
 
 def test_wrench_spikes_of_the_given_size() -> None:
     inj, _ = _inject({"kind": "wrench_spikes", "params": {"magnitude": 30.0, "probability": 1.0}})
-    forces = [inj.platform.wrench().force for _ in range(5)]
+    forces = []
+    for _ in range(5):
+        forces.append(inj.platform.wrench().force)
+        # a second reader of the same stamp (a recorder) sees the same spike, not a new one
+        assert np.allclose(inj.platform.wrench().force, forces[-1])
+        inj.platform.step(0.1)
     assert all(np.linalg.norm(f) == pytest.approx(30.0) for f in forces)
-    assert not np.allclose(forces[0], forces[1])  # a random direction each time
+    assert not np.allclose(forces[0], forces[1])  # a random direction each reading stamp
     assert inj.report()[0]["occurrences"] == 5
 
 

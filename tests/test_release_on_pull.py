@@ -35,6 +35,9 @@ class _Platform:
     def arm_still(self, tol: float) -> bool:
         return True
 
+    def joint_positions(self) -> np.ndarray:
+        return np.zeros(7)  # the arm stands still at the handover pose
+
     def wrench(self) -> Wrench:
         force, _, _ = self.script(self.t)  # type: ignore[operator]
         return Wrench(force=np.asarray(force, float), torque=np.zeros(3), stamp=self.t)
@@ -102,15 +105,32 @@ def test_a_pull_with_nobody_at_the_object_keeps_it() -> None:
 
 def test_pulled_out_after_the_person_came_opens_the_empty_fingers() -> None:
     def script(t: float):
-        if t < 1.0:
+        if t < 1.01:
             return BASE, HAND_POINT, 0.03
+        if t < 1.04:
+            # one reading of the pull (towards the shoulder, +x) on its way past the
+            # threshold: more than half of it, the right way, with the hand at the object
+            return BASE + [4.0, 0.0, 0.0], HAND_POINT, 0.03
         # the person has taken it and is already 30 cm away; the fingers closed on nothing
         return np.zeros(3), HAND_POINT + [0.3, 0.0, 0.0], 0.0
 
     status, platform, _ = _run(script)
     assert status == Status.SUCCESS and platform.opened_at is not None
+    assert platform.opened_at > 1.04
     release = py_trees.blackboard.Blackboard.get(f"{NAMESPACE}/release")
     assert release["pulled_out"] is True
+
+
+def test_fingers_closing_after_the_person_came_without_a_pull_stay_closed() -> None:
+    def script(t: float):
+        if t < 1.0:
+            return BASE, HAND_POINT, 0.03
+        # the object left the fingers but no pull was ever seen (pushed or knocked out)
+        return np.zeros(3), HAND_POINT + [0.3, 0.0, 0.0], 0.0
+
+    status, platform, leaf = _run(script)
+    assert status == Status.FAILURE and platform.opened_at is None
+    assert "without a pull" in leaf.feedback_message
 
 
 def test_a_slip_with_nobody_there_fails_without_opening() -> None:
