@@ -210,6 +210,10 @@ class PullDetector:
                  if q.shape == self.reference_q.shape else math.inf)
         threshold = o.threshold + o.shift_per_rad * moved
         delta = force - self.reference_force
+        if not np.all(np.isfinite(delta)):  # a finite reading so far off it overflows
+            self._since = None
+            return PullEvidence(False, False, math.inf, 0.0, 0.0, threshold, False,
+                                "the wrist force reading is out of range")
         change = float(np.linalg.norm(delta))
         u = pull_direction(sample.handle, sample.shoulder)
         along = float(delta @ u)
@@ -226,7 +230,7 @@ class PullDetector:
             reason = (f"force change {change:.1f} N with nobody's hand at the object"
                       if sample.wrist is not None else
                       f"force change {change:.1f} N with nobody seen")
-        elif alignment < o.min_alignment:
+        elif not alignment >= o.min_alignment:  # NaN never counts as aligned
             angle = math.degrees(math.acos(max(-1.0, min(1.0, alignment))))
             what = "a push towards the arm" if along < 0.0 else "not along a pull"
             reason = (f"force change {change:.1f} N points {angle:.0f} deg from the person's "

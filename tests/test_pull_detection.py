@@ -376,8 +376,6 @@ def test_update_never_raises_on_finite_inputs(ref: np.ndarray, force: np.ndarray
     assert ev.pull is (ev.reason == "") and (ev.candidate or not ev.pull)
 
 
-@pytest.mark.xfail(strict=True, reason="production bug: a force change that overflows to inf "
-                   "gives a NaN alignment, which passes the `alignment < min_alignment` test")
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 def test_a_huge_finite_upward_reading_is_no_pull() -> None:
     d = PullDetector(PullDetectorOptions(hold_time=0.0), np.array([0.0, 0.0, -1e308]), Q0)
