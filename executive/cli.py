@@ -431,7 +431,6 @@ def faults(
     import os
 
     from executive.faults.catalogue import CATALOGUE
-    from executive.faults.episode import NO_FAULT
 
     if list_kinds:
         table = Table(title="fault kinds")
@@ -442,6 +441,8 @@ def faults(
                           k.when.describe(), ", ".join(f"{n}={v}" for n, v in k.defaults.items()))
         out.print(table)
         raise typer.Exit(0)
+    from executive.faults.episode import NO_FAULT  # imports the whole simulation
+
     names = list(CATALOGUE) if kinds is None else [k.strip() for k in kinds.split(",")
                                                    if k.strip()]
     unknown = [k for k in names if k not in CATALOGUE and k != NO_FAULT]
@@ -587,8 +588,7 @@ def tree(
 ) -> None:
     """Show the handover tree, or check a tree file."""
     from executive.config import SessionConfig, VLMConfig
-    from executive.tree_view import FORMATS, GraphvizMissingError, render_tree
-    from trees.handover import create_tree
+    from executive.tree_view import FORMATS, GraphvizMissingError, render_outline
 
     if check is not None:
         from trees.loader import TreeFileError, check_tree_text, read_tree_file
@@ -617,14 +617,22 @@ def tree(
     _check_out_path(dot, "--dot")
     # the URL only switches the VLM branch on; nothing is contacted
     config = SessionConfig(vlm=VLMConfig(base_url="http://127.0.0.1/v1" if vlm else None))
-    root = create_tree(config)
+    # the shape from the file alone: building the tree would import every leaf's libraries
+    from executive.tree_outline import outline_structure
+
+    structure = outline_structure(config)
     try:
-        rendered = render_tree(root, format)
+        if format == "xml":
+            from trees.handover import create_tree, tree_to_xml
+
+            rendered: str | bytes = tree_to_xml(create_tree(config))
+        else:
+            rendered = render_outline(structure, format)
     except GraphvizMissingError as exc:
         err.print(str(exc), highlight=False, markup=False)
         raise typer.Exit(1) from None
     if dot is not None:
-        dot.write_text(str(render_tree(root, "dot")))
+        dot.write_text(str(render_outline(structure, "dot")))
         err.print(f"dot source written to {dot}")
     if out_path is None:
         out.print(str(rendered), highlight=False, markup=False, soft_wrap=True)

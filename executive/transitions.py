@@ -12,7 +12,8 @@ Formats (one object per line, ``transitions.jsonl``)::
      "type": "Perceive", "old": "RUNNING", "new": "SUCCESS", "message": "9827 points ..."}
 
 ``tree.json``: a list of ``{"path", "name", "type", "parent", "children"}`` in depth-first
-order (``parent`` is None for the root; ``children`` are paths).
+order (``parent`` is None for the root; ``children`` are paths; retries and timeouts also
+carry ``params``).
 """
 
 from __future__ import annotations
@@ -51,17 +52,23 @@ def node_path(node: py_trees.behaviour.Behaviour) -> str:
 
 def tree_structure(root: py_trees.behaviour.Behaviour) -> list[dict[str, Any]]:
     """The tree's nodes, depth first with parents before children: path, name, type, parent
-    path and children paths."""
+    path and children paths; a retry also its tries in all (``params.num_attempts``), a
+    timeout its bound (``params.timeout_s``), for the renderings to show."""
     out: list[dict[str, Any]] = []
 
     def visit(node: py_trees.behaviour.Behaviour) -> None:
-        out.append({
+        entry: dict[str, Any] = {
             "path": node_path(node),
             "name": node.name,
             "type": type(node).__name__,
             "parent": None if node.parent is None else node_path(node.parent),
             "children": [node_path(c) for c in node.children],
-        })
+        }
+        if isinstance(node, py_trees.decorators.Retry):
+            entry["params"] = {"num_attempts": int(node.num_failures)}
+        elif isinstance(node, py_trees.decorators.Timeout):
+            entry["params"] = {"timeout_s": float(node.duration)}
+        out.append(entry)
         for child in node.children:
             visit(child)
 

@@ -232,6 +232,18 @@ def render_dot(source: str, fmt: str) -> str | bytes:
     return done.stdout.decode() if fmt == "svg" else done.stdout
 
 
+def render_outline(structure: list[dict[str, Any]], fmt: str,
+                   statuses: Statuses | None = None) -> str | bytes:
+    """A structure in ``unicode``, ``dot``, ``svg`` or ``png`` (bytes): what `render_tree`
+    gives for the built tree, from its shape alone (`executive.tree_outline`)."""
+    if fmt in STRUCTURE_FORMATS:
+        return render_structure(structure, statuses, fmt)
+    if fmt in ("svg", "png"):
+        return render_dot(render_structure(structure, statuses, "dot"), fmt)
+    raise ValueError(f"unknown format {fmt!r} for a tree structure; known formats: "
+                     "unicode, dot, svg, png")
+
+
 # --------------------------------------------------------------------------- live trees
 
 def render_tree(root: py_trees.behaviour.Behaviour, fmt: str,
@@ -252,10 +264,7 @@ def render_tree(root: py_trees.behaviour.Behaviour, fmt: str,
                 f"the xml format needs trees.loader.tree_to_xml, which is unavailable: {exc}"
             ) from None
         return str(tree_to_xml(root))
-    structure = tree_structure(root)
-    if fmt in STRUCTURE_FORMATS:
-        return render_structure(structure, statuses, fmt)
-    return render_dot(render_structure(structure, statuses, "dot"), fmt)
+    return render_outline(tree_structure(root), fmt, statuses)
 
 
 # --------------------------------------------------------------------------- replays
