@@ -62,13 +62,15 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from perception.exceptions import NoGraspError
 from perception.gripper import GEN3_GRIPPER, GripperGeometry
-from perception.types import FloatArray, Grasp
+from perception.types import BoolArray, FloatArray, Grasp, IntArray
 from perception.validation import as_vector, check_finite, check_float, check_int
 
 MIN_CLOUD_POINTS = 30
@@ -82,6 +84,9 @@ _N_REF = 40  # region points for a full point score
 _PROFILE_BINS = 4  # bins across the pad width for the boundary profile of an unseen side
 _DUP_APPROACH_DEG = 5.0  # approaches of one seed closer than this are merged
 _CHUNK_ELEMENTS = 250_000  # candidates x points per evaluation batch (stays in cache)
+
+Float32Array = NDArray[np.float32]  # the dense (candidate, point) coordinates
+_Float = TypeVar("_Float", np.float32, np.float64)
 
 REJECT_REASONS = (
     "few_points",
@@ -306,7 +311,7 @@ def estimate_normals(points: FloatArray, viewpoint: FloatArray, radius: float,
 
 
 def _approaches(normals: FloatArray, opts: SamplerOptions,
-                rng: np.random.Generator) -> tuple[FloatArray, FloatArray, int]:
+                rng: np.random.Generator) -> tuple[FloatArray, BoolArray, int]:
     """Approaches per seed: (S, A, 3) unit vectors, (S, A) keep mask, number outside the cone."""
     s = normals.shape[0]
     down = np.array([0.0, 0.0, -1.0])
@@ -346,9 +351,9 @@ def _local_covariances(points: FloatArray, tree: cKDTree, seeds: FloatArray) -> 
     return cov
 
 
-def _candidate_frames(points: FloatArray, normals: FloatArray, tree: cKDTree, seed_idx: FloatArray,
+def _candidate_frames(points: FloatArray, normals: FloatArray, tree: cKDTree, seed_idx: IntArray,
                       opts: SamplerOptions, rng: np.random.Generator
-                      ) -> tuple[FloatArray, FloatArray, int]:
+                      ) -> tuple[FloatArray, IntArray, int]:
     """Rotations (C, 3, 3) (columns x, y, z) and seed index per candidate; approaches dropped."""
     app, keep, n_out = _approaches(normals[seed_idx], opts, rng)
     s_i, a_i = np.nonzero(keep)
@@ -388,7 +393,7 @@ def _column_tops(points: FloatArray, cell: float) -> FloatArray:
 
 
 def _segments_hit_boxes(coords: list[FloatArray], u: FloatArray, length: FloatArray,
-                        boxes: list[tuple[FloatArray, FloatArray]]) -> FloatArray:
+                        boxes: list[tuple[FloatArray, FloatArray]]) -> BoolArray:
     """Whether segments ``p - t u``, t in [0, length], meet any of the boxes; (c, m) bool.
 
     ``coords`` are the segment tops' x, y, z (each (c, m)) in the candidate frames, ``u`` (c, 3)
@@ -409,7 +414,7 @@ def _segments_hit_boxes(coords: list[FloatArray], u: FloatArray, length: FloatAr
 
 
 def _frame_coords(points: FloatArray, origin: FloatArray, rot: FloatArray,
-                  dtype: type = np.float64) -> list[FloatArray]:
+                  dtype: type[_Float]) -> list[NDArray[_Float]]:
     """x, y, z (each (c, m)) of ``points`` in the frames ``rot`` at ``origin``."""
     ref = points.mean(axis=0)  # small magnitudes keep float32 accurate to well under 1 um
     p = np.ascontiguousarray((points - ref).T, dtype=dtype)  # BLAS is slow on F-order here
@@ -501,7 +506,7 @@ def _evaluate(points: FloatArray, normals: FloatArray, columns: FloatArray | Non
 
     # Stage 4: fingers or palm inside the volume below the observed surface.
     if columns is not None and alive.size:
-        coords = _frame_coords(columns, tool[alive], rot[alive])
+        coords = _frame_coords(columns, tool[alive], rot[alive], np.float64)
         length = np.maximum(columns[:, 2] - support_z, 0.0)
         hit = _segments_hit_boxes(coords, row[alive], length,
                                   [(lo[alive], hi[alive]) for lo, hi in boxes])
@@ -521,9 +526,9 @@ def _evaluate(points: FloatArray, normals: FloatArray, columns: FloatArray | Non
     return {"reason": reason, "quality": quality, "width": width, "tool": tool}
 
 
-def _antipodality(normals: FloatArray, rot: FloatArray, region: FloatArray, strip: FloatArray,
-                  zp: FloatArray, xs: FloatArray, y: FloatArray, half_w: FloatArray,
-                  opts: SamplerOptions) -> tuple[FloatArray, FloatArray]:
+def _antipodality(normals: FloatArray, rot: FloatArray, region: BoolArray, strip: BoolArray,
+                  zp: Float32Array, xs: Float32Array, y: Float32Array, half_w: FloatArray,
+                  opts: SamplerOptions) -> tuple[FloatArray, BoolArray]:
     """Antipodal score in [0, 1] and the not-antipodal mask of valid candidates.
 
     Per side the contact patch is the region points within ``_PATCH`` of the extreme; its
@@ -574,8 +579,8 @@ def _antipodality(normals: FloatArray, rot: FloatArray, region: FloatArray, stri
     return np.sqrt(scores[0] * scores[1]), bad
 
 
-def _support_score(region: FloatArray, xs: FloatArray, y: FloatArray, half_w: FloatArray,
-                   n_region: FloatArray, hfw: float, voxel: float) -> FloatArray:
+def _support_score(region: BoolArray, xs: Float32Array, y: Float32Array, half_w: FloatArray,
+                   n_region: IntArray, hfw: float, voxel: float) -> FloatArray:
     """0.6 + 0.2 * point score + 0.2 * centring, in [0.6, 1]."""
     point_score = np.minimum(1.0, n_region / _N_REF)
     cnt = np.maximum(n_region, 1)
@@ -586,7 +591,7 @@ def _support_score(region: FloatArray, xs: FloatArray, y: FloatArray, half_w: Fl
     return 0.6 + 0.2 * point_score + 0.2 * centring
 
 
-def _deduplicate(tool: FloatArray, rot: FloatArray, opts: SamplerOptions) -> FloatArray:
+def _deduplicate(tool: FloatArray, rot: FloatArray, opts: SamplerOptions) -> IntArray:
     """Indices (into quality-sorted arrays) kept by greedy duplicate suppression."""
     n = tool.shape[0]
     if opts.dedup_distance <= 0.0 or n < 2:

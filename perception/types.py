@@ -13,6 +13,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]  # indices into another array
+BoolArray = NDArray[np.bool_]  # masks
 
 # Values of RGBDFrame.part_labels (simulation ground truth only).
 LABEL_BACKGROUND = 0
