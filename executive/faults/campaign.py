@@ -8,27 +8,25 @@ rest of the campaign goes on.
 
 from __future__ import annotations
 
-import multiprocessing
-import signal
+import json
 import statistics
-import time
 import traceback
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
-from multiprocessing.connection import Connection, wait
-from multiprocessing.process import BaseProcess
+from functools import partial
+from multiprocessing.connection import Connection
 from typing import TYPE_CHECKING, Any
+
+from executive import runner
+from executive.runner.core import TRACEBACK_LINES, Backend, EpisodeRow
+from executive.runner.results import ResultsFileError, ResultsLog, episode_record
 
 if TYPE_CHECKING:
     from rich.table import Table
 
 OUTCOMES = ("success", "recovered", "safe_abort", "unsafe", "crash")
 
-# Grace between terminate() and kill() for a child that will not stop, s
-_KILL_GRACE = 5.0
-# Traceback lines kept in a crash finding: enough to locate the fault, not the whole stack
-_TRACEBACK_LINES = 20
 _TOP_REASONS = 3
 
 
@@ -110,85 +108,95 @@ def _crash(spec: EpisodeSpec, reason: str, wall_time: float = 0.0,
                          findings=findings or [], wall_time=wall_time)
 
 
-def _child_main(run: Callable[[EpisodeSpec], EpisodeResult], spec: EpisodeSpec,
-                conn: Connection) -> None:
-    """Run one episode in the child and send ``("ok", dict)`` or ``("error", reason, tb)``."""
-    try:
-        result = run(spec)
-        if not isinstance(result, EpisodeResult):
-            raise TypeError(f"episode returned {type(result).__name__}, not EpisodeResult")
-        if result.outcome not in OUTCOMES:
-            raise ValueError(f"episode returned unknown outcome {result.outcome!r}")
-        message: tuple[Any, ...] = ("ok", result.to_json())
-    except Exception as exc:  # any failure of the episode is its crash, not the campaign's
-        lines = "".join(traceback.format_exception(exc)).rstrip().splitlines()
-        message = ("error", f"{type(exc).__name__}: {exc}",
-                   "\n".join(lines[-_TRACEBACK_LINES:]))
-    try:
-        conn.send(message)
-    finally:
-        conn.close()
+def episode_key(spec: EpisodeSpec) -> str:
+    """The episode's identity in a results file: kind, seed, object and parameters."""
+    params = json.dumps(spec.params, sort_keys=True, separators=(",", ":"), default=str)
+    return f"{spec.kind}/seed={spec.seed}/object={spec.object}/params={params}"
 
 
-def _exit_reason(exitcode: int | None) -> str:
-    if exitcode is None:
-        return "process ended without a result (exit code unknown)"
-    if exitcode < 0:
-        try:
-            name = signal.Signals(-exitcode).name
-        except ValueError:
-            name = f"signal {-exitcode}"
-        return f"process killed by {name} (exit code {exitcode}) without a result"
-    return f"process exited with code {exitcode} without a result"
+def spec_json(spec: EpisodeSpec) -> dict[str, Any]:
+    """The spec as a plain dict (`spec_from_json` reads it back)."""
+    return {"kind": spec.kind, "seed": spec.seed, "params": spec.params, "object": spec.object}
 
 
-def _stop(process: BaseProcess, grace: float = _KILL_GRACE) -> None:
-    """Terminate a child, kill it if it outlives `grace`, and reap it."""
-    if process.is_alive():
-        process.terminate()
-        process.join(grace)
-    if process.is_alive():
-        process.kill()
-    process.join()
+def spec_from_json(data: dict[str, Any]) -> EpisodeSpec:
+    """Rebuild a spec from `spec_json`'s dict."""
+    return EpisodeSpec(str(data["kind"]), int(data["seed"]), dict(data.get("params") or {}),
+                       str(data.get("object", "")))
 
 
-@dataclass
-class _Job:
-    index: int
-    spec: EpisodeSpec
-    process: BaseProcess
-    conn: Connection
-    start: float
-    deadline: float
+def checked_episode(run: Callable[[EpisodeSpec], EpisodeResult],
+                    spec: EpisodeSpec) -> EpisodeResult:
+    """``run(spec)``, refused unless it is an `EpisodeResult` with a known outcome (in the
+    worker, so a bad result is that episode's crash with its traceback)."""
+    result = run(spec)
+    if not isinstance(result, EpisodeResult):
+        raise TypeError(f"episode returned {type(result).__name__}, not EpisodeResult")
+    if result.outcome not in OUTCOMES:
+        raise ValueError(f"episode returned unknown outcome {result.outcome!r}")
+    return result
 
 
-def _finish(job: _Job) -> EpisodeResult:
-    """The result of a job whose pipe or process is ready; reaps the process."""
-    wall = time.monotonic() - job.start
-    message: Any = None
-    if job.conn.poll():
-        try:
-            message = job.conn.recv()
-        except EOFError:  # the child closed its end without sending
-            message = None
-        except Exception as exc:  # a result that does not unpickle is the episode's crash
-            message = ("error", f"result not readable: {type(exc).__name__}: {exc}", "")
-    # Let the child exit on its own (the exit code is known only then); one that sent its
-    # result but hangs on the way out is stopped, and the result stands
-    job.process.join(_KILL_GRACE)
-    _stop(job.process)
-    job.conn.close()
-    exitcode = job.process.exitcode
-    job.process.close()
-    if message is None:
-        return _crash(job.spec, _exit_reason(exitcode), wall)
-    if message[0] == "ok":
-        result = EpisodeResult.from_json(message[1])
+def row_result(row: EpisodeRow[EpisodeSpec]) -> EpisodeResult:
+    """The episode's result from the runner's row: a failed row is a crash.
+
+    A result whose `wall_time` is 0 gets the wall time the runner measured.
+    """
+    if row.failure is None:
+        result: EpisodeResult = row.value
         if not result.wall_time:
-            result.wall_time = wall
+            result.wall_time = row.wall_s
         return result
-    findings = [{"kind": "traceback", "detail": message[2]}] if message[2] else []
-    return _crash(job.spec, message[1], wall, findings)
+    tb = row.failure.traceback
+    return _crash(row.spec, row.failure.reason, row.wall_s,
+                  [{"kind": "traceback", "detail": tb}] if tb else [])
+
+
+def campaign_rows(episodes: Sequence[EpisodeSpec], run: Callable[[EpisodeSpec], EpisodeResult],
+                  backend: Backend, skip: Collection[int] = ()
+                  ) -> Iterator[tuple[EpisodeRow[EpisodeSpec], EpisodeResult]]:
+    """Run the episodes on ``backend``; yield each one's runner row and result as it ends.
+
+    Parameters
+    ----------
+    episodes
+        The episodes to run.
+    run
+        Runs one episode; a module-level (picklable) function, called in the worker.
+    backend
+        Where they run (`executive.runner.LocalBackend`, `executive.runner.ray_backend`).
+    skip
+        Indices of ``episodes`` not to run (already in a resumed results file).
+
+    Yields
+    ------
+    (EpisodeRow, EpisodeResult)
+        In the order the episodes end. An episode that raised, died without a result or ran
+        out of time is a "crash". Closing the generator stops the episodes in flight.
+    """
+    for row in runner.run_episodes(episodes, partial(checked_episode, run), backend, skip):
+        yield row, row_result(row)
+
+
+def results_record(row: EpisodeRow[EpisodeSpec], result: EpisodeResult) -> dict[str, Any]:
+    """The episode's line in a results file."""
+    return episode_record(row, episode_key(row.spec), spec_json(row.spec), result.to_json())
+
+
+def results_from_log(log: ResultsLog, order: Sequence[EpisodeSpec] = ()) -> list[EpisodeResult]:
+    """The results a results file holds, in campaign order (``order``'s first).
+
+    Raises
+    ------
+    ResultsFileError
+        When an episode line holds no result.
+    """
+    results = []
+    for record in log.ordered(episode_key(s) for s in order):
+        if not isinstance(record.get("result"), dict):
+            raise ResultsFileError(f"{log.path}: episode {record['key']} has no result")
+        results.append(EpisodeResult.from_json(record["result"]))
+    return results
 
 
 def run_campaign(
@@ -197,86 +205,68 @@ def run_campaign(
     workers: int,
     episode_timeout: float = 600.0,
     on_result: Callable[[EpisodeResult, int, int], None] | None = None,
+    backend: Backend | None = None,
 ) -> list[EpisodeResult]:
-    """Run each episode in its own child process, at most `workers` at once.
+    """Run each episode in its own worker process, at most `workers` at once.
 
     Parameters
     ----------
     episodes
         The episodes to run.
     run
-        Runs one episode; a module-level (picklable) function, called in the child.
+        Runs one episode; a module-level (picklable) function, called in the worker.
     workers
         Most child processes at once (>= 1; one still runs in a child).
     episode_timeout
-        Wall-clock limit per episode, s; a child over it is terminated and reported as a crash.
+        Wall-clock limit per episode, s; a child over it is stopped and reported as a crash.
     on_result
         Called in the parent as each episode ends, with the result, the number done so far
         and the total.
+    backend
+        Where to run them; None: `executive.runner.LocalBackend` with ``workers`` and
+        ``episode_timeout``.
 
     Returns
     -------
     list[EpisodeResult]
         One result per episode, in the order of `episodes`. An episode that raised, died
         without a result or ran out of time has outcome "crash". A result whose `wall_time`
-        is 0 gets the wall time the parent measured.
+        is 0 gets the wall time the runner measured.
 
     Raises
     ------
     ValueError
         If `workers` < 1.
     """
-    if workers < 1:
-        raise ValueError(f"workers must be at least 1, got {workers}")
-    ctx = multiprocessing.get_context("spawn")
+    if backend is None:
+        backend = runner.LocalBackend(workers, episode_timeout)
     total = len(episodes)
     results: list[EpisodeResult | None] = [None] * total
-    pending = list(enumerate(episodes))[::-1]  # popped from the end, so in spec order
-    running: list[_Job] = []
-    done = 0
-
-    def record(job: _Job, result: EpisodeResult) -> None:
-        nonlocal done
-        running.remove(job)
-        results[job.index] = result
-        done += 1
+    for done, (row, result) in enumerate(campaign_rows(episodes, run, backend), 1):
+        results[row.index] = result
         if on_result is not None:
             on_result(result, done, total)
-
-    try:
-        while pending or running:
-            while pending and len(running) < workers:
-                index, spec = pending.pop()
-                receiver, sender = ctx.Pipe(duplex=False)
-                process = ctx.Process(target=_child_main, args=(run, spec, sender),
-                                      name=f"episode-{spec.kind}-{spec.seed}", daemon=True)
-                process.start()
-                sender.close()  # else the parent's copy keeps the pipe open past a child's death
-                start = time.monotonic()
-                running.append(_Job(index, spec, process, receiver, start,
-                                    start + episode_timeout))
-            timeout = max(0.0, min(job.deadline for job in running) - time.monotonic())
-            ready = set(wait([job.conn for job in running]
-                             + [job.process.sentinel for job in running], timeout))
-            now = time.monotonic()
-            for job in list(running):
-                if job.conn in ready or job.process.sentinel in ready:
-                    record(job, _finish(job))
-                elif now >= job.deadline:
-                    _stop(job.process)
-                    job.conn.close()
-                    job.process.close()
-                    record(job, _crash(job.spec, f"no end within {episode_timeout:g} s (wall)",
-                                       now - job.start))
-    finally:
-        # Reached with children still running only on an interrupt or an error in on_result
-        for job in running:
-            if job.process.is_alive():
-                job.process.terminate()
-        for job in running:
-            _stop(job.process)
-            job.conn.close()
     return [r for r in results if r is not None]
+
+
+def _child_main(run: Callable[[EpisodeSpec], EpisodeResult], spec: EpisodeSpec,
+                conn: Connection) -> None:
+    """The child entry point of this module's earlier process pool.
+
+    Kept so that a campaign whose parent process started before the runner moved to
+    `executive.runner` can still spawn its children (they import it from the files on disk).
+    Sends ``("ok", dict)`` or ``("error", reason, traceback)``.
+    """
+    try:
+        message: tuple[Any, ...] = ("ok", checked_episode(run, spec).to_json())
+    except Exception as exc:  # any failure of the episode is its crash, not the campaign's
+        lines = "".join(traceback.format_exception(exc)).rstrip().splitlines()
+        message = ("error", f"{type(exc).__name__}: {exc}",
+                   "\n".join(lines[-TRACEBACK_LINES:]))
+    try:
+        conn.send(message)
+    finally:
+        conn.close()
 
 
 def _median(values: Sequence[float]) -> float:

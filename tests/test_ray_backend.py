@@ -1,0 +1,89 @@
+"""The Ray back end on a local Ray instance (2 CPUs): the same rows as the local back end, and
+lost workers retried then failed. Skipped where Ray is not installed."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+ray = pytest.importorskip("ray")
+
+from executive.runner import LocalBackend, run_episodes  # noqa: E402 - after the skip
+from executive.runner.ray_backend import RayBackend  # noqa: E402
+from tests.runner_episodes import FakeSpec, fake_episode  # noqa: E402
+
+ROOT = str(Path(__file__).resolve().parent.parent)
+
+
+@pytest.fixture(scope="module")
+def local_ray() -> Iterator[Any]:
+    """A local Ray instance with 2 CPUs whose workers import ``tests.*`` from the repository."""
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"PYTHONPATH": ROOT}})
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def _outcomes(rows: list[Any]) -> list[tuple[int, Any, Any, str | None]]:
+    return sorted((r.index, r.spec, r.value, None if r.failure is None else r.failure.reason)
+                  for r in rows)
+
+
+def test_ray_and_local_give_the_same_rows(local_ray: Any) -> None:
+    specs = [FakeSpec("e", seed) for seed in range(6)] + [FakeSpec("r", 9, "raise")]
+    via_ray = list(run_episodes(specs, fake_episode, RayBackend(episode_timeout=60.0)))
+    via_local = list(run_episodes(specs, fake_episode, LocalBackend(workers=2)))
+    assert _outcomes(via_ray) == _outcomes(via_local)
+    assert len(via_ray) == len(specs)
+    raised = next(r for r in via_ray if r.spec.mode == "raise")
+    assert raised.failure is not None and raised.failure.raised
+    assert "runner_episodes.py" in raised.failure.traceback
+    for row in via_ray:
+        assert row.backend == "ray" and row.attempts == 1 and row.wall_s >= 0
+        assert row.peak_rss_mib is not None and row.peak_rss_mib > 1.0
+    # one worker process per episode (max_calls=1)
+    assert len({r.host for r in via_ray}) == len(specs)
+
+
+def test_a_lost_worker_is_retried_then_failed(local_ray: Any, tmp_path: Path) -> None:
+    specs = [FakeSpec("dies", 0, "exit"), FakeSpec("once", 1, "exit_once",
+                                                   marker=str(tmp_path / "m")),
+             FakeSpec("ok", 2)]
+    rows = sorted(run_episodes(specs, fake_episode, RayBackend(max_retries=2,
+                                                               episode_timeout=60.0)),
+                  key=lambda r: r.index)
+    dies, once, ok = rows
+    assert dies.failure is not None and dies.failure.type == "WorkerCrashedError"
+    assert dies.attempts == 3 and not dies.failure.raised and dies.value is None
+    assert once.ok and once.attempts == 2 and once.value["square"] == 1
+    assert ok.ok and ok.attempts == 1
+
+
+def test_a_task_over_its_time_is_cancelled(local_ray: Any) -> None:
+    specs = [FakeSpec("h", 0, "hang", 60.0), FakeSpec("ok", 1)]
+    hung, ok = sorted(run_episodes(specs, fake_episode, RayBackend(episode_timeout=12.0)),
+                      key=lambda r: r.index)
+    assert hung.failure is not None and hung.failure.type == "EpisodeTimeout"
+    assert hung.failure.reason == "no end within 12 s (wall)"
+    assert ok.ok
+
+
+def test_ray_backend_refuses_bad_options() -> None:
+    for kwargs in ({"num_cpus": 0}, {"memory_mib": -1}, {"max_retries": -1},
+                   {"episode_timeout": 0}, {"max_in_flight": 0}):
+        with pytest.raises(ValueError):
+            RayBackend(**kwargs)
+
+
+def test_without_ray_the_backend_says_how_to_install(monkeypatch: pytest.MonkeyPatch) -> None:
+    from executive.runner import BackendUnavailableError, make_backend
+
+    monkeypatch.setitem(sys.modules, "ray", None)
+    with pytest.raises(BackendUnavailableError, match=r"pip install -e '\.\[cluster\]'"):
+        make_backend("ray", workers=1, episode_timeout=10.0)
