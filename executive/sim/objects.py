@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 import tempfile
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -216,7 +216,7 @@ _ZERO = (0.0, 0.0, 0.0)
 def _box(name: str, size: tuple[float, float, float], xyz: tuple[float, float, float],
          mass: float, label: Label, rgba: RGBA,
          rpy: tuple[float, float, float] = _ZERO) -> Part:
-    return Part(name, "box", tuple(size), tuple(xyz), tuple(rpy), mass, label, rgba)
+    return Part(name, "box", tuple(size), xyz, rpy, mass, label, rgba)
 
 
 def _resting_box(name: str, size: tuple[float, float, float], x: float, y: float, mass: float,
@@ -805,7 +805,7 @@ class SpawnedObject:
 
     body_id: int
     model: ObjectModel | None
-    link_labels: dict[int, str] = field(default_factory=dict)
+    link_labels: Mapping[int, str] = field(default_factory=dict)
     name: str = ""
     human_box: HumanBox | None = None
     """The part a person holds as a box in the base link frame (objects of an external set

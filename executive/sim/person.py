@@ -89,7 +89,8 @@ class SimulatedPerson:
         self._pressed = False  # a pressing hand gave up: it does not reach again
         self.ever_held = False
         self.bodies: list[int] = []
-        self.parts = {}
+        self.parts: dict[str, int] = {}
+        """pybullet bodies of the person's parts, by name (for distance measurements)."""
         if self.state is PersonState.ABSENT:
             self.hand = -1
             return
@@ -136,10 +137,8 @@ class SimulatedPerson:
         for body in (self.head, *self._segments):
             p.setCollisionFilterGroupMask(body, -1, 0, 0, physicsClientId=client)
         self.bodies = [self.torso, self.head, self.hand, *self._segments]
-        self.parts: dict[str, int] = {"torso": self.torso, "head": self.head,
-                                      "upper arm": self._segments[0],
-                                      "forearm": self._segments[1], "hand": self.hand}
-        """pybullet bodies of the person's parts, by name (for distance measurements)."""
+        self.parts = {"torso": self.torso, "head": self.head, "upper arm": self._segments[0],
+                      "forearm": self._segments[1], "hand": self.hand}
         self._update_segments()
 
     # ------------------------------------------------------------------------------------------
@@ -186,7 +185,7 @@ class SimulatedPerson:
         for body, a, b in ((self._segments[0], self.shoulder, elbow),
                            (self._segments[1], elbow, wrist)):
             mid = (a + b) / 2
-            z = (b - a) / max(np.linalg.norm(b - a), 1e-9)
+            z = (b - a) / max(float(np.linalg.norm(b - a)), 1e-9)
             # capsule along local z: rotate z onto the segment
             axis = np.cross([0.0, 0.0, 1.0], z)
             s = float(np.linalg.norm(axis))

@@ -490,8 +490,8 @@ class PyBulletPlatform(Platform):
             flags=p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX, physicsClientId=self.client)
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(K.height, K.width, 4)[:, :, :3].copy()
         zb = np.asarray(zbuf, dtype=np.float64).reshape(K.height, K.width)
-        depth = (CAMERA_FAR * CAMERA_NEAR / (CAMERA_FAR - (CAMERA_FAR - CAMERA_NEAR) * zb))
-        depth = depth.astype(np.float32)
+        depth = (CAMERA_FAR * CAMERA_NEAR
+                 / (CAMERA_FAR - (CAMERA_FAR - CAMERA_NEAR) * zb)).astype(np.float32)
         depth[zb >= 1.0] = 0.0
         seg = np.asarray(seg, dtype=np.int64).reshape(K.height, K.width)
         body = np.where(seg >= 0, seg & ((1 << 24) - 1), -1).astype(np.int32)
