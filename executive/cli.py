@@ -407,104 +407,6 @@ def _run_gen3(cfg: Any, hardware: Any, record: Path | None, progress: Any) -> An
 
 
 @app.command()
-def faults(
-    kinds: Annotated[str | None, typer.Option(
-        help="comma-separated fault kinds (default: the whole catalogue, see --list)")] = None,
-    seeds: Annotated[int, typer.Option(min=1, max=1000, help="episodes per kind (seeds 0..N-1)")
-                     ] = 5,
-    workers: Annotated[int | None, typer.Option(
-        min=1, help="parallel worker processes (default: the number of cores)")] = None,
-    objects: Annotated[str | None, typer.Option(
-        help="comma-separated objects, taken in turn by seed (default: mug, flashlight, "
-             "wrench)")] = None,
-    json_path: Annotated[Path | None, typer.Option(
-        "--json", help="write every episode and the summary here")] = None,
-    report: Annotated[Path | None, typer.Option(help="write a Markdown report here")] = None,
-    timeout: Annotated[float, typer.Option(min=10.0, help="wall-clock bound per episode, s")
-                       ] = 600.0,
-    list_kinds: Annotated[bool, typer.Option("--list", help="list the fault kinds and exit")
-                          ] = False,
-) -> None:
-    """Run a fault-injection campaign in simulation: every fault kind over seeds, in parallel,
-    with the safety invariants checked on every control step. Exits 1 when an episode is
-    unsafe or crashes."""
-    import os
-
-    from executive.faults.catalogue import CATALOGUE
-
-    if list_kinds:
-        table = Table(title="fault kinds")
-        for col in ("kind", "what goes wrong", "recoverable", "expected", "fires", "parameters"):
-            table.add_column(col)
-        for k in CATALOGUE.values():
-            table.add_row(k.name, k.summary, "yes" if k.recoverable else "no", k.expect,
-                          k.when.describe(), ", ".join(f"{n}={v}" for n, v in k.defaults.items()))
-        out.print(table)
-        raise typer.Exit(0)
-    from executive.faults.episode import NO_FAULT  # imports the whole simulation
-
-    names = list(CATALOGUE) if kinds is None else [k.strip() for k in kinds.split(",")
-                                                   if k.strip()]
-    unknown = [k for k in names if k not in CATALOGUE and k != NO_FAULT]
-    if unknown or not names:
-        raise typer.BadParameter(f"unknown fault kind(s) {', '.join(unknown) or '(none given)'}"
-                                 f"; known: {', '.join(CATALOGUE)} (and {NO_FAULT}: no fault)",
-                                 param_hint="--kinds")
-    object_list: list[str] = []
-    if objects is not None:
-        object_list = [o.strip() for o in objects.split(",") if o.strip()]
-        for o in object_list:
-            _check_scene(o, 0)
-    _check_out_path(json_path, "--json")
-    _check_out_path(report, "--report")
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
-
-    from executive.faults.campaign import (
-        EpisodeSpec,
-        markdown_report,
-        rich_table,
-        run_campaign,
-        summarise,
-        unrecovered,
-    )
-    from executive.faults.episode import run_episode
-
-    episodes = [EpisodeSpec(kind, seed, object=object_list[seed % len(object_list)]
-                            if object_list else "")
-                for kind in names for seed in range(seeds)]
-    n_workers = workers or os.cpu_count() or 1
-    with Progress("[progress.description]{task.description}", BarColumn(),
-                  MofNCompleteColumn(), TimeElapsedColumn(), console=err) as bar:
-        task = bar.add_task(f"{len(episodes)} episodes, {n_workers} workers",
-                            total=len(episodes))
-
-        def done(result: Any, count: int, total: int) -> None:
-            colour = {"unsafe": "red", "crash": "red", "safe_abort": "yellow"}.get(
-                result.outcome, "green")
-            bar.console.print(f"[{colour}]{result.outcome:10s}[/{colour}] {result.kind} seed "
-                              f"{result.seed} ({result.object}): {escape(result.reason[:90])}")
-            bar.update(task, completed=count)
-
-        results = run_campaign(episodes, run_episode, n_workers, episode_timeout=timeout,
-                               on_result=done)
-    summary = summarise(results)
-    out.print(rich_table(summary))
-    if json_path is not None:
-        json_path.write_text(json.dumps({"summary": summary,
-                                         "episodes": [r.to_json() for r in results]}, indent=1,
-                                        default=json_default))
-    recoverable = {k.name: k.recoverable for k in CATALOGUE.values()}
-    if report is not None:
-        report.write_text(markdown_report(summary, results, recoverable=recoverable))
-    for kind in unrecovered(summary, recoverable):
-        err.print(f"[yellow]{kind}[/yellow]: recoverable, but no episode ended in a success")
-    bad = summary["unsafe_or_crash"]
-    if bad:
-        err.print(f"{bad} episode(s) unsafe or crashed")
-        raise typer.Exit(1)
-
-
-@app.command()
 def prompt(
     object: Annotated[str, typer.Option("--object", help="object category, see `objects`")],
     out_path: Annotated[Path, typer.Option("--out", help="PNG file to write")],
@@ -723,6 +625,13 @@ def _add_bench() -> None:
     app.add_typer(bench_app, name="bench")
 
 
+def _add_faults() -> None:
+    from executive.faults.cli import faults_app
+
+    app.add_typer(faults_app, name="faults")
+
+
+_add_faults()
 _add_bench()
 
 # last: ``python -m executive.cli`` runs the app only once every command is registered

@@ -46,6 +46,7 @@ def nothing_starts(monkeypatch: pytest.MonkeyPatch) -> None:
     import executive.bench.ablation
     import executive.bench.perf
     import executive.faults.campaign
+    import executive.runner
     import executive.service
     import executive.session
     import executive.sim.snapshot
@@ -55,6 +56,7 @@ def nothing_starts(monkeypatch: pytest.MonkeyPatch) -> None:
 
     for module, name in ((executive.session, "run_simulated"),
                          (executive.faults.campaign, "run_campaign"),
+                         (executive.runner, "run_episodes"),
                          (executive.bench.ablation, "run_ablation"),
                          (executive.bench.perf, "run_perf"),
                          (executive.service, "serve"),

@@ -45,14 +45,16 @@ import time
 import zlib
 from collections import Counter, defaultdict
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
-from multiprocessing import get_context
+from dataclasses import asdict, dataclass, field, fields
+from functools import partial
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
+from executive import runner
+from executive.runner.core import Backend, EpisodeRow
+from executive.runner.results import ResultsFileError, ResultsLog, ResultsWriter, episode_record
 from perception.redaction import redact_url
 from perception.types import FloatArray, Grasp
 
@@ -375,8 +377,9 @@ def run_trial(spec: TrialSpec) -> TrialResult:
     return out
 
 
-def run_physical(spec: TrialSpec) -> PhysicalResult:
-    """Carry out the trial's scene as a whole A3 handover session in pybullet."""
+def run_physical(spec: TrialSpec, record: Path | None = None) -> PhysicalResult:
+    """Carry out the trial's scene as a whole A3 handover session in pybullet; with
+    ``record``, keep its session folder (`executive.session.run_simulated`) there."""
     from executive.config import SessionConfig, SimConfig, VLMConfig
     from executive.session import run_simulated
     from executive.sim.platform import TABLE_TOP
@@ -389,7 +392,7 @@ def run_physical(spec: TrialSpec) -> PhysicalResult:
                         selection="A3", vlm=VLMConfig(**opts.vlm),
                         sim=SimConfig(objects_dir=opts.objects_dir))
     t0 = time.perf_counter()
-    result = run_simulated(cfg)
+    result = run_simulated(cfg, record=record)
     facts = result.facts
     held = bool(result.person_holds_object)
     position = facts.get("object_position") or [0.0, 0.0, 0.0]
@@ -442,41 +445,223 @@ def _init_worker(threads: int) -> None:
         pass
 
 
+JobKind = Literal["trial", "physical"]
+
+
+@dataclass(frozen=True)
+class BenchJob:
+    """One episode of the ablation for the campaign runner: a trial, or its physical session.
+
+    Attributes
+    ----------
+    kind : "trial" (perception, grounding and every method's choice) or "physical" (the whole
+        A3 session in pybullet)
+    spec : the trial
+    threads : CPU threads the episode's process may use (torch, OpenMP)
+    """
+
+    kind: JobKind
+    spec: TrialSpec
+    threads: int = 1
+
+    @property
+    def seed(self) -> int:
+        """The trial's seed."""
+        return self.spec.seed
+
+
+def plan_jobs(options: AblationOptions, threads: int = 1) -> list[BenchJob]:
+    """Every trial of `plan`, then the physical sessions of the first ``options.physical``
+    trials of each category and instance."""
+    specs = plan(options)
+    return ([BenchJob("trial", s, threads) for s in specs]
+            + [BenchJob("physical", s, threads) for s in specs if s.trial < options.physical])
+
+
+def job_key(job: BenchJob) -> str:
+    """The episode's identity in a results file: kind, category, instance, trial and seed."""
+    s = job.spec
+    return f"{job.kind}/{s.category}/{s.instance}/{s.trial}/seed={s.seed}"
+
+
+def run_job(job: BenchJob, record_dir: str | None = None) -> TrialResult | PhysicalResult:
+    """Run one episode of the ablation (in a worker process); with ``record_dir``, a physical
+    session keeps its session folder there."""
+    _init_worker(job.threads)
+    if job.kind == "trial":
+        return run_trial(job.spec)
+    s = job.spec
+    record = Path(record_dir) / f"{s.category}-{s.instance}-trial{s.trial}-seed{s.seed}" \
+        if record_dir else None
+    return run_physical(job.spec, record)
+
+
+def job_result(row: EpisodeRow[BenchJob]) -> TrialResult | PhysicalResult:
+    """The episode's result from the runner's row. A trial whose process failed counts
+    against every method (as one whose perception failed); a failed session is a "crash"."""
+    if row.failure is None:
+        result: TrialResult | PhysicalResult = row.value
+        return result
+    s, reason = row.spec.spec, row.failure.reason
+    if row.spec.kind == "trial":
+        return TrialResult(s.category, s.instance, s.trial, s.seed,
+                           success=dict.fromkeys(METHODS, False),
+                           success_surface=dict.fromkeys(METHODS, False),
+                           p=dict.fromkeys(METHODS), error=reason, wall_s=row.wall_s)
+    return PhysicalResult(s.category, s.instance, s.trial, s.seed, success=False,
+                          outcome="crash", reason=reason, dropped=False, sim_s=0.0,
+                          wall_s=row.wall_s)
+
+
+def job_record(row: EpisodeRow[BenchJob], result: TrialResult | PhysicalResult
+               ) -> dict[str, Any]:
+    """The episode's line in a results file."""
+    s = row.spec.spec
+    spec = {"kind": row.spec.kind, "category": s.category, "instance": s.instance,
+            "trial": s.trial, "seed": s.seed}
+    return episode_record(row, job_key(row.spec), spec, asdict(result))
+
+
+def _from_dict(cls: type[Any], data: dict[str, Any]) -> Any:
+    names = {f.name for f in fields(cls)}
+    return cls(**{k: v for k, v in data.items() if k in names})
+
+
+def _record_result(log: ResultsLog, record: dict[str, Any]) -> TrialResult | PhysicalResult:
+    result, kind = record.get("result"), (record.get("spec") or {}).get("kind")
+    if not isinstance(result, dict) or kind not in ("trial", "physical"):
+        raise ResultsFileError(f"{log.path}: episode {record['key']} holds no trial or session "
+                               "result")
+    return _from_dict(TrialResult if kind == "trial" else PhysicalResult, result)
+
+
+def results_from_log(log: ResultsLog, order: Sequence[BenchJob] = ()
+                     ) -> tuple[list[TrialResult], list[PhysicalResult]]:
+    """The trials and physical sessions a results file holds, in campaign order (``order``'s
+    first).
+
+    Raises
+    ------
+    ResultsFileError
+        When an episode line holds no result or is of an unknown kind.
+    """
+    results = [_record_result(log, r) for r in log.ordered(job_key(j) for j in order)]
+    return ([r for r in results if isinstance(r, TrialResult)],
+            [r for r in results if isinstance(r, PhysicalResult)])
+
+
+# What a trial's result depends on besides its key (category, instance, trial and seed): a
+# resumed campaign must have been run with the same
+_IDENTITY = ("grounder", "grasps", "objects_dir", "grid", "vlm")
+
+
+def check_resumable(options: AblationOptions, config: dict[str, Any]) -> None:
+    """Refuse to resume a results file written with other options than ``options``.
+
+    Raises
+    ------
+    AblationError
+        Naming the first option that differs.
+    """
+    mine = config_json(options)
+    for name in _IDENTITY:
+        if mine.get(name) != config.get(name):
+            raise AblationError(f"the results were run with {name} {config.get(name)!r}, not "
+                                f"{mine.get(name)!r}")
+
+
+def options_from_config(config: dict[str, Any]) -> AblationOptions:
+    """The options a results file's header describes (`config_json`'s dict).
+
+    Raises
+    ------
+    AblationError
+        When the header does not describe valid options.
+    """
+    names = {f.name for f in fields(AblationOptions)}
+    data = {k: v for k, v in config.items() if k in names}
+    if data.get("objects_dir"):
+        data["objects_dir"] = Path(data["objects_dir"])
+    if data.get("categories") is not None:
+        data["categories"] = tuple(data["categories"])
+    try:
+        return AblationOptions(**data)
+    except TypeError as exc:
+        raise AblationError(f"not an ablation's configuration: {exc}") from None
+
+
 def run_ablation(options: AblationOptions,
-                 on_done: Callable[[str, Any], None] | None = None) -> dict[str, Any]:
+                 on_done: Callable[[str, Any], None] | None = None, *,
+                 backend: Backend | None = None, results: ResultsWriter | None = None,
+                 resumed: ResultsLog | None = None, record_dir: str | None = None,
+                 episode_timeout: float = 3600.0) -> dict[str, Any]:
     """Run every trial (and the physical sessions) and summarise them (`summarise`).
 
-    ``on_done(kind, result)`` is called as each trial ("trial") or session ("physical") ends.
+    Parameters
+    ----------
+    options
+        What to run.
+    on_done
+        ``on_done(kind, result)`` as each trial ("trial") or session ("physical") ends.
+    backend
+        Where the episodes run; None: `executive.runner.LocalBackend` with ``options.workers``
+        processes (each episode in its own).
+    results
+        Where each episode's line is written as it ends.
+    resumed
+        A results file of an earlier run of the same campaign: its episodes are not run again
+        and count in the summary.
+    record_dir
+        A folder for the physical sessions' session folders.
+    episode_timeout
+        Wall-clock limit per episode with the default back end, s.
+
+    Returns
+    -------
+    dict
+        `summarise`'s document over every episode (the resumed ones too).
     """
-    specs = plan(options)
-    physical_specs = [s for s in specs if s.trial < options.physical]
+    threads = 1
+    if backend is None:
+        backend = runner.LocalBackend(options.workers, episode_timeout)
+    if isinstance(backend, runner.LocalBackend):
+        threads = max(1, (os.cpu_count() or 1) // backend.workers)
+    jobs = plan_jobs(options, threads)
+    done_keys = resumed.keys() if resumed is not None else set()
+    skip = {i for i, job in enumerate(jobs) if job_key(job) in done_keys}
+    fn = partial(run_job, record_dir=record_dir) if record_dir else run_job
     t0 = time.perf_counter()
-    trials: list[TrialResult] = []
-    physical: list[PhysicalResult] = []
-    jobs: list[tuple[str, Callable[[TrialSpec], Any], TrialSpec]] = (
-        [("trial", run_trial, s) for s in specs]
-        + [("physical", run_physical, s) for s in physical_specs])
-    if options.workers == 1:
-        for kind, fn, spec in jobs:
-            result = fn(spec)
-            (trials if kind == "trial" else physical).append(result)
-            if on_done is not None:
-                on_done(kind, result)
-    else:
-        threads = max(1, (os.cpu_count() or 1) // options.workers)
-        with ProcessPoolExecutor(options.workers, mp_context=get_context("spawn"),
-                                 initializer=_init_worker, initargs=(threads,)) as pool:
-            futures = [(kind, pool.submit(fn, spec)) for kind, fn, spec in jobs]
-            for kind, future in futures:
-                result = future.result()
-                (trials if kind == "trial" else physical).append(result)
-                if on_done is not None:
-                    on_done(kind, result)
-    return summarise(options, trials, physical, time.perf_counter() - t0)
+    collected: dict[str, TrialResult | PhysicalResult] = {}
+    if resumed is not None:
+        collected = {r["key"]: _record_result(resumed, r) for r in resumed.records}
+    for row in runner.run_episodes(jobs, fn, backend, skip):
+        result = job_result(row)
+        if results is not None:
+            results.write(job_record(row, result))
+        collected[job_key(row.spec)] = result
+        if on_done is not None:
+            on_done(row.spec.kind, result)
+    wall = time.perf_counter() - t0 + (resumed.elapsed_s() if resumed is not None else 0.0)
+    # plan order, then what the resumed file holds beyond this plan
+    keys = list(dict.fromkeys([job_key(j) for j in jobs] + list(collected)))
+    ordered = [collected[k] for k in keys if k in collected]
+    trials = [r for r in ordered if isinstance(r, TrialResult)]
+    physical = [r for r in ordered if isinstance(r, PhysicalResult)]
+    return summarise(options, trials, physical, wall)
 
 
 def _rate(k: int, n: int) -> float:
     return k / n if n else 0.0
+
+
+def config_json(options: AblationOptions) -> dict[str, Any]:
+    """The options as plain JSON, the VLM's URL redacted and its key left out."""
+    config = asdict(options)
+    config["objects_dir"] = str(options.objects_dir) if options.objects_dir else None
+    config["categories"] = list(options.categories) if options.categories else None
+    config["vlm"] = {k: redact_url(v) if k == "base_url" and isinstance(v, str) else v
+                     for k, v in options.vlm.items() if k != "api_key"}
+    return config
 
 
 def summarise(options: AblationOptions, trials: Sequence[TrialResult],
@@ -510,10 +695,7 @@ def summarise(options: AblationOptions, trials: Sequence[TrialResult],
         k = sum(r.success for r in rs)
         phys["per_category"][cat] = {"success_rate": _rate(k, len(rs)), "successes": k,
                                      "n": len(rs)}
-    config = asdict(options)
-    config["objects_dir"] = str(options.objects_dir) if options.objects_dir else None
-    config["vlm"] = {k: redact_url(v) if k == "base_url" and isinstance(v, str) else v
-                     for k, v in options.vlm.items() if k != "api_key"}
+    config = config_json(options)
     backends = Counter(t.backend for t in trials if t.backend)
     grounders = Counter(t.grounder for t in trials if t.grounder)
     return {

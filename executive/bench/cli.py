@@ -8,7 +8,18 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
+
+from executive.runner.options import (
+    BackendOption,
+    RayAddressOption,
+    RayMemoryOption,
+    ResultsOption,
+    ResumeOption,
+    RetriesOption,
+    SharedDirOption,
+)
 
 bench_app = typer.Typer(add_completion=False, no_args_is_help=True,
                         help="Benchmarks: the paper's ablation tables and timing figures.")
@@ -110,29 +121,50 @@ def ablation(
                          ] = None,
     report_path: Annotated[Path | None, typer.Option(
         "--report", help="write the tables as Markdown here")] = None,
+    timeout: Annotated[float, typer.Option(min=10.0, help="wall-clock bound per trial or "
+                                                          "session, s")] = 3600.0,
+    backend: BackendOption = "local",
+    ray_address: RayAddressOption = None,
+    ray_memory: RayMemoryOption = 2048,
+    max_retries: RetriesOption = 2,
+    shared_dir: SharedDirOption = None,
+    results: ResultsOption = None,
+    resume: ResumeOption = None,
 ) -> None:
     """The paper's ablation (A1, A2, A3, B1, B2 and a LAN-grasp-style box) in simulation,
-    scored with the paper's metric against the simulated person's true region."""
+    scored with the paper's metric against the simulated person's true region. Every trial
+    and session is appended to a results file as it ends (`bench report FILE` rebuilds the
+    tables, `--resume FILE` continues the run)."""
     import os
 
     from pydantic import ValidationError
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     from executive.bench.ablation import (
         AblationError,
         AblationOptions,
-        paper_order_holds,
+        check_resumable,
+        config_json,
         plan,
         run_ablation,
     )
-    from executive.cli import _check_cgn, _check_out_path, _config_error, json_default
+    from executive.cli import (
+        _check_cgn,
+        _check_out_dir,
+        _check_out_path,
+        _config_error,
+    )
     from executive.config import VLMConfig
+    from executive.runner import options as runner_options
+    from executive.runner.progress import CampaignProgress
+    from executive.runner.results import ResultsWriter
     from executive.sim.object_sets import ObjectSetError
 
     if grasps == "cgn":
         _check_cgn()
     _check_out_path(json_path, "--json")
     _check_out_path(report_path, "--report")
+    _check_out_dir(shared_dir, "--shared-dir")
+    runner_options.check_backend(backend, ray_address)
     vlm: dict[str, Any] = {}
     if vlm_base_url:
         vlm = {"base_url": vlm_base_url, "model": vlm_model}
@@ -153,20 +185,59 @@ def ablation(
         specs = plan(options)
     except (AblationError, ObjectSetError) as exc:
         raise typer.BadParameter(str(exc)) from None
-    total = len(specs)
-    n_physical = sum(1 for s in specs if s.trial < options.physical)
-    with Progress("[progress.description]{task.description}", BarColumn(),
-                  MofNCompleteColumn(), TimeElapsedColumn(), console=err) as bar:
-        task = bar.add_task(f"{total} trials + {n_physical} handovers, {options.workers} "
-                            "workers", total=total + n_physical)
+    path, log = runner_options.results_path("ablation", results, resume, json_path)
+    if log is not None:
+        try:
+            check_resumable(options, log.config)
+        except AblationError as exc:
+            raise typer.BadParameter(f"{resume}: {exc}", param_hint="--resume") from None
+    total = len(specs) + sum(1 for s in specs if s.trial < options.physical)
+    runner_backend = runner_options.build_backend(
+        backend, workers=options.workers if backend == "local" else workers,
+        episode_timeout=timeout, ray_address=ray_address, memory_mib=ray_memory,
+        max_retries=max_retries)
+    n_physical = total - len(specs)
+    where = f"{options.workers} workers" if backend == "local" else "on Ray"
+    try:
+        with ResultsWriter(path, "ablation", config_json(options),
+                           resume=log is not None) as writer, \
+                CampaignProgress(err, f"{len(specs)} trials + {n_physical} handovers, {where}",
+                                 total, len(log.keys()) if log is not None else 0) as bar:
 
-        def done(kind: str, result: Any) -> None:
-            if kind == "trial" and result.error:
-                bar.console.print(f"[yellow]{result.category} {result.instance} trial "
-                                  f"{result.trial}[/yellow]: {result.error[:100]}")
-            bar.advance(task)
+            def done(kind: str, result: Any) -> None:
+                name = f"{result.category} {result.instance} trial {result.trial}"
+                if kind == "trial":
+                    text = f"error: {result.error[:100]}" if result.error else (
+                        f"{sum(result.success.values())}/{len(result.success)} methods pass")
+                    colour = "yellow" if result.error else "green"
+                else:
+                    text = f"handover {result.outcome}: {result.reason[:90]}"
+                    colour = "green" if result.success else "yellow"
+                bar.result(f"[{colour}]{kind:8s}[/{colour}] {name}: {escape(text)}",
+                           f"{kind:8s} {name}: {text}")
 
-        report = run_ablation(options, on_done=done)
+            try:
+                report = run_ablation(options, on_done=done, backend=runner_backend,
+                                      results=writer, resumed=log,
+                                      record_dir=str(shared_dir.resolve()) if shared_dir
+                                      else None)
+            except KeyboardInterrupt:
+                err.print(f"interrupted: the episodes that ended are in {path}; --resume {path} "
+                          "continues the run", soft_wrap=True, highlight=False)
+                raise typer.Exit(130) from None
+    finally:
+        runner_options.close_backend(runner_backend)
+    err.print(f"results in {path} (handover bench report {path} rebuilds the tables)",
+              soft_wrap=True, highlight=False)
+    _show_ablation(report, json_path, report_path)
+
+
+def _show_ablation(report: dict[str, Any], json_path: Path | None,
+                   report_path: Path | None) -> None:
+    """Print the ablation's tables and write --json and --report."""
+    from executive.bench.ablation import paper_order_holds
+    from executive.cli import json_default
+
     for table in ablation_tables(report):
         out.print(table)
     order = paper_order_holds(report)
@@ -181,6 +252,40 @@ def ablation(
         json_path.write_text(json.dumps(report, indent=1, default=json_default))
     if report_path is not None:
         report_path.write_text(ablation_markdown(report))
+
+
+@bench_app.command("report")
+def bench_report(
+    file: Annotated[Path, typer.Argument(help="a results file (handover bench ablation "
+                                              "--results)")],
+    json_path: Annotated[Path | None, typer.Option("--json", help="write the results here")
+                         ] = None,
+    report_path: Annotated[Path | None, typer.Option(
+        "--report", help="write the tables as Markdown here")] = None,
+) -> None:
+    """Rebuild the ablation's tables from its results file, running nothing."""
+    from executive.bench.ablation import (
+        AblationError,
+        options_from_config,
+        results_from_log,
+        summarise,
+    )
+    from executive.cli import _check_out_path
+    from executive.runner.options import read_log
+    from executive.runner.results import ResultsFileError
+
+    _check_out_path(json_path, "--json")
+    _check_out_path(report_path, "--report")
+    log = read_log(file, "ablation")
+    try:
+        options = options_from_config(log.headers[-1].get("config") or {})
+        trials, physical = results_from_log(log)
+    except (AblationError, ResultsFileError) as exc:
+        raise typer.BadParameter(str(exc), param_hint="FILE") from None
+    if log.torn:
+        err.print(f"[yellow]{escape(str(file))}[/yellow]: its last line was cut short (ignored)")
+    _show_ablation(summarise(options, trials, physical, log.elapsed_s()), json_path,
+                   report_path)
 
 
 @bench_app.command()

@@ -4,8 +4,11 @@ crash."""
 
 from __future__ import annotations
 
+import json
 import time
+import zlib
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from executive.config import SessionConfig
@@ -13,8 +16,9 @@ from executive.faults.campaign import EpisodeResult, EpisodeSpec
 from executive.faults.catalogue import CATALOGUE
 from executive.faults.injector import FaultInjector
 from executive.faults.spec import FaultSpec
+from executive.runner.results import json_default
 from executive.safety import SafetyMonitor
-from executive.session import Session, SessionResult, simulated_session
+from executive.session import Session, SessionResult, simulated_session, write_session_folder
 
 # Objects the campaign hands over, by seed: ones the simulated handover succeeds with in every
 # seed 0-4 without faults (benchmarks/handover_sweep.py), so a failure is the fault's doing.
@@ -74,25 +78,65 @@ def episode_config(spec: EpisodeSpec) -> tuple[SessionConfig, list[FaultSpec]]:
     return configure(SessionConfig(object=obj, seed=spec.seed), [fault]), [fault]
 
 
-def run_episode(spec: EpisodeSpec) -> EpisodeResult:
-    """Run one campaign episode (in a worker process: see `campaign.run_campaign`)."""
+def episode_folder(root: Path, spec: EpisodeSpec) -> Path:
+    """The session folder of a campaign episode under ``root``: kind, seed, object, and a
+    checksum of the parameters when it has any (so two episodes never share one)."""
+    name = f"{spec.kind}-seed{spec.seed}"
+    if spec.object:
+        name += f"-{spec.object}"
+    if spec.params:
+        params = json.dumps(spec.params, sort_keys=True, default=str).encode()
+        name += f"-{zlib.crc32(params):08x}"
+    return root / name
+
+
+def run_episode(spec: EpisodeSpec, record_dir: str | None = None) -> EpisodeResult:
+    """Run one campaign episode (in a worker process: see `campaign.run_campaign`).
+
+    Parameters
+    ----------
+    spec
+        The episode.
+    record_dir
+        Keep the episode's session folder (Rerun recording, ``session.json``,
+        ``transitions.jsonl``, ``episode.json``) in `episode_folder` under this folder; None
+        keeps nothing.
+    """
     t0 = time.perf_counter()
     config, faults = episode_config(spec)
-    session, injector, monitor = faulty_session(config, faults)
+    folder = episode_folder(Path(record_dir), spec) if record_dir else None
+    recorder = None
+    if folder is not None:
+        from executive.recording import SessionRecorder
+        from motion.robot import RobotModel
+
+        folder.mkdir(parents=True, exist_ok=True)
+        recorder = SessionRecorder(folder / "recording.rrd", RobotModel())
     try:
-        result = session.run()
-        timed_out = result.reason.startswith("no end within")
-        monitor.finish(result.outcome, result.reason, timed_out)
+        session, injector, monitor = faulty_session(config, faults, recorder)
+        try:
+            result = session.run()
+            timed_out = result.reason.startswith("no end within")
+            monitor.finish(result.outcome, result.reason, timed_out)
+        finally:
+            session.platform.close()
     finally:
-        session.platform.close()  # type: ignore[attr-defined]
+        if recorder is not None:
+            recorder.close()
     outcome, reason = classify(result, monitor)
     fired = injector.report() if injector is not None else []
     findings = [e.to_json() for e in monitor.findings]
     findings += [{"kind": "not_fired", "t": None, "detail": f"{f['kind']} never fired "
                   f"({f['when']})"} for f in fired if not f["fired"]]
-    return EpisodeResult(
+    episode = EpisodeResult(
         kind=spec.kind, seed=spec.seed, outcome=outcome, reason=reason,
         session_outcome=result.outcome, object=config.object,
         violations=[e.to_json() for e in monitor.violations], findings=findings,
         faults_fired=fired, sim_time=result.sim_time, wall_time=time.perf_counter() - t0,
         digest=result.digest)
+    if folder is not None:
+        result.faults = fired
+        write_session_folder(folder, config, result)
+        (folder / "episode.json").write_text(json.dumps(episode.to_json(), indent=1,
+                                                      default=json_default))
+    return episode

@@ -211,7 +211,7 @@ class ResultsWriter:
 
     def write(self, record: dict[str, Any]) -> None:
         """Append one line and make it durable before returning."""
-        self._file.write(json.dumps(record, default=_json_default, allow_nan=True) + "\n")
+        self._file.write(json.dumps(record, default=json_default, allow_nan=True) + "\n")
         self._file.flush()
         os.fsync(self._file.fileno())
 
@@ -226,7 +226,7 @@ class ResultsWriter:
         self.close()
 
 
-def _json_default(value: Any) -> Any:
+def json_default(value: Any) -> Any:
     """Paths as text and numpy values as Python's (results carry both)."""
     if isinstance(value, Path):
         return str(value)

@@ -1,0 +1,215 @@
+"""``handover faults``: a fault campaign (locally or on Ray) and ``faults report``, which
+rebuilds its tables from the results file without running anything."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+
+from executive.runner.options import (
+    BackendOption,
+    RayAddressOption,
+    RayMemoryOption,
+    ResultsOption,
+    ResumeOption,
+    RetriesOption,
+    SharedDirOption,
+)
+
+faults_app = typer.Typer(add_completion=False, invoke_without_command=True)
+err = Console(stderr=True)
+out = Console()
+
+_COLOURS = {"unsafe": "red", "crash": "red", "safe_abort": "yellow"}
+
+
+def _list_kinds() -> None:
+    from executive.faults.catalogue import CATALOGUE
+
+    table = Table(title="fault kinds")
+    for col in ("kind", "what goes wrong", "recoverable", "expected", "fires", "parameters"):
+        table.add_column(col)
+    for k in CATALOGUE.values():
+        table.add_row(k.name, k.summary, "yes" if k.recoverable else "no", k.expect,
+                      k.when.describe(), ", ".join(f"{n}={v}" for n, v in k.defaults.items()))
+    out.print(table)
+
+
+def _show(results: list[Any], json_path: Path | None, report: Path | None) -> None:
+    """Print the table, write --json and --report, and exit 1 on an unsafe or crashed one."""
+    from executive.cli import json_default
+    from executive.faults.campaign import markdown_report, rich_table, summarise, unrecovered
+    from executive.faults.catalogue import CATALOGUE
+
+    summary = summarise(results)
+    out.print(rich_table(summary))
+    if json_path is not None:
+        json_path.write_text(json.dumps({"summary": summary,
+                                         "episodes": [r.to_json() for r in results]}, indent=1,
+                                        default=json_default))
+    recoverable = {k.name: k.recoverable for k in CATALOGUE.values()}
+    if report is not None:
+        report.write_text(markdown_report(summary, results, recoverable=recoverable))
+    for kind in unrecovered(summary, recoverable):
+        err.print(f"[yellow]{kind}[/yellow]: recoverable, but no episode ended in a success")
+    bad = summary["unsafe_or_crash"]
+    if bad:
+        err.print(f"{bad} episode(s) unsafe or crashed")
+        raise typer.Exit(1)
+
+
+@faults_app.callback(invoke_without_command=True)
+def faults(
+    ctx: typer.Context,
+    kinds: Annotated[str | None, typer.Option(
+        help="comma-separated fault kinds (default: the whole catalogue, see --list)")] = None,
+    seeds: Annotated[int, typer.Option(min=1, max=1000, help="episodes per kind (seeds 0..N-1)")
+                     ] = 5,
+    workers: Annotated[int | None, typer.Option(
+        min=1, help="parallel worker processes (default: the number of cores; with --backend "
+                    "ray, the most episodes in flight, default the cluster's CPUs)")] = None,
+    objects: Annotated[str | None, typer.Option(
+        help="comma-separated objects, taken in turn by seed (default: mug, flashlight, "
+             "wrench)")] = None,
+    json_path: Annotated[Path | None, typer.Option(
+        "--json", help="write every episode and the summary here")] = None,
+    report: Annotated[Path | None, typer.Option(help="write a Markdown report here")] = None,
+    timeout: Annotated[float, typer.Option(min=10.0, help="wall-clock bound per episode, s")
+                       ] = 600.0,
+    list_kinds: Annotated[bool, typer.Option("--list", help="list the fault kinds and exit")
+                          ] = False,
+    backend: BackendOption = "local",
+    ray_address: RayAddressOption = None,
+    ray_memory: RayMemoryOption = 1024,
+    max_retries: RetriesOption = 2,
+    shared_dir: SharedDirOption = None,
+    results: ResultsOption = None,
+    resume: ResumeOption = None,
+) -> None:
+    """Run a fault-injection campaign in simulation, or rebuild one's report.
+
+    Every fault kind over seeds, in parallel (here or on Ray), with the safety invariants
+    checked on every control step. Every episode is appended to a results file as it ends:
+    `faults report FILE` rebuilds the tables from it, `--resume FILE` continues it. Exits 1
+    when an episode is unsafe or crashes."""
+    if ctx.invoked_subcommand is not None:
+        return
+    if list_kinds:
+        _list_kinds()
+        raise typer.Exit(0)
+    from executive.cli import _check_out_dir, _check_out_path, _check_scene
+    from executive.faults.catalogue import CATALOGUE
+    from executive.faults.episode import NO_FAULT  # imports the whole simulation
+    from executive.runner import options as runner_options
+
+    names = list(CATALOGUE) if kinds is None else [k.strip() for k in kinds.split(",")
+                                                   if k.strip()]
+    unknown = [k for k in names if k not in CATALOGUE and k != NO_FAULT]
+    if unknown or not names:
+        raise typer.BadParameter(f"unknown fault kind(s) {', '.join(unknown) or '(none given)'}"
+                                 f"; known: {', '.join(CATALOGUE)} (and {NO_FAULT}: no fault)",
+                                 param_hint="--kinds")
+    object_list: list[str] = []
+    if objects is not None:
+        object_list = [o.strip() for o in objects.split(",") if o.strip()]
+        for o in object_list:
+            _check_scene(o, 0)
+    _check_out_path(json_path, "--json")
+    _check_out_path(report, "--report")
+    _check_out_dir(shared_dir, "--shared-dir")
+    runner_options.check_backend(backend, ray_address)
+    path, log = runner_options.results_path("faults", results, resume, json_path)
+    _campaign(names, seeds, object_list, workers, timeout, backend, ray_address, ray_memory,
+              max_retries, shared_dir, path, log, json_path, report)
+
+
+def _campaign(names: list[str], seeds: int, object_list: list[str], workers: int | None,
+              timeout: float, backend_name: str, ray_address: str | None, ray_memory: int,
+              max_retries: int, shared_dir: Path | None, path: Path, log: Any,
+              json_path: Path | None, report: Path | None) -> None:
+    from functools import partial
+
+    from executive.faults.campaign import (
+        EpisodeSpec,
+        campaign_rows,
+        episode_key,
+        results_from_log,
+        results_record,
+    )
+    from executive.faults.episode import run_episode
+    from executive.runner import options as runner_options
+    from executive.runner.progress import CampaignProgress
+    from executive.runner.results import ResultsWriter, read_results
+
+    episodes = [EpisodeSpec(kind, seed, object=object_list[seed % len(object_list)]
+                            if object_list else "")
+                for kind in names for seed in range(seeds)]
+    skip = runner_options.skipped(episodes, episode_key, log)
+    backend = runner_options.build_backend(backend_name, workers=workers,
+                                           episode_timeout=timeout, ray_address=ray_address,
+                                           memory_mib=ray_memory, max_retries=max_retries)
+    run = partial(run_episode, record_dir=str(shared_dir.resolve())) if shared_dir else \
+        run_episode
+    config = {"kinds": names, "seeds": seeds, "objects": object_list, "timeout": timeout,
+              "backend": backend_name}
+    where = getattr(backend, "workers", None)
+    description = (f"{len(episodes)} episodes, {where} workers" if where else
+                   f"{len(episodes)} episodes on Ray")
+    try:
+        with ResultsWriter(path, "faults", config, resume=log is not None) as writer, \
+                CampaignProgress(err, description, len(episodes), len(skip)) as progress:
+
+            def keep(item: Any) -> None:
+                row, result = item
+                writer.write(results_record(row, result))
+                colour = _COLOURS.get(result.outcome, "green")
+                line = (f"{result.outcome:10s} {result.kind} seed {result.seed} "
+                        f"({result.object}): {result.reason[:90]}")
+                progress.result(f"[{colour}]{result.outcome:10s}[/{colour}] {result.kind} seed "
+                                f"{result.seed} ({result.object}): "
+                                f"{escape(result.reason[:90])}", line)
+
+            def interrupted() -> None:
+                err.print(f"interrupted: the episodes that ended are in {path}; "
+                          f"--resume {path} continues the campaign")
+
+            runner_options.run_rows(campaign_rows(episodes, run, backend, skip), keep,
+                                    interrupted)
+    finally:
+        runner_options.close_backend(backend)
+    err.print(f"results in {path} (handover faults report {path} rebuilds the tables)",
+              soft_wrap=True, highlight=False)
+    _show(results_from_log(read_results(path, "faults"), episodes), json_path, report)
+
+
+@faults_app.command("report")
+def faults_report(
+    file: Annotated[Path, typer.Argument(help="a results file (handover faults --results)")],
+    json_path: Annotated[Path | None, typer.Option(
+        "--json", help="write every episode and the summary here")] = None,
+    report: Annotated[Path | None, typer.Option(help="write a Markdown report here")] = None,
+) -> None:
+    """Rebuild a campaign's tables from its results file, running nothing.
+
+    Exits 1 when an episode is unsafe or crashed."""
+    from executive.cli import _check_out_path
+    from executive.faults.campaign import results_from_log
+    from executive.runner.options import read_log
+    from executive.runner.results import ResultsFileError
+
+    _check_out_path(json_path, "--json")
+    _check_out_path(report, "--report")
+    log = read_log(file, "faults")
+    try:
+        results = results_from_log(log)
+    except ResultsFileError as exc:
+        raise typer.BadParameter(str(exc), param_hint="FILE") from None
+    if log.torn:
+        err.print(f"[yellow]{file}[/yellow]: its last line was cut short (ignored)")
+    _show(results, json_path, report)
