@@ -21,6 +21,7 @@ business (`executive/guard.py`): it holds the arm, and the goal is not followed 
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -28,6 +29,7 @@ from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
 from behaviours.execute_grasp import VerifyHeld
+from behaviours.records import Delivery
 from motion.collision import CollisionError
 from motion.exceptions import MotionError
 from motion.grasp_plan import CARRY_IGNORE, plan_carry
@@ -35,6 +37,7 @@ from motion.ik import IKOptions, solve_ik
 from motion.retarget import JointRetargeter, RetargetOptions
 from motion.robot import RobotModel
 from motion.speed_zone import retarget_within_zone
+from perception.pull_detection import PullDetector, PullDetectorOptions, PullSample
 from perception.types import FloatArray, HumanKeypoints
 
 LOST_PERSON_TIMEOUT = 1.0  # s without the person before delivery stops
@@ -65,10 +68,15 @@ class Deliver(HandoverLeaf):
         self._stopping: str | None = None
         self._shift = np.zeros(3)
         self._goal_q: FloatArray | None = None
-        self._log: dict[str, Any] = {"retargets": 0, "skipped": {}, "peak_shift_m": 0.0}
+        self._retargets = 0
+        self._peak_shift = 0.0
+        self._skipped: dict[str, int] = {}
+        self._before_hold: tuple[tuple[float, ...], tuple[float, ...]] | None = None
         self._forces: list[tuple[float, FloatArray, FloatArray]] = []  # (t, force, q)
-        self._held_since: float | None = None
+        self._hold: PullDetector | None = None  # the take-hold detector, made on first use
+        self._was_candidate = False
         self._taken_hold = False
+        self._arrived_early = False  # stopped where the person took hold
 
     def _handle(self, T_world_tool_now: FloatArray) -> FloatArray:
         """Where the part the person holds is now, world frame, m (the target's hand point
@@ -81,30 +89,37 @@ class Deliver(HandoverLeaf):
     def _person_took_hold(self, person: HumanKeypoints | None, now: float) -> bool:
         """A hand at the object's handle (wrist within ``TAKE_HOLD_DISTANCE``) pulling on it:
         the wrist force changed within ``PULL_WINDOW`` by more than the release threshold plus
-        ``MOVING_SHIFT`` per radian the arm moved meanwhile, for the release's hold time. The
-        change over a short window, not a difference from a baseline taken elsewhere: the wrist
-        estimate shifts by several newtons with the arm's configuration along a carry."""
+        ``MOVING_SHIFT`` per radian the arm moved meanwhile, for the release's hold time
+        (`perception.pull_detection.PullDetector`, the arm moving). The change over a short
+        window, not a difference from a baseline taken elsewhere: the wrist estimate shifts by
+        several newtons with the arm's configuration along a carry. Any direction counts:
+        stopping the arm is always safe."""
         force = self.platform.wrench().force
         q = self.platform.joint_positions()
         self._forces.append((now, force, q))
         self._forces = [x for x in self._forces if now - x[0] <= PULL_WINDOW]
         if person is None or now - self._forces[0][0] < 0.5 * PULL_WINDOW:
-            self._held_since = None
+            if self._hold is not None:
+                self._hold.reset()
             return False
-        handle = self._handle(self.robot.fk(q, "tool_frame"))
         cfg = self.config.release
-        change = float(np.linalg.norm(force - self._forces[0][1]))
-        moved = float(np.abs(q - self._forces[0][2]).max())
-        if np.linalg.norm(np.asarray(person.wrist) - handle) > TAKE_HOLD_DISTANCE \
-                or change <= cfg.threshold + MOVING_SHIFT * moved:
-            self._held_since = None
-            return False
-        if self._held_since is None:
-            self._held_since = now
+        if self._hold is None:
+            self._hold = PullDetector(PullDetectorOptions(
+                threshold=cfg.threshold, hold_time=cfg.hold_time,
+                hand_distance=TAKE_HOLD_DISTANCE, min_alignment=-1.0,
+                shift_per_rad=MOVING_SHIFT, require_still=False),
+                self._forces[0][1], self._forces[0][2])
+        self._hold.set_reference(self._forces[0][1], self._forces[0][2])
+        evidence = self._hold.update(PullSample(
+            t=now, force=force, q=q, handle=self._handle(self.robot.fk(q, "tool_frame")),
+            wrist=np.asarray(person.wrist, float), shoulder=np.asarray(person.shoulder, float),
+            arm_still=False))
+        if evidence.candidate and not self._was_candidate:
             # the force just before the pull, and where the arm was: the release's reference
-            self._log["force_before_hold"] = self._forces[0][1].tolist()
-            self._log["q_before_hold"] = self._forces[0][2].tolist()
-        return now - self._held_since >= cfg.hold_time
+            self._before_hold = (tuple(self._forces[0][1].tolist()),
+                                 tuple(self._forces[0][2].tolist()))
+        self._was_candidate = evidence.candidate
+        return evidence.pull
 
     # ------------------------------------------------------------------ helpers
     def _make_retargeter(self, options: RetargetOptions | None = None) -> JointRetargeter:
@@ -162,15 +177,14 @@ class Deliver(HandoverLeaf):
         self.platform.servo(self._retargeter)
         self.bb.carry = path
         target = self.bb.target
-        target.T_world_tool = T
-        target.q_robot = ik.q
-        target.hand_point = target.hand_point + (shift - self._shift)
+        self.bb.target = replace(target, T_world_tool=T, q_robot=ik.q,
+                                 hand_point=target.hand_point + (shift - self._shift))
         self._shift = shift
         self._goal_q = ik.q
         self._deadline = (self.platform.motion_time() + path.duration
                           + self.config.tree.tracking_margin)
-        self._log["retargets"] += 1
-        self._log["peak_shift_m"] = max(self._log["peak_shift_m"], float(np.linalg.norm(shift)))
+        self._retargets += 1
+        self._peak_shift = max(self._peak_shift, float(np.linalg.norm(shift)))
 
     def _skip(self, reason: str | Exception) -> None:
         """Count a goal that could not be served, by kind (collision pairs by their names)."""
@@ -178,8 +192,13 @@ class Deliver(HandoverLeaf):
             key = f"collides: {reason.contact}"
         else:
             key = str(reason)
-        skipped = self._log["skipped"]
-        skipped[key] = skipped.get(key, 0) + 1
+        self._skipped[key] = self._skipped.get(key, 0) + 1
+
+    def _delivery(self) -> Delivery:
+        force, q = self._before_hold if self._before_hold is not None else (None, None)
+        return Delivery(retargets=self._retargets, skipped=dict(self._skipped),
+                        peak_shift_m=self._peak_shift, taken_early=self._arrived_early,
+                        force_before_hold=force, q_before_hold=q)
 
     # ------------------------------------------------------------------ tick
     def step(self) -> Status:
@@ -196,20 +215,19 @@ class Deliver(HandoverLeaf):
             self._goal_q = np.array(target.q_robot, float)
             self._deadline = (self.platform.motion_time() + traj.duration
                               + self.config.tree.tracking_margin)
-        self.bb.delivery = self._log
+        self.bb.delivery = self._delivery()
 
         if self._stopping is not None:
             if self.platform.trajectory_done():
                 self.platform.stop()
                 if self._taken_hold:
-                    self._log["taken_early"] = True
+                    self._arrived_early = True
+                    self.bb.delivery = self._delivery()
                     # the handover happens here: the release watches the hand at the handle
                     q = self.platform.joint_positions()
-                    target = self.bb.target
                     T_now = self.robot.fk(q, "tool_frame")
-                    target.hand_point = self._handle(T_now)
-                    target.T_world_tool = T_now
-                    target.q_robot = q
+                    self.bb.target = replace(self.bb.target, hand_point=self._handle(T_now),
+                                             T_world_tool=T_now, q_robot=q)
                     self.feedback_message = "the person took hold on the way: stopped there"
                     return Status.SUCCESS
                 return self.fail(self._stopping)
@@ -241,7 +259,7 @@ class Deliver(HandoverLeaf):
             self.platform.stop()
             return self.fail("the arm did not reach the handover pose in time")
         self.feedback_message = "moving to the handover pose" + (
-            f" (following the hand, {self._log['retargets']} re-targets)"
+            f" (following the hand, {self._retargets} re-targets)"
             if self._retargeter is not None else "")
         return Status.RUNNING
 

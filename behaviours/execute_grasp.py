@@ -8,6 +8,7 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
+from behaviours.records import GraspAttempt
 from motion.exceptions import TrackingError
 from motion.grasp_plan import GraspPlanOptions, plan_lift
 from motion.planning_scene import TARGET
@@ -78,7 +79,8 @@ class ExecuteGrasp(HandoverLeaf):
 
     def fail(self, reason: str) -> Status:
         phase = _PHASES[min(self._phase, len(_PHASES) - 1)]
-        self.bb.grasp_attempts.append({"stage": f"execute ({phase})", "reason": reason})
+        self.bb.grasp_attempts = (*self.bb.grasp_attempts,
+                                  GraspAttempt("execute", reason, phase=phase))
         return super().fail(reason)
 
     def terminate(self, new_status: Status) -> None:
@@ -103,7 +105,8 @@ class VerifyHeld(HandoverLeaf):
         state = self.platform.gripper_state()
         if state.width < self.min_width:
             self.platform.gripper_open()
-            self.bb.grasp_attempts.append({"stage": "verify", "reason": "closed on nothing"})
+            self.bb.grasp_attempts = (*self.bb.grasp_attempts,
+                                      GraspAttempt("verify", "closed on nothing"))
             self.bb.grasp_cursor = len(self.bb.ranking.grasps)
             return self.fail(f"the fingers closed to {state.width * 1000:.1f} mm: nothing held")
         plan = self.bb.grasp_plan

@@ -15,6 +15,7 @@ from typing import Any
 from py_trees.common import Status
 
 from behaviours.common import AsyncLeaf
+from behaviours.records import GraspAttempt
 from motion.exceptions import MotionError
 from motion.grasp_plan import GraspPlan, GraspPlanOptions, plan_grasp
 from motion.robot import RobotModel
@@ -34,8 +35,8 @@ class PlanGrasp(AsyncLeaf):
             self.feedback_message = "waiting for the arm to settle"
             return Status.RUNNING
         if self._future is None and self.bb.grasp_cursor >= len(self.bb.ranking.grasps):
-            last = self.bb.grasp_attempts[-1] if self.bb.grasp_attempts else {}
-            if last.get("stage") == "verify":  # Verify held found the ranking stale
+            attempts = self.bb.grasp_attempts
+            if attempts and attempts[-1].stage == "verify":  # the ranking was found stale
                 return self.fail(f"the grasp closed on nothing: the object is not where it "
                                  f"was seen (grasps tried: {self._executed()})")
             return self.fail(f"none of the {len(self.bb.ranking.grasps)} ranked grasps could "
@@ -43,8 +44,7 @@ class PlanGrasp(AsyncLeaf):
         return super().step()
 
     def _executed(self) -> int:
-        return sum(1 for a in self.bb.grasp_attempts if a.get("stage") == "verify"
-                   or str(a.get("stage", "")).startswith("execute"))
+        return sum(1 for a in self.bb.grasp_attempts if a.executed)
 
     def job(self) -> Callable[[], GraspPlan]:
         cursor = self.bb.grasp_cursor
@@ -58,15 +58,15 @@ class PlanGrasp(AsyncLeaf):
 
     def done(self, result: Any) -> Status:
         self.bb.grasp_plan = result
-        self.bb.grasp_attempts.append({"rank": self._cursor, "stage": "plan",
-                                       "reason": "planned"})
+        self.bb.grasp_attempts = (*self.bb.grasp_attempts,
+                                  GraspAttempt("plan", "planned", rank=self._cursor))
         self.feedback_message = f"grasp {self._cursor} planned"
         return Status.SUCCESS
 
     def failed(self, exc: BaseException) -> Status:
         if not isinstance(exc, MotionError):
             return super().failed(exc)
-        self.bb.grasp_attempts.append({"rank": self._cursor, "stage": "plan",
-                                       "reason": str(exc)})
+        self.bb.grasp_attempts = (*self.bb.grasp_attempts,
+                                  GraspAttempt("plan", str(exc), rank=self._cursor))
         self.feedback_message = f"grasp {self._cursor} rejected: {exc}"
         return Status.RUNNING

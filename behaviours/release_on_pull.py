@@ -33,6 +33,7 @@ from py_trees.common import Status
 from behaviours.common import HandoverLeaf
 from behaviours.deliver import TAKE_HOLD_DISTANCE
 from behaviours.execute_grasp import VerifyHeld
+from behaviours.records import Delivery, Release
 from perception.pull_detection import (
     PullDetector,
     PullDetectorOptions,
@@ -79,10 +80,10 @@ class ReleaseOnPull(HandoverLeaf):
         self._peak = 0.0
         self._pulled_out = False
         # the person took hold of the object during the carry (Deliver stopped for them)
-        delivery = self.bb.delivery if self.bb.exists("delivery") else None
-        self._early = bool(delivery and delivery.get("taken_early"))
+        delivery: Delivery | None = self.bb.delivery if self.bb.exists("delivery") else None
+        self._early = delivery is not None and delivery.taken_early
         self._before_hold = None if not self._early or delivery is None else (
-            delivery.get("force_before_hold"), delivery.get("q_before_hold"))
+            delivery.force_before_hold, delivery.q_before_hold)
         # the person's wrist was at the object while watching (or they held it already)
         self._person_came = self._early
         self._threshold = self.config.release.threshold
@@ -101,8 +102,8 @@ class ReleaseOnPull(HandoverLeaf):
         if self._t0 is None:
             self._t0 = now
         if now - self._t0 > cfg.timeout and self._phase not in ("opening", "clearing"):
-            self.bb.release = {"opened": False, "peak_pull": self._peak,
-                               "taken_during_carry": self._early, "not_a_pull": self._why_not}
+            self.bb.release = Release(opened=False, peak_pull=self._peak,
+                                      taken_during_carry=self._early, not_a_pull=self._why_not)
             if self._why_not:
                 return self.fail(f"no pull within {cfg.timeout:.0f} s: keeping the object (a "
                                  f"force change was no pull: {self._why_not})")
@@ -203,18 +204,13 @@ class ReleaseOnPull(HandoverLeaf):
         moved = (np.inf if self._wrist0 is None or self._wrist() is None
                  else float(np.linalg.norm(self._wrist() - self._wrist0)))
         if moved >= CLEAR_DISTANCE or now - self._clear_t0 >= CLEAR_TIMEOUT:
-            self.bb.release = {
-                "opened": True,
-                "baseline": self._baseline.tolist(),
-                "taken_during_carry": self._early,
-                "baseline_source": self._baseline_source,
-                "peak_pull": self._peak,
-                "opened_at": self._open_t0,
-                "pulled_out": self._pulled_out,
-                "cleared_after_s": now - self._clear_t0,
-                "pull_alignment": (None if self._released_with is None
-                                   else self._released_with.alignment),
-            }
+            self.bb.release = Release(
+                opened=True, peak_pull=self._peak, taken_during_carry=self._early,
+                baseline=tuple(self._baseline.tolist()), baseline_source=self._baseline_source,
+                opened_at=self._open_t0, pulled_out=self._pulled_out,
+                cleared_after_s=now - self._clear_t0,
+                pull_alignment=(None if self._released_with is None
+                                else self._released_with.alignment))
             self.feedback_message = f"released at {self._peak:.1f} N"
             return Status.SUCCESS
         self.feedback_message = "waiting for the object to leave the fingers"

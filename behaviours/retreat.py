@@ -8,6 +8,7 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
+from behaviours.records import RetreatOutcome
 from motion.collision import GRIPPER, HELD, PERSON_HAND
 from motion.exceptions import MotionError, PlanningError
 from motion.grasp_plan import plan_carry
@@ -54,7 +55,7 @@ class Retreat(HandoverLeaf):
                     traj = self._plan(self._moves[0])
                 except MotionError as exc:
                     self.platform.stop()
-                    self.bb.retreat = {"retreated": False, "reason": str(exc)}
+                    self.bb.retreat = RetreatOutcome(False, str(exc))
                     self.feedback_message = f"staying where it is: {exc}"
                     return Status.SUCCESS
                 if traj is None:
@@ -70,14 +71,14 @@ class Retreat(HandoverLeaf):
                     self.platform.stop()
                     reason = (f"the arm did not finish the {self._moves[0]} move in time "
                               "(blocked or lagging): stopped where it is")
-                    self.bb.retreat = {"retreated": False, "reason": reason}
+                    self.bb.retreat = RetreatOutcome(False, reason)
                     self.feedback_message = reason
                     return Status.SUCCESS
                 self.feedback_message = f"retreating ({self._moves[0]})"
                 return Status.RUNNING
             self._moves.pop(0)
             self._active = False
-        self.bb.retreat = {"retreated": True, "reason": ""}
+        self.bb.retreat = RetreatOutcome(True)
         self.feedback_message = "retreated"
         return Status.SUCCESS
 

@@ -41,7 +41,7 @@ class SelectGrasp(AsyncLeaf):
         self.bb.grasp_candidates = list(ranked_from)  # what the ranking's indices refer to
         self.bb.ranking = ranking
         self.bb.grasp_cursor = 0
-        self.bb.grasp_attempts = []
+        self.bb.grasp_attempts = ()
         note = f"; {ranking.fallback}" if ranking.fallback else ""
         self.feedback_message = (
             f"{ranking.n_candidates} {proposal.backend} candidates, {ranking.n_human} human, "

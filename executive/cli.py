@@ -326,9 +326,9 @@ def run(
                   f"{'-' if near is None else f'{near:.3f} m'}; "
                   f"{len(s['violations'])} violations, {len(result.protective_stops)} "
                   "protective stops", highlight=False, markup=False)
-    if result.delivery and result.delivery.get("retargets"):
-        err.print(f"  followed the hand: {result.delivery['retargets']} re-targets, up to "
-                  f"{result.delivery['peak_shift_m']:.2f} m", highlight=False, markup=False)
+    if result.delivery and result.delivery.retargets:
+        err.print(f"  followed the hand: {result.delivery.retargets} re-targets, up to "
+                  f"{result.delivery.peak_shift_m:.2f} m", highlight=False, markup=False)
     for fault in result.faults:
         when = f"fired at {fault['fired_at_s']:.2f} s" if fault["fired"] else "never fired"
         err.print(f"  fault {fault['kind']} ({fault['when']}): {when}, acted "

@@ -17,6 +17,7 @@ import py_trees
 from py_trees.common import Status
 
 from behaviours.common import NAMESPACE, wait_for_jobs
+from behaviours.records import Delivery, GraspAttempt, Release, RetreatOutcome
 from executive.backends import Backends
 from executive.config import SessionConfig
 from executive.guard import GuardOptions, SeparationGuard
@@ -54,14 +55,15 @@ class SessionResult:
     handover_pose: dict[str, Any] | None = None
     person_holds_object: bool | None = None
     facts: dict[str, Any] = field(default_factory=dict)
-    grasp_attempts: list[dict[str, Any]] = field(default_factory=list)
+    grasp_attempts: list[GraspAttempt] = field(default_factory=list)
     grounder: str | None = None  # the grounder whose regions were used
     grasp_source: dict[str, Any] | None = None  # the grasp back end used, and why
     grounding_attempts: list[dict[str, Any]] = field(default_factory=list)
-    delivery: dict[str, Any] | None = None  # re-targets during deliver
+    delivery: Delivery | None = None  # re-targets during deliver, a hold on the way
     # the separation guard's stops and resumptions
     protective_stops: list[dict[str, Any]] = field(default_factory=list)
-    retreat: dict[str, Any] | None = None  # whether the arm got home, or why it stayed
+    retreat: RetreatOutcome | None = None  # whether the arm got home, or why it stayed
+    release: Release | None = None  # what the release did, or why it kept the object
     recording_error: str | None = None  # why the Rerun recording stopped early, if it did
     # exceptions of unexpected types that leaves caught (bugs the tree survived)
     leaf_errors: list[dict[str, Any]] = field(default_factory=list)
@@ -91,6 +93,11 @@ class SessionResult:
     def to_json(self) -> dict[str, Any]:
         out = asdict(self)
         out["digest"] = self.digest
+        # records keep their own JSON shape
+        out["grasp_attempts"] = [a.to_json() for a in self.grasp_attempts]
+        for name in ("delivery", "retreat", "release"):
+            record = getattr(self, name)
+            out[name] = None if record is None else record.to_json()
         out.pop("prompt_image")
         out.pop("motion_states")
         out.pop("transitions")
@@ -250,10 +257,10 @@ class Session:
             candidates, human, robot = ranking.grasps, (), tuple(range(len(ranking.grasps)))
         else:
             human, robot = ranking.human_indices, ranking.robot_indices
-        attempts = _blackboard_value("grasp_attempts") or []
-        rejected = [ranking.grasps[a["rank"]] for a in attempts
-                    if a.get("stage") == "plan" and a.get("reason") != "planned"
-                    and 0 <= a.get("rank", -1) < len(ranking.grasps)]
+        attempts: tuple[GraspAttempt, ...] = _blackboard_value("grasp_attempts") or ()
+        rejected = [ranking.grasps[a.rank] for a in attempts
+                    if a.stage == "plan" and not a.planned and a.rank is not None
+                    and 0 <= a.rank < len(ranking.grasps)]
         chosen = None if plan is None else Grasp(T_world_grasp=plan.T_world_grasp, width=0.0)
         rec.log_grasps(list(candidates), human, robot, chosen, rejected)
 
@@ -394,6 +401,7 @@ class Session:
             delivery=_blackboard_value("delivery"),
             protective_stops=list(self.guard.events),
             retreat=_blackboard_value("retreat"),
+            release=_blackboard_value("release"),
             recording_error=self.recording_error,
             session_id=self.session_id,
             transitions=list(self.transitions.transitions),
@@ -469,7 +477,7 @@ def run_recorded(config: SessionConfig, build: Callable[[Any | None], Session],
             if session.injector is not None:
                 result.faults = session.injector.report()
         finally:
-            session.platform.close()  # type: ignore[attr-defined]
+            session.platform.close()
             for device in session.owned:
                 device.stop()
     finally:

@@ -173,9 +173,9 @@ class HumanKeypoints:
         return float(np.linalg.norm(self.wrist - self.elbow))
 
 
-@dataclass
+@dataclass(frozen=True)
 class HandoverTarget:
-    """Where to offer the object.
+    """Where to offer the object (a new target replaces it when the goal moves).
 
     ``hand_point`` is the ergonomic hand position (world, m); ``T_world_tool`` the tool pose that
     puts the centre of the person's region there; ``posture`` the arm angles (rad).

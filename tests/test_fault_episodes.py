@@ -125,6 +125,6 @@ def test_a_person_who_takes_hold_early_gets_the_object() -> None:
     they took hold, and lets go on their pull (measured from the force before their hold)."""
     result, _, monitor = _episode("early_pull", 0)
     assert result.outcome == "success", result.reason
-    assert result.delivery is not None and result.delivery.get("taken_early")
+    assert result.delivery is not None and result.delivery.taken_early
     assert "took hold" in result.steps["Deliver"].message
     assert not monitor.violations

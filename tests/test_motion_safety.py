@@ -79,8 +79,8 @@ def test_a_hand_that_moves_20_cm_during_deliver_still_receives_the_object(obj: s
     result = _run(obj, seed, behaviour="moves_hand", move_hand_after=2.0)
     assert result.outcome == "success", result.reason
     assert result.person_holds_object is True
-    assert result.delivery is not None and result.delivery["retargets"] >= 1
-    assert result.delivery["peak_shift_m"] > 0.1
+    assert result.delivery is not None and result.delivery.retargets >= 1
+    assert result.delivery.peak_shift_m > 0.1
     assert result.safety is not None and result.safety["violations"] == []
     s = result.motion_states
     assert s is not None

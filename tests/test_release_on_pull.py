@@ -118,7 +118,7 @@ def test_pulled_out_after_the_person_came_opens_the_empty_fingers() -> None:
     assert status == Status.SUCCESS and platform.opened_at is not None
     assert platform.opened_at > 1.04
     release = py_trees.blackboard.Blackboard.get(f"{NAMESPACE}/release")
-    assert release["pulled_out"] is True
+    assert release.pulled_out is True
 
 
 def test_fingers_closing_after_the_person_came_without_a_pull_stay_closed() -> None:

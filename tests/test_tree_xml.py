@@ -340,7 +340,7 @@ def test_the_explicit_node_form_and_the_reactive_composites_load() -> None:
       <TreeNodesModel>
         <Action ID="TrackHuman"><output_port name="person" type="HumanKeypoints"/></Action>
         <Action ID="Retreat">
-          <output_port name="retreat" type="dict"/>
+          <output_port name="retreat" type="RetreatOutcome"/>
           <input_port name="back_off" type="double" default="0.08"/>
         </Action>
       </TreeNodesModel>

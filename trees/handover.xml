@@ -156,7 +156,7 @@
       <input_port name="regions" type="Regions">cells, masks and world-frame clouds of both regions</input_port>
       <output_port name="ranking" type="GraspRanking">robot-region grasps, best first</output_port>
       <output_port name="grasp_cursor" type="int">next index into the ranking for plan-grasp</output_port>
-      <output_port name="grasp_attempts" type="list[dict]">every grasp tried, with why it failed</output_port>
+      <output_port name="grasp_attempts" type="tuple[GraspAttempt, ...]">every grasp tried, with why it failed</output_port>
       <output_port name="grasp_source" type="dict">the grasp back end asked for, the one used, why, and its wall s</output_port>
       <output_port name="grasp_candidates" type="list[Grasp]">the candidates ranked (the ranking's indices refer to it)</output_port>
     </Action>
@@ -164,14 +164,14 @@
       <input_port name="ranking" type="GraspRanking">robot-region grasps, best first</input_port>
       <output_port name="grasp_plan" type="GraspPlan">the chosen grasp and its three trajectories</output_port>
       <output_port name="grasp_cursor" type="int">next index into the ranking for plan-grasp</output_port>
-      <output_port name="grasp_attempts" type="list[dict]">every grasp tried, with why it failed</output_port>
+      <output_port name="grasp_attempts" type="tuple[GraspAttempt, ...]">every grasp tried, with why it failed</output_port>
     </Action>
     <Action ID="ExecuteGrasp">
       <input_port name="grasp_plan" type="GraspPlan">the chosen grasp and its three trajectories</input_port>
-      <inout_port name="grasp_attempts" type="list[dict]">every grasp tried, with why it failed</inout_port>
+      <inout_port name="grasp_attempts" type="tuple[GraspAttempt, ...]">every grasp tried, with why it failed</inout_port>
     </Action>
     <Action ID="VerifyHeld">
-      <inout_port name="grasp_attempts" type="list[dict]">every grasp tried, with why it failed</inout_port>
+      <inout_port name="grasp_attempts" type="tuple[GraspAttempt, ...]">every grasp tried, with why it failed</inout_port>
       <input_port name="grasp_plan" type="GraspPlan">the chosen grasp and its three trajectories</input_port>
       <input_port name="ranking" type="GraspRanking">robot-region grasps, best first</input_port>
       <output_port name="grasp_cursor" type="int">next index into the ranking for plan-grasp</output_port>
@@ -191,16 +191,16 @@
       <input_port name="observation" type="ObjectObservation">mask, box and world-frame cloud of the object</input_port>
       <input_port name="grasp_plan" type="GraspPlan">the chosen grasp and its three trajectories</input_port>
       <input_port name="person" type="HumanKeypoints">the latest tracked person</input_port>
-      <output_port name="delivery" type="dict">re-targets made during deliver, goals skipped and why, largest shift</output_port>
+      <output_port name="delivery" type="Delivery">re-targets, goals skipped and why, largest shift, a hold on the way</output_port>
       <output_port name="carry" type="JointTrajectory">the delivery's latest plan (the carry, then each re-target)</output_port>
     </Action>
     <Action ID="ReleaseOnPull">
       <input_port name="target" type="HandoverTarget">the handover pose (moved with the hand during deliver)</input_port>
-      <input_port name="delivery" type="dict">re-targets made during deliver, goals skipped and why, largest shift</input_port>
-      <output_port name="release" type="dict">baseline, peak pull and when the gripper opened</output_port>
+      <input_port name="delivery" type="Delivery">re-targets, goals skipped and why, largest shift, a hold on the way</input_port>
+      <output_port name="release" type="Release">baseline, peak pull, when the gripper opened or why it did not</output_port>
     </Action>
     <Action ID="Retreat">
-      <output_port name="retreat" type="dict">whether the arm got home, or why it stayed where it was</output_port>
+      <output_port name="retreat" type="RetreatOutcome">whether the arm got home, or why it stayed where it was</output_port>
       <input_port name="back_off" type="double" default="0.08">m, along the tool axis away from the object, before going home</input_port>
     </Action>
   </TreeNodesModel>

@@ -1,0 +1,157 @@
+"""What the leaves hand each other, and the session, through the blackboard: frozen records.
+
+Each record is written by one leaf and read by the next ones and by the session's result; none
+is changed in place (a leaf that learns more writes a new record), so a reader can keep one
+and an observer (the recorder) sees every new value. ``to_json`` gives each record's place in
+a session's JSON. Frames: world, m; forces N; joint positions rad; times s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+__all__ = ["Delivery", "GraspAttempt", "Release", "RetreatOutcome"]
+
+AttemptStage = Literal["plan", "execute", "verify"]
+
+
+@dataclass(frozen=True)
+class GraspAttempt:
+    """One grasp tried and what came of it.
+
+    Parameters
+    ----------
+    stage
+        ``plan`` (Plan grasp), ``execute`` (Execute grasp, in ``phase``) or ``verify``
+        (Verify held).
+    reason
+        ``"planned"`` for a plan found, otherwise why it failed.
+    rank
+        The grasp's place in the ranking (planning attempts).
+    phase
+        The move that failed (execution attempts): ``open``, ``to_pre``, ``approach``, ...
+    """
+
+    stage: AttemptStage
+    reason: str
+    rank: int | None = None
+    phase: str | None = None
+
+    @property
+    def planned(self) -> bool:
+        return self.stage == "plan" and self.reason == "planned"
+
+    @property
+    def executed(self) -> bool:
+        """The arm went for this grasp (its execution or the check after it failed)."""
+        return self.stage in ("execute", "verify")
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {} if self.rank is None else {"rank": self.rank}
+        out["stage"] = f"execute ({self.phase})" if self.stage == "execute" else self.stage
+        out["reason"] = self.reason
+        return out
+
+
+@dataclass(frozen=True)
+class Delivery:
+    """How the carry went (Deliver), and what Release on pull needs of it.
+
+    Parameters
+    ----------
+    retargets
+        Goals moved with the person's hand.
+    skipped
+        Goals that could not be served, counted by reason.
+    peak_shift_m
+        The largest hand displacement followed, m.
+    taken_early
+        The person took hold on the way and the arm stopped there.
+    force_before_hold
+        The wrist force just before their pull, world frame, N; None when nobody took hold.
+    q_before_hold
+        The arm's joint positions then, rad.
+    """
+
+    retargets: int = 0
+    skipped: Mapping[str, int] = field(default_factory=dict)
+    peak_shift_m: float = 0.0
+    taken_early: bool = False
+    force_before_hold: tuple[float, ...] | None = None
+    q_before_hold: tuple[float, ...] | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"retargets": self.retargets, "skipped": dict(self.skipped),
+                               "peak_shift_m": self.peak_shift_m}
+        if self.force_before_hold is not None:
+            out["force_before_hold"] = list(self.force_before_hold)
+            out["q_before_hold"] = None if self.q_before_hold is None \
+                else list(self.q_before_hold)
+        if self.taken_early:
+            out["taken_early"] = True
+        return out
+
+
+@dataclass(frozen=True)
+class Release:
+    """What Release on pull did.
+
+    Parameters
+    ----------
+    opened
+        The gripper opened.
+    peak_pull
+        The largest force change from the reference seen, N.
+    taken_during_carry
+        The person took hold during the carry.
+    not_a_pull
+        Why the last force change above the threshold was not taken for a pull ("" if none).
+    baseline
+        The reference force, world frame, N (when opened).
+    baseline_source
+        ``still`` or ``before the person's hold``.
+    opened_at
+        Platform time of the opening, s.
+    pulled_out
+        The object came out of the fingers before they opened.
+    cleared_after_s
+        How long the arm waited, open, for the object to leave the fingers, s.
+    pull_alignment
+        Cosine between the pull that opened the gripper and the person's pull direction.
+    """
+
+    opened: bool
+    peak_pull: float
+    taken_during_carry: bool = False
+    not_a_pull: str = ""
+    baseline: tuple[float, ...] | None = None
+    baseline_source: str = "still"
+    opened_at: float | None = None
+    pulled_out: bool = False
+    cleared_after_s: float | None = None
+    pull_alignment: float | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"opened": self.opened, "peak_pull": self.peak_pull,
+                               "taken_during_carry": self.taken_during_carry}
+        if not self.opened:
+            out["not_a_pull"] = self.not_a_pull
+            return out
+        out.update(baseline=None if self.baseline is None else list(self.baseline),
+                   baseline_source=self.baseline_source, opened_at=self.opened_at,
+                   pulled_out=self.pulled_out, cleared_after_s=self.cleared_after_s,
+                   pull_alignment=self.pull_alignment)
+        return out
+
+
+@dataclass(frozen=True)
+class RetreatOutcome:
+    """Whether the arm got home after the handover (or a safe abort), and if not why."""
+
+    retreated: bool
+    reason: str = ""
+
+    def to_json(self) -> dict[str, Any]:
+        return {"retreated": self.retreated, "reason": self.reason}
