@@ -4,17 +4,37 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, get_args
 
 import typer
 from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from executive.config import PersonBehaviour
+
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Robot-to-human handover executive.")
 err = Console(stderr=True)
 out = Console()
+#: The simulated person's behaviours, as the configuration defines them (README, --help and
+#: the error message all list these).
+PERSON_BEHAVIOURS: tuple[str, ...] = get_args(PersonBehaviour)
+
+
+def _show_version(value: bool) -> None:
+    if value:
+        from executive.version import version_line
+
+        out.print(version_line(), highlight=False, markup=False)
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _main(version: Annotated[bool, typer.Option(
+        "--version", callback=_show_version, is_eager=True,
+        help="print the version (and the git commit of a checkout) and exit")] = False) -> None:
+    """Robot-to-human handover executive."""
 
 
 def _validation_message(exc: Exception) -> str:
@@ -148,8 +168,8 @@ def run(
     instance: Annotated[int, typer.Option(min=0, help="which instance of the category")] = 0,
     gui: Annotated[bool, typer.Option(help="open the pybullet window")] = False,
     json_path: Annotated[Path | None, typer.Option("--json", help="write the result here")] = None,
-    person: Annotated[str, typer.Option(help="cooperative | never_pull | walk_away | absent")
-                      ] = "cooperative",
+    person: Annotated[str, typer.Option(help="the simulated person: " + " | ".join(
+        PERSON_BEHAVIOURS))] = "cooperative",
     pull_force: Annotated[float, typer.Option(min=0.0, max=80.0, help="person's pull, N")] = 12.0,
     grounder: Annotated[str, typer.Option(
         help="oracle | vlm | geometric | auto (the VLM when one is configured, else geometric)")
@@ -157,7 +177,9 @@ def run(
     vlm_base_url: Annotated[str | None, typer.Option(
         envvar="HANDOVER_VLM_BASE_URL",
         help="OpenAI-compatible API root, e.g. http://127.0.0.1:8000/v1")] = None,
-    vlm_model: Annotated[str, typer.Option(envvar="HANDOVER_VLM_MODEL")] = "gpt-4o",
+    vlm_model: Annotated[str, typer.Option(
+        envvar="HANDOVER_VLM_MODEL", help="the VLM's model name, as its API knows it")
+    ] = "gpt-4o",
     vlm_key_env: Annotated[str, typer.Option(
         help="environment variable holding the VLM's API key")] = "HANDOVER_VLM_API_KEY",
     vlm_timeout: Annotated[float, typer.Option(min=0.1, max=300.0,
@@ -205,6 +227,9 @@ def run(
     table_top: Annotated[float, typer.Option(
         min=-1.0, max=1.0, help="gen3: z of the table surface in the arm's base frame, m")
     ] = 0.0,
+    strict: Annotated[bool, typer.Option(
+        help="exit 1 on any safety finding (a speed, separation or contact violation, or a "
+             "protective stop), even when the person took the object")] = False,
 ) -> None:
     """Run one handover session: in simulation (default) or on a real Gen3."""
     hardware = None
@@ -233,14 +258,11 @@ def run(
     if viewer and record is None:
         raise typer.BadParameter("--viewer streams the recording: give --record DIR too",
                                  param_hint="--viewer")
-    from typing import get_args
-
     from pydantic import ValidationError
 
     from executive.config import (
         GraspBackend,
         GrounderName,
-        PersonBehaviour,
         PersonConfig,
         SelectionMode,
         SessionConfig,
@@ -266,12 +288,10 @@ def run(
         raise typer.BadParameter(
             f"unknown selection {selection!r}; known: {', '.join(get_args(SelectionMode))}",
             param_hint="--selection")
-    if person not in get_args(PersonBehaviour):
+    if person not in PERSON_BEHAVIOURS:
         raise typer.BadParameter(
-            f"unknown person behaviour {person!r}; known: {', '.join(get_args(PersonBehaviour))}",
+            f"unknown person behaviour {person!r}; known: {', '.join(PERSON_BEHAVIOURS)}",
             param_hint="--person")
-    from executive.session import run_simulated
-
     try:
         cfg = SessionConfig(
             object=object, instance=instance, seed=seed,
@@ -292,8 +312,12 @@ def run(
             cfg.vlm.check_api_key()
         except ValueError as exc:
             raise typer.BadParameter(str(exc), param_hint="--vlm-key-env") from None
+    from executive.run_summary import LeafClock
+
+    leaf_clock = LeafClock()
     with err.status("starting the simulated cell", spinner="dots") as status:
         def progress(session: Any) -> None:
+            leaf_clock.after_tick(session)
             step, message = session.current_step()
             if step:
                 status.update(f"[bold]{step}[/bold] {escape(message[:70])} "
@@ -302,37 +326,14 @@ def run(
         if hardware is not None:
             result = _run_gen3(cfg, hardware, record, progress)
         else:
-            result = run_simulated(cfg, record=record, on_tick=progress, viewer=viewer,
-                                   faults=fault_specs)
+            result = _run_simulated(cfg, record, progress, viewer, fault_specs, leaf_clock)
     title = f"handover: {object} on the Gen3 at {robot_ip}" if hardware is not None else \
         f"handover: {object} (instance {instance}, seed {seed})"
-    table = Table(title=title)
-    for col in ("step", "status", "duration [s]", "detail"):
-        table.add_column(col)
-    for name, rec in result.steps.items():
-        d = rec.duration
-        table.add_row(name, rec.status, "-" if d is None else f"{d:.2f}", rec.message)
-    err.print(table)
-    for attempt in result.grounding_attempts:
-        verdict = "ok" if attempt["ok"] else attempt["reason"]
-        err.print(f"  grounder {attempt['grounder']} #{attempt['attempt']} "
-                  f"({attempt['wall_s']:.2f} s): {verdict}", highlight=False, markup=False)
-    if result.safety is not None:
-        s = result.safety
-        near = s["min_body_distance_m"]
-        err.print(f"  near the person: peak tool speed {s['peak_tool_speed_near_person_m_s']:.3f}"
-                  f" m/s measured, {s['peak_commanded_speed_near_person_m_s']:.3f} m/s commanded"
-                  f" (limit {s['limits']['reduced_speed_m_s']:.2f}); closest to the body "
-                  f"{'-' if near is None else f'{near:.3f} m'}; "
-                  f"{len(s['violations'])} violations, {len(result.protective_stops)} "
-                  "protective stops", highlight=False, markup=False)
-    if result.delivery and result.delivery.retargets:
-        err.print(f"  followed the hand: {result.delivery.retargets} re-targets, up to "
-                  f"{result.delivery.peak_shift_m:.2f} m", highlight=False, markup=False)
+    findings = _print_summary(result, title, leaf_clock)
     for fault in result.faults:
         when = f"fired at {fault['fired_at_s']:.2f} s" if fault["fired"] else "never fired"
         err.print(f"  fault {fault['kind']} ({fault['when']}): {when}, acted "
-                  f"{fault['occurrences']} times", highlight=False, markup=False)
+                  f"{_plural(fault['occurrences'], 'time')}", highlight=False, markup=False)
     if record is not None:
         err.print(f"session files in {record}")
     if json_path is not None:
@@ -341,11 +342,78 @@ def run(
     clock = "platform time" if hardware is not None else "simulated"
     line = f"{result.outcome}: {result.reason} ({result.sim_time:.1f} s {clock}, " \
            f"{result.wall_time:.1f} s wall)"
+    if strict and findings:
+        err.print(line)
+        err.print(f"--strict: {_plural(findings, 'safety finding')} (violations and "
+                  "protective stops, listed above)", highlight=False, markup=False)
+        raise typer.Exit(1)
     if result.outcome == "success":
         out.print(line)
         raise typer.Exit(0)
     err.print(line)
     raise typer.Exit(1)
+
+
+def _plural(n: int, word: str) -> str:
+    from executive.run_summary import plural
+
+    return plural(n, word)
+
+
+def _run_simulated(cfg: Any, record: Path | None, progress: Any, viewer: bool,
+                   fault_specs: list[Any], leaf_clock: Any) -> Any:
+    """`executive.session.run_simulated`, with the leaf clock on the tree before its first
+    tick."""
+    from executive.session import run_recorded, simulated_session
+
+    if fault_specs:
+        from executive.faults.episode import configure
+
+        cfg = configure(cfg, fault_specs)
+    return run_recorded(
+        cfg, lambda recorder: leaf_clock.attach(simulated_session(cfg, recorder, fault_specs)),
+        record, progress, viewer)
+
+
+def _print_summary(result: Any, title: str, leaf_clock: Any) -> int:
+    """Every leaf that ran, the regions' cells, grounding and safety; returns the number of
+    safety findings."""
+    from rich import box
+
+    from executive.run_summary import leaf_rows, region_cells, safety_report
+    from trees.handover import STEPS
+
+    # no inner borders: the detail keeps some room at 80 columns
+    table = Table(title=title, box=box.SIMPLE_HEAD, pad_edge=False)
+    table.add_column("leaf", no_wrap=True)
+    table.add_column("ended", no_wrap=True)
+    table.add_column("runs", justify="right", no_wrap=True)
+    for name in ("start", "sim", "wall"):  # units under the name: narrow columns
+        table.add_column(escape(f"{name}\n[s]"), justify="right", no_wrap=True)
+    table.add_column("detail", overflow="fold", min_width=16)
+    cells = region_cells(result.grounding_attempts)
+    for row in leaf_rows(result.tree, result.transitions, leaf_clock.walls, STEPS):
+        detail = row.message
+        if row.name == "Ground regions" and cells:
+            detail = cells
+        table.add_row(("  " * row.depth) + row.name, row.status, str(row.runs),
+                      "-" if row.start is None else f"{row.start:.2f}", f"{row.sim_s:.2f}",
+                      "-" if row.wall_s is None else f"{row.wall_s:.2f}", escape(detail))
+    err.print(table)
+    err.print("  start, sim: simulated s (its first start, its time running); wall: real s",
+              highlight=False, markup=False)
+    for attempt in result.grounding_attempts:
+        verdict = "ok" if attempt["ok"] else attempt["reason"]
+        err.print(f"  grounder {attempt['grounder']} #{attempt['attempt']} "
+                  f"({attempt['wall_s']:.2f} s): {verdict}", highlight=False, markup=False)
+    lines, findings = safety_report(result)
+    for text in lines:
+        err.print(text, highlight=False, markup=False)
+    if result.delivery and result.delivery.retargets:
+        err.print(f"  followed the hand: {_plural(result.delivery.retargets, 're-target')}, "
+                  f"up to {result.delivery.peak_shift_m:.2f} m", highlight=False,
+                  markup=False)
+    return findings
 
 
 def _hardware_config(sim_only: dict[str, Any], **given: Any) -> Any:
@@ -588,7 +656,7 @@ def serve(
     host: Annotated[str, typer.Option(
         help="address to listen on; anything but 127.0.0.1/localhost/::1 lets other machines "
              "reach the robot (the token still guards it)")] = "127.0.0.1",
-    port: Annotated[int, typer.Option(min=1, max=65535)] = 8765,
+    port: Annotated[int, typer.Option(min=1, max=65535, help="TCP port to listen on")] = 8765,
     token: Annotated[str | None, typer.Option(
         envvar="HANDOVER_SERVICE_TOKEN",
         help="the API token; default: a random one, printed at start")] = None,

@@ -17,6 +17,7 @@ from __future__ import annotations
 import shutil
 import subprocess
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import py_trees
@@ -299,3 +300,72 @@ def replay_at(structure: list[dict[str, Any]], transitions: Iterable[Transition]
     else:
         header = f"t = {t:.3f} s, tick 0 (before the first transition)"
     return header + "\n" + render_structure(structure, statuses_at(ordered, t), "unicode")
+
+
+# --------------------------------------------------------------------------- activity
+
+@dataclass
+class NodeActivity:
+    """How often a node ran and for how long, from its transitions."""
+
+    runs: int = 0  # times it started: went RUNNING, or finished in the tick it was ticked
+    successes: int = 0
+    failures: int = 0
+    halts: int = 0  # RUNNING, then INVALID: halted by a parent, an abort or an e-stop
+    sim_s: float = 0.0  # simulated time spent RUNNING, s
+    first_start: float | None = None  # platform time of its first start, s
+    running_since: float | None = None  # while it is RUNNING at the log's end
+    status: str = "INVALID"  # after the last transition
+    # how its last run ended: SUCCESS, FAILURE, HALTED, or RUNNING while it still runs (a
+    # finished node that a parent resets to INVALID keeps its result here)
+    outcome: str = "INVALID"
+    message: str = ""
+
+    def as_json(self) -> dict[str, Any]:
+        return {"runs": self.runs, "successes": self.successes, "failures": self.failures,
+                "halts": self.halts, "sim_s": self.sim_s, "first_start": self.first_start,
+                "outcome": self.outcome, "running": self.running_since is not None}
+
+
+def node_activity(transitions: Iterable[Transition],
+                  t_end: float | None = None) -> dict[str, NodeActivity]:
+    """Each node's runs and simulated time RUNNING, from a transitions log in time order.
+
+    A run starts when a node goes RUNNING (or goes straight to SUCCESS or FAILURE from
+    another status: it ran within one tick, for no simulated time) and ends at SUCCESS,
+    FAILURE or INVALID (halted). A node still RUNNING at the end is counted up to ``t_end``
+    (platform time [s]) when given. The log holds changes only: a node that succeeds again in
+    the tick after a success leaves no entry, and is not counted again.
+    """
+    out: dict[str, NodeActivity] = {}
+    for tr in transitions:
+        a = out.setdefault(tr.path, NodeActivity())
+        running = a.running_since is not None
+        if tr.new == "RUNNING" and not running:
+            a.runs += 1
+            a.running_since = tr.t
+            a.outcome = "RUNNING"
+        elif tr.new in ("SUCCESS", "FAILURE"):
+            if running:
+                a.sim_s += tr.t - float(a.running_since or 0.0)
+            else:
+                a.runs += 1
+            a.running_since = None
+            a.outcome = tr.new
+            if tr.new == "SUCCESS":
+                a.successes += 1
+            else:
+                a.failures += 1
+        elif tr.new == "INVALID" and running:
+            a.sim_s += tr.t - float(a.running_since or 0.0)
+            a.running_since = None
+            a.halts += 1
+            a.outcome = "HALTED"
+        if a.first_start is None and tr.new != "INVALID":
+            a.first_start = tr.t
+        a.status, a.message = tr.new, tr.message
+    if t_end is not None:
+        for a in out.values():
+            if a.running_since is not None:
+                a.sim_s += max(0.0, t_end - a.running_since)
+    return out

@@ -89,3 +89,53 @@ def test_tree_formats(tmp_path) -> None:
 def test_viewer_needs_a_recording() -> None:
     proc = run_cli("run", "--object", "mug", "--viewer")
     assert proc.returncode != 0 and "--record" in proc.stderr
+
+
+def test_person_behaviours_agree_in_readme_help_and_error() -> None:
+    import re
+    from pathlib import Path
+    from typing import get_args
+
+    from executive.config import PersonBehaviour
+
+    known = list(get_args(PersonBehaviour))
+    assert {"pushes", "lifts"} <= set(known)
+    readme = Path(__file__).resolve().parents[1].joinpath("README.md").read_text()
+    listed = re.search(r"`--person\s+([a-z_|]+)`", readme)
+    assert listed is not None and listed.group(1).split("|") == known
+    env = {**__import__("os").environ, "COLUMNS": "400"}
+    helped = subprocess.run([sys.executable, "-m", "executive.cli", "run", "--help"],
+                            capture_output=True, text=True, timeout=120, env=env).stdout
+    assert "the simulated person: " + " | ".join(known) in " ".join(helped.split())
+    proc = subprocess.run([sys.executable, "-m", "executive.cli", "run", "--object", "mug",
+                           "--person", "ghost"], capture_output=True, text=True, timeout=120,
+                          env=env)
+    assert "known: " + ", ".join(known) in " ".join((proc.stderr + proc.stdout).split())
+
+
+def test_version_and_option_help() -> None:
+    proc = run_cli("--version")
+    assert proc.returncode == 0 and proc.stdout.startswith("handover-executive ")
+    env = {**__import__("os").environ, "COLUMNS": "400"}
+    helped = subprocess.run([sys.executable, "-m", "executive.cli", "run", "--help"],
+                            capture_output=True, text=True, timeout=120, env=env).stdout
+    assert "the VLM's model name" in helped and "--strict" in helped
+    helped = subprocess.run([sys.executable, "-m", "executive.cli", "serve", "--help"],
+                            capture_output=True, text=True, timeout=120, env=env).stdout
+    assert "TCP port to listen on" in helped
+
+
+@pytest.mark.integration
+def test_run_lists_every_leaf_with_sim_and_wall_seconds() -> None:
+    env = {**__import__("os").environ, "COLUMNS": "160"}
+    proc = subprocess.run([sys.executable, "-m", "executive.cli", "run", "--object", "mug",
+                           "--grounder", "oracle", "--strict"], capture_output=True, text=True,
+                          timeout=600, env=env)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    text = proc.stderr
+    for leaf in ("Go to observe", "Perceive", "Make prompt", "Select grasp", "Plan grasp",
+                 "Execute grasp", "Verify held", "Deliver", "Release on pull", "Retreat"):
+        assert f" {leaf} " in text, leaf
+    assert "[s]" in text and "wall" in text and "sim" in text
+    assert "person's cells" in text
+    assert "0 violations, 0 protective stops" in text
