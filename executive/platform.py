@@ -160,3 +160,6 @@ class Platform(ABC):
     def facts(self) -> dict[str, object]:
         """Ground truth a simulation can report (who holds the object, ...); empty on hardware."""
         return {}
+
+    def close(self) -> None:  # noqa: B027 - a no-op default, not abstract: most hold nothing
+        """Release the platform's resources; idempotent. The default holds none."""

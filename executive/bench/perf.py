@@ -151,7 +151,7 @@ def _measure_episode(name: str, repeats: int) -> dict[str, Any]:
         if leaf is not None and result.outcome == "success":
             pose = timed(leaf.job(), repeats)
     finally:
-        platform.close()  # type: ignore[attr-defined]
+        platform.close()
     return {"ticks": ticks, "ticks_jobs": ticks_jobs, "outcome": f"{name}: {result.outcome}",
             "wall": result.wall_time, "sim": result.sim_time, "pose": pose,
             "latency": (first[0][0] - w0, first[0][1] - s0) if first else None}

@@ -17,9 +17,9 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol, cast
 
 import httpx
 import numpy as np
@@ -40,6 +40,19 @@ VLM_KINDS = ("vlm_timeout", "vlm_garbage", "vlm_out_of_range", "vlm_rate_limit")
 # kinds that act on the simulated world, and the simulation hook each needs
 SIM_HOOKS = {"grasp_slip": "set_object_friction", "knocked_over": "push_object"}
 GARBAGE_REPLY = "I am sorry, I cannot tell which parts of this object a person would hold."
+
+
+class SimulationHooks(Protocol):
+    """What the simulated platform (`PyBulletPlatform`) offers beyond the seam, for the faults
+    that act on the simulated world and the monitors that watch each step."""
+
+    def set_object_friction(self, lateral: float) -> None: ...
+
+    def object_friction(self) -> float: ...
+
+    def push_object(self, force: FloatArray, duration: float) -> None: ...
+
+    def add_step_hook(self, hook: Callable[[], None]) -> None: ...
 
 
 @dataclass
@@ -286,7 +299,8 @@ def _depth_holes(frame: RGBDFrame, fraction: float, rng: np.random.Generator,
 
 
 class FaultyPlatform(Platform):
-    """``inner`` with the injector's faults applied; everything else passes through."""
+    """``inner`` with the injector's faults applied; the rest of the seam, `close` and the
+    simulation's hooks pass through."""
 
     def __init__(self, inner: Platform, injector: FaultInjector) -> None:
         self.inner = inner
@@ -295,9 +309,6 @@ class FaultyPlatform(Platform):
         self._guard_paused = False  # the executive's own protective stop
         self._stalled = False
         self._stall_time = 0.0  # s the arm was held by a stall (not a protective stop)
-
-    def __getattr__(self, name: str) -> Any:  # close(), add_step_hook(), sim internals
-        return getattr(self.inner, name)
 
     # --- clock -------------------------------------------------------------------------------
     def now(self) -> float:
@@ -430,8 +441,36 @@ class FaultyPlatform(Platform):
     def people(self) -> list[HumanKeypoints]:
         return self.inner.people()
 
+    # --- helpers and life cycle --------------------------------------------------------------
+    def arm_still(self, tol: float = 0.01) -> bool:
+        return self.inner.arm_still(tol)
+
     def facts(self) -> dict[str, object]:
         return self.inner.facts()
+
+    def close(self) -> None:
+        self.inner.close()
+
+    # --- the simulation's hooks: ``inner``'s own, AttributeError on a platform without them --
+    @property
+    def _hooks(self) -> SimulationHooks:
+        return cast(SimulationHooks, self.inner)
+
+    @property
+    def set_object_friction(self) -> Callable[[float], None]:
+        return self._hooks.set_object_friction
+
+    @property
+    def object_friction(self) -> Callable[[], float]:
+        return self._hooks.object_friction
+
+    @property
+    def push_object(self) -> Callable[[FloatArray, float], None]:
+        return self._hooks.push_object
+
+    @property
+    def add_step_hook(self) -> Callable[[Callable[[], None]], None]:
+        return self._hooks.add_step_hook
 
 
 def _direction(v: Any) -> FloatArray:
