@@ -167,8 +167,11 @@ class LocalBackend:
                 while pending and len(running) < self.workers:
                     index, spec = pending.pop()
                     receiver, sender = self._ctx.Pipe(duplex=False)
-                    process = self._ctx.Process(target=_child, args=(fn, spec, sender),
-                                                name=f"episode-{index}", daemon=True)
+                    # typeshed types get_context(str) as BaseContext, which has no Process;
+                    # at run time it is always a concrete context (spawn, fork, forkserver)
+                    process = self._ctx.Process(  # type: ignore[attr-defined]
+                        target=_child, args=(fn, spec, sender),
+                        name=f"episode-{index}", daemon=True)
                     process.start()
                     sender.close()  # else the parent's copy keeps the pipe open past its death
                     start = time.monotonic()
