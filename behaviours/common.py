@@ -1,8 +1,9 @@
 """What every handover leaf shares: the blackboard keys, platform access, failure reasons and
 non-blocking work.
 
-Leaves get the platform and the session configuration in ``setup(**kwargs)`` so a tree can be
-built and drawn without a robot. An exception inside a leaf never escapes: it becomes FAILURE
+Leaves get the platform, the configuration and the shared planning state as one
+`behaviours.context.LeafContext` in ``setup(context=...)``, so a tree can be built and drawn
+without a robot. An exception inside a leaf never escapes: it becomes FAILURE
 with its message as the reason on the blackboard.
 """
 
@@ -19,12 +20,14 @@ import numpy as np
 import py_trees
 from py_trees.common import Access, Status
 
+from behaviours.context import LeafContext
 from executive.backends import Backends
 from executive.config import SessionConfig
 from executive.platform import Platform, PlatformError
 from motion.collision import CollisionScene
 from motion.exceptions import MotionError
 from motion.grasp_plan import GraspPlan
+from motion.robot import RobotModel
 from motion.speed_zone import SpeedZone
 from perception.exceptions import PerceptionError
 from perception.pointcloud import filled_object_cloud
@@ -122,17 +125,35 @@ class HandoverLeaf(py_trees.behaviour.Behaviour):
             self.bb.register_key(key=key, access=Access.WRITE)
         self._platform: Platform | None = None
         self._config: SessionConfig | None = None
+        self._context: LeafContext | None = None
+        self._scene: CollisionScene | None = None
+        self._zone: SpeedZone | None = None
+        self._backends = Backends()
 
     def setup(self, **kwargs: Any) -> None:
-        platform = kwargs.get("platform")
-        config = kwargs.get("config")
-        if platform is None or config is None:
-            raise ValueError(f"{self.name}: setup needs platform= and config=")
-        self._platform = platform
-        self._config = config
-        self._scene: CollisionScene | None = kwargs.get("scene")
-        self._zone: SpeedZone | None = kwargs.get("zone")
-        self._backends: Backends = kwargs.get("backends") or Backends()
+        # py_trees hands every node the same keyword arguments: ours is one typed object
+        context = kwargs.get("context")
+        if not isinstance(context, LeafContext):
+            raise TypeError(f"{self.name}: setup needs context=LeafContext(...), got "
+                            f"{type(context).__name__}")
+        self._context = context
+        self._platform = context.platform
+        self._config = context.config
+        self._scene = context.scene
+        self._zone = context.zone
+        self._backends = context.backends
+
+    @property
+    def robot(self) -> RobotModel:
+        """The arm's kinematic model."""
+        if self._context is None or self._context.robot is None:
+            raise RuntimeError(f"{self.name}: setup needs a context with a robot")
+        return self._context.robot
+
+    @property
+    def table_top(self) -> float:
+        """Height of the table top, world frame, m."""
+        return 0.0 if self._context is None else self._context.table_top
 
     @property
     def platform(self) -> Platform:

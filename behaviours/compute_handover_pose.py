@@ -11,7 +11,6 @@ from py_trees.common import Status
 from behaviours.common import AsyncLeaf, held_points_tool
 from motion.grasp_plan import CARRY_IGNORE
 from motion.ik import IKOptions, solve_ik
-from motion.robot import RobotModel
 from perception.handover_pose import compute_handover_target
 from perception.types import FloatArray, HandoverTarget
 
@@ -19,10 +18,6 @@ from perception.types import FloatArray, HandoverTarget
 class ComputeHandoverPose(AsyncLeaf):
     reads = ("person", "regions", "grasp_plan", "observation")
     writes = ("target",)
-
-    def setup(self, **kwargs: Any) -> None:
-        super().setup(**kwargs)
-        self.robot: RobotModel = kwargs["robot"]
 
     def job(self) -> Callable[[], Any]:
         person = self.bb.person

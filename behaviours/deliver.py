@@ -22,7 +22,6 @@ business (`executive/guard.py`): it holds the arm, and the goal is not followed 
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 from py_trees.common import Status
@@ -35,7 +34,6 @@ from motion.exceptions import MotionError
 from motion.grasp_plan import CARRY_IGNORE, plan_carry
 from motion.ik import IKOptions, solve_ik
 from motion.retarget import JointRetargeter, RetargetOptions
-from motion.robot import RobotModel
 from motion.speed_zone import retarget_within_zone
 from perception.pull_detection import PullDetector, PullDetectorOptions, PullSample
 from perception.types import FloatArray, HumanKeypoints
@@ -56,10 +54,6 @@ MOVING_SHIFT = 25.0  # N/rad
 class Deliver(HandoverLeaf):
     reads = ("target", "observation", "grasp_plan", "person")
     writes = ("target", "delivery", "carry")
-
-    def setup(self, **kwargs: Any) -> None:
-        super().setup(**kwargs)
-        self.robot: RobotModel = kwargs["robot"]
 
     def initialise(self) -> None:
         self._started = False

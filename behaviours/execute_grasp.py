@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from py_trees.common import Status
 
@@ -12,7 +10,6 @@ from behaviours.records import GraspAttempt
 from motion.exceptions import TrackingError
 from motion.grasp_plan import GraspPlanOptions, plan_lift
 from motion.planning_scene import TARGET
-from motion.robot import RobotModel
 from motion.trajectory import JointTrajectory
 
 _PHASES = ("open", "to_pre", "approach", "close", "lift")
@@ -24,10 +21,6 @@ class ExecuteGrasp(HandoverLeaf):
 
     # the arm may end the approach this far off its plan (fingers pressing on the object)
     replan_tolerance = 0.02  # rad
-
-    def setup(self, **kwargs: Any) -> None:
-        super().setup(**kwargs)
-        self.robot: RobotModel = kwargs["robot"]
 
     def initialise(self) -> None:
         self._lift: JointTrajectory | None = None

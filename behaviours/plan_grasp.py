@@ -18,16 +18,11 @@ from behaviours.common import AsyncLeaf
 from behaviours.records import GraspAttempt
 from motion.exceptions import MotionError
 from motion.grasp_plan import GraspPlan, GraspPlanOptions, plan_grasp
-from motion.robot import RobotModel
 
 
 class PlanGrasp(AsyncLeaf):
     reads = ("ranking",)
     writes = ("grasp_plan", "grasp_cursor", "grasp_attempts")
-
-    def setup(self, **kwargs: Any) -> None:
-        super().setup(**kwargs)
-        self.robot: RobotModel = kwargs["robot"]
 
     def step(self) -> Status:
         # after a failed try the arm may still be braking: plan from where it comes to rest

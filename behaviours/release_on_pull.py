@@ -25,8 +25,6 @@ between the fingers knocks it, and the arm, about.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from py_trees.common import Status
 
@@ -65,11 +63,6 @@ PULLED_OUT_WINDOW = 0.5  # s
 class ReleaseOnPull(HandoverLeaf):
     reads = ("target", "delivery")
     writes = ("release",)
-
-    def setup(self, **kwargs: Any) -> None:
-        super().setup(**kwargs)
-        self._robot = kwargs.get("robot")
-        self._table_top = float(kwargs.get("table_top", 0.0))
 
     def initialise(self) -> None:
         self._phase = "settle"
@@ -223,9 +216,10 @@ class ReleaseOnPull(HandoverLeaf):
         person = people[0] if people else None
         bottom = None
         held = self.scene.held_points if self._scene is not None else None
-        if self._robot is not None and held is not None and len(held):
-            T = self._robot.fk(q, "tool_frame")
-            bottom = float((held @ T[:3, :3].T + T[:3, 3])[:, 2].min()) - self._table_top
+        robot = None if self._context is None else self._context.robot
+        if robot is not None and held is not None and len(held):
+            T = robot.fk(q, "tool_frame")
+            bottom = float((held @ T[:3, :3].T + T[:3, 3])[:, 2].min()) - self.table_top
         return PullSample(
             t=now, force=self.platform.wrench().force, q=q,
             handle=np.asarray(self.bb.target.hand_point, float),

@@ -12,7 +12,6 @@ from behaviours.records import RetreatOutcome
 from motion.collision import GRIPPER, HELD, PERSON_HAND
 from motion.exceptions import MotionError, PlanningError
 from motion.grasp_plan import plan_carry
-from motion.robot import RobotModel
 from motion.trajectory import TrajectoryOptions, cartesian_line, time_optimal
 
 # the receiving hand and its forearm may still be at the object: moving away from them is safe
@@ -35,10 +34,6 @@ class Retreat(HandoverLeaf):
     def __init__(self, name: str, back_off: float = 0.08) -> None:
         super().__init__(name)
         self.back_off = back_off
-
-    def setup(self, **kwargs: Any) -> None:
-        super().setup(**kwargs)
-        self.robot: RobotModel = kwargs["robot"]
 
     def initialise(self) -> None:
         # already at the observation pose (a first look): nothing to do, not even backing off

@@ -17,6 +17,7 @@ import py_trees
 from py_trees.common import Status
 
 from behaviours.common import NAMESPACE, wait_for_jobs
+from behaviours.context import LeafContext
 from behaviours.records import Delivery, GraspAttempt, Release, RetreatOutcome
 from executive.backends import Backends
 from executive.config import SessionConfig
@@ -156,8 +157,9 @@ class Session:
         self.zone = SpeedZone(robot, self.scene, speed_zone_options(config))
         self.guard = SeparationGuard(
             robot, GuardOptions(min_separation=config.motion.min_separation))
-        self.tree.setup(platform=platform, config=config, robot=robot, table_top=table_top,
-                        scene=self.scene, zone=self.zone, backends=backends or Backends())
+        self.tree.setup(context=LeafContext(
+            platform=platform, config=config, robot=robot, scene=self.scene, zone=self.zone,
+            table_top=table_top, backends=backends or Backends()))
         writer = py_trees.blackboard.Client(name="session", namespace=NAMESPACE)
         writer.register_key("object_name", access=py_trees.common.Access.WRITE)
         writer.object_name = config.object

@@ -14,6 +14,7 @@ import pytest
 from py_trees.common import Status
 
 from behaviours.common import NAMESPACE, wait_for_jobs
+from behaviours.context import LeafContext
 from executive.config import SessionConfig, VLMConfig
 from perception.grounding import OracleGrounder
 from perception.pointcloud import observe_object
@@ -74,7 +75,8 @@ class _Harness:
         writer.object_name = "knife"
         self.root = ground_regions(config)
         for node in self.root.iterate():
-            node.setup(platform=object(), config=config)
+            # a stand-in platform: these leaves never touch it
+            node.setup(context=LeafContext(platform=object(), config=config))  # type: ignore[arg-type]
 
     def run(self, lockstep: bool, bound: float, period: float = 0.01) -> Status:
         t0 = time.monotonic()

@@ -10,6 +10,7 @@ import py_trees
 from py_trees.common import Status
 
 from behaviours.common import NAMESPACE
+from behaviours.context import LeafContext
 from behaviours.release_on_pull import ReleaseOnPull
 from executive.config import SessionConfig
 from executive.platform import GripperState, Wrench
@@ -70,7 +71,7 @@ def _run(script: object, seconds: float = 20.0) -> tuple[Status, _Platform, Rele
     writer.target = SimpleNamespace(hand_point=HAND_POINT)
     platform = _Platform(script)
     leaf = ReleaseOnPull("Release on pull")
-    leaf.setup(platform=platform, config=SessionConfig(), scene=_SCENE)
+    leaf.setup(context=LeafContext(platform=platform, config=SessionConfig(), scene=_SCENE))
     status = Status.RUNNING
     while platform.t < seconds:
         leaf.tick_once()
