@@ -24,3 +24,17 @@ def episode(spec: EpisodeSpec) -> EpisodeResult:
                          violations=[{"kind": "speed", "t": 1.0, "detail": "x"}]
                          if spec.params.get("violate") else [],
                          sim_time=float(spec.seed))
+
+
+# What each kind ends as in `cli_episode` (kinds of the catalogue, so the CLI accepts them)
+CLI_OUTCOMES = {"estop": "safe_abort", "detector_miss": "recovered", "vlm_rate_limit": "success"}
+
+
+def cli_episode(spec: EpisodeSpec, record_dir: str | None = None) -> EpisodeResult:
+    """A stand-in for `executive.faults.episode.run_episode` in CLI tests: no simulation, and
+    everything, wall time included, fixed by the spec (so two runs report alike)."""
+    outcome = CLI_OUTCOMES.get(spec.kind, "success")
+    return EpisodeResult(kind=spec.kind, seed=spec.seed, outcome=outcome,
+                         reason=f"{spec.kind} seed {spec.seed}", session_outcome=outcome,
+                         object="mug", sim_time=10.0 + spec.seed, wall_time=1.0 + spec.seed,
+                         digest=f"{spec.kind}-{spec.seed:04d}")

@@ -1,0 +1,281 @@
+"""Campaigns that survive: a fault campaign interrupted halfway and resumed reports as one that
+ran through; `faults report` and `bench report` rebuild the tables from the results file; the
+back end options; and (integration) the same fault episodes through Ray and the local pool."""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from typer.testing import CliRunner
+
+from executive.cli import app
+from executive.faults.campaign import (
+    EpisodeSpec,
+    campaign_rows,
+    episode_key,
+    markdown_report,
+    results_from_log,
+    results_record,
+    summarise,
+)
+from executive.runner import LocalBackend
+from executive.runner.options import skipped
+from executive.runner.progress import CampaignProgress
+from executive.runner.results import ResultsWriter, read_results
+from tests.fault_episodes import cli_episode, episode
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+
+
+def _invoke(*args: str) -> tuple[int, str]:
+    result = CliRunner().invoke(app, list(args), env={"COLUMNS": "300"})
+    return result.exit_code, _ANSI.sub("", result.output)
+
+
+def _specs() -> list[EpisodeSpec]:
+    return ([EpisodeSpec("ok", seed, {"sleep": 0.05 * (seed % 3)}) for seed in range(6)]
+            + [EpisodeSpec("raise", 0), EpisodeSpec("ok", 9, {"violate": True})])
+
+
+def _run(path: Path, specs: list[EpisodeSpec], stop_after: int | None = None,
+         resume: bool = False) -> int:
+    """Run the campaign into ``path``; stop consuming after ``stop_after`` rows."""
+    log = read_results(path, "faults") if resume else None
+    n = 0
+    with ResultsWriter(path, "faults", {}, resume=resume) as writer:
+        rows = campaign_rows(specs, episode, LocalBackend(workers=2),
+                             skipped(specs, episode_key, log))
+        for row, result in rows:
+            writer.write(results_record(row, result))
+            n += 1
+            if n == stop_after:
+                rows.close()  # as an interrupted campaign: the episodes in flight are lost
+                break
+    return n
+
+
+def _report(path: Path, specs: list[EpisodeSpec]) -> str:
+    results = results_from_log(read_results(path, "faults"), specs)
+    for r in results:  # wall times are the one thing two runs cannot share
+        r.wall_time = 0.0
+    return markdown_report(summarise(results), results)
+
+
+def test_an_interrupted_campaign_resumed_reports_as_one_that_ran_through(tmp_path: Path) -> None:
+    specs = _specs()
+    assert _run(tmp_path / "full.jsonl", specs) == len(specs)
+    assert _run(tmp_path / "part.jsonl", specs, stop_after=3) == 3
+    assert len(read_results(tmp_path / "part.jsonl").records) == 3
+    assert _run(tmp_path / "part.jsonl", specs, resume=True) == len(specs) - 3
+    part = read_results(tmp_path / "part.jsonl", "faults")
+    assert len(part.records) == len(specs) and len(part.headers) == 2
+    assert _report(tmp_path / "part.jsonl", specs) == _report(tmp_path / "full.jsonl", specs)
+    full = results_from_log(read_results(tmp_path / "full.jsonl"), specs)
+    resumed = results_from_log(part, specs)
+    assert [(r.kind, r.seed, r.outcome, r.reason) for r in resumed] == \
+        [(r.kind, r.seed, r.outcome, r.reason) for r in full]
+    assert resumed[6].outcome == "crash" and resumed[6].reason == "RuntimeError: boom 0"
+
+
+# --- the command, on stand-in episodes ---------------------------------------------------------
+
+@pytest.fixture
+def stand_in(monkeypatch: pytest.MonkeyPatch) -> None:
+    """`handover faults` runs `cli_episode` (in its children too: pickled by name)."""
+    import executive.faults.episode
+
+    monkeypatch.setattr(executive.faults.episode, "run_episode", cli_episode)
+
+
+CAMPAIGN = ("faults", "--kinds", "estop,detector_miss,vlm_rate_limit", "--seeds", "3",
+            "--workers", "2")
+
+
+def test_faults_interrupted_then_resumed_reports_as_one_run(stand_in: None, tmp_path: Path,
+                                                           monkeypatch: pytest.MonkeyPatch
+                                                           ) -> None:
+    full, part = tmp_path / "full.jsonl", tmp_path / "part.jsonl"
+    code, output = _invoke(*CAMPAIGN, "--results", str(full), "--report",
+                           str(tmp_path / "full.md"), "--json", str(tmp_path / "full.json"))
+    assert code == 0, output
+    assert "[9/9] " in output and "results in " in output  # plain lines: not a terminal
+    calls = {"n": 0}
+    original = CampaignProgress.result
+
+    def interrupt_at_4(self: CampaignProgress, *args: Any, **kwargs: Any) -> None:
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt
+        original(self, *args, **kwargs)
+
+    monkeypatch.setattr(CampaignProgress, "result", interrupt_at_4)
+    code, output = _invoke(*CAMPAIGN, "--results", str(part))
+    assert code == 130, output
+    assert f"--resume {part} continues the campaign" in output
+    assert len(read_results(part).records) == 4  # written before it was shown
+    monkeypatch.setattr(CampaignProgress, "result", original)
+    code, output = _invoke(*CAMPAIGN, "--resume", str(part), "--report",
+                           str(tmp_path / "part.md"), "--json", str(tmp_path / "part.json"))
+    assert code == 0, output
+    assert "(4 done before)" in output and "[5/9] " in output
+    assert (tmp_path / "part.md").read_text() == (tmp_path / "full.md").read_text()
+    code, output = _invoke("faults", "report", str(part), "--report", str(tmp_path / "re.md"),
+                           "--json", str(tmp_path / "re.json"))
+    assert code == 0, output
+    assert (tmp_path / "re.md").read_text() == (tmp_path / "full.md").read_text()
+    assert json.loads((tmp_path / "re.json").read_text()) == \
+        json.loads((tmp_path / "full.json").read_text())
+    assert "estop" in output and "detector_miss" in output  # the table
+
+
+def test_results_default_next_to_json(stand_in: None, tmp_path: Path) -> None:
+    code, output = _invoke("faults", "--kinds", "estop", "--seeds", "2", "--workers", "1",
+                           "--json", str(tmp_path / "c.json"))
+    assert code == 0, output
+    log = read_results(tmp_path / "c.results.jsonl", "faults")
+    assert [r["key"] for r in log.ordered()] == [
+        "estop/seed=0/object=/params={}", "estop/seed=1/object=/params={}"]
+    record = log.records[0]
+    assert record["backend"] == "local" and record["attempts"] == 1 and record["ok"]
+    assert record["peak_rss_mib"] > 0 and record["result"]["digest"].startswith("estop-")
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (("--backend", "nope"), "unknown back end 'nope'"),
+    (("--ray-address", "auto"), "--ray-address needs --backend ray"),
+    (("--resume", "/no/such/file.jsonl"), "/no/such/file.jsonl is not a file"),
+])
+def test_faults_backend_and_results_refusals(args: tuple[str, ...], message: str) -> None:
+    code, output = _invoke("faults", "--kinds", "estop", "--seeds", "1", *args)
+    assert code == 2 and message in output, output
+    assert "Traceback" not in output
+
+
+def test_ray_missing_is_one_line_and_exit_2(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)  # makes `import ray` fail
+    for command in (("faults", "--kinds", "estop", "--seeds", "1"),
+                    ("bench", "ablation", "--trials", "1", "--instances", "1", "--physical",
+                     "0", "--categories", "mug")):
+        code, output = _invoke(*command, "--backend", "ray")
+        assert code == 2, output
+        assert "--backend ray needs Ray, which is not installed: pip install -e '.[cluster]'" \
+            in output, output
+        assert "Traceback" not in output
+
+
+def test_results_that_exist_or_belong_to_another_campaign_are_refused(tmp_path: Path) -> None:
+    path = tmp_path / "r.jsonl"
+    with ResultsWriter(path, "ablation", {}):
+        pass
+    code, output = _invoke("faults", "--kinds", "estop", "--seeds", "1", "--results", str(path))
+    assert code == 2 and "holds results already" in output, output
+    code, output = _invoke("faults", "--kinds", "estop", "--seeds", "1", "--resume", str(path))
+    assert code == 2 and "not 'faults'" in output, output
+    code, output = _invoke("faults", "report", str(path))
+    assert code == 2 and "not 'faults'" in output, output
+    code, output = _invoke("faults", "--kinds", "estop", "--seeds", "1", "--resume", str(path),
+                           "--results", str(tmp_path / "other.jsonl"))
+    assert code == 2 and "--results names another" in output, output
+
+
+def test_bench_report_rebuilds_the_tables(tmp_path: Path) -> None:
+    """A results file of two trials and a session, written as the ablation writes it."""
+    from executive.bench.ablation import (
+        METHODS,
+        AblationOptions,
+        BenchJob,
+        PhysicalResult,
+        TrialResult,
+        TrialSpec,
+        config_json,
+        job_key,
+        job_record,
+        job_result,
+        summarise,
+    )
+    from executive.runner.core import EpisodeRow, Failure
+
+    options = AblationOptions(trials=1, instances=1, categories=("mug", "knife"), physical=1)
+    rows = []
+    for i, cat in enumerate(("mug", "knife")):
+        spec = TrialSpec(cat, 0, 0, 100 + i, options)
+        trial = TrialResult(cat, 0, 0, 100 + i, success=dict.fromkeys(METHODS, i == 0),
+                            success_surface=dict.fromkeys(METHODS, False),
+                            p=dict.fromkeys(METHODS, 0.9), n_candidates=5, backend="sampler",
+                            grounder="oracle", wall_s=2.0)
+        rows.append(EpisodeRow(i, BenchJob("trial", spec), spec.seed, trial, None, 2.0, 300.0))
+    spec = TrialSpec("mug", 0, 0, 100, options)
+    lost = EpisodeRow(2, BenchJob("physical", spec), 100, None,
+                      Failure("WorkerCrashedError", "the worker died"), 5.0, None, 3, "", "ray")
+    rows.append(lost)
+    path = tmp_path / "b.jsonl"
+    with ResultsWriter(path, "ablation", config_json(options)) as writer:
+        for row in rows:
+            writer.write(job_record(row, job_result(row)))
+    assert job_key(lost.spec) == "physical/mug/0/0/seed=100"
+    assert job_result(lost) == PhysicalResult("mug", 0, 0, 100, False, "crash",
+                                              "the worker died", False, 0.0, 5.0)
+    code, output = _invoke("bench", "report", str(path), "--json", str(tmp_path / "b.json"))
+    assert code == 0, output
+    assert "handover-grasp success, 2 trials" in output and "knife" in output
+    report = json.loads((tmp_path / "b.json").read_text())
+    expected = summarise(options, [job_result(r) for r in rows[:2]], [job_result(lost)])
+    expected = json.loads(json.dumps(expected))
+    report.pop("wall_s"), expected.pop("wall_s")
+    assert report == expected
+    assert report["physical"]["outcomes"] == {"crash": 1}
+
+
+def test_bench_resume_refuses_other_options(tmp_path: Path) -> None:
+    from executive.bench.ablation import AblationOptions, config_json
+
+    path = tmp_path / "b.jsonl"
+    with ResultsWriter(path, "ablation", config_json(AblationOptions(grounder="geometric"))):
+        pass
+    code, output = _invoke("bench", "ablation", "--trials", "1", "--instances", "1",
+                           "--physical", "0", "--categories", "mug", "--resume", str(path))
+    assert code == 2 and "run with grounder 'geometric', not 'oracle'" in output, output
+
+
+# --- integration: real fault episodes ----------------------------------------------------------
+
+def _episodes(path: Path) -> list[tuple[str, int, str, str]]:
+    data = json.loads(path.read_text())
+    return sorted((e["kind"], e["seed"], e["outcome"], e["digest"]) for e in data["episodes"])
+
+
+@pytest.mark.integration
+def test_ray_and_local_fault_campaigns_agree_and_a_real_one_resumes(tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch
+                                                                    ) -> None:
+    pytest.importorskip("ray")
+    base = ("faults", "--kinds", "estop,no_person", "--seeds", "2", "--workers", "2")
+    code, output = _invoke(*base, "--backend", "local", "--json", str(tmp_path / "local.json"))
+    assert code == 0, output
+    code, output = _invoke(*base, "--backend", "ray", "--json", str(tmp_path / "ray.json"))
+    assert code == 0, output
+    local = _episodes(tmp_path / "local.json")
+    assert len(local) == 4 and all(digest for *_, digest in local)
+    assert _episodes(tmp_path / "ray.json") == local
+    ray_log = read_results(tmp_path / "ray.results.jsonl", "faults")
+    assert {r["backend"] for r in ray_log.records} == {"ray"}
+    # a real campaign interrupted after its first episode, then resumed
+    original = CampaignProgress.result
+
+    def interrupt(self: CampaignProgress, *args: Any, **kwargs: Any) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(CampaignProgress, "result", interrupt)
+    part = tmp_path / "part.jsonl"
+    short = ("faults", "--kinds", "estop,no_person", "--seeds", "1", "--workers", "1")
+    code, output = _invoke(*short, "--results", str(part))
+    assert code == 130 and len(read_results(part).records) == 1, output
+    monkeypatch.setattr(CampaignProgress, "result", original)
+    code, output = _invoke(*short, "--resume", str(part), "--json", str(tmp_path / "p.json"))
+    assert code == 0, output
+    assert _episodes(tmp_path / "p.json") == [e for e in local if e[1] == 0]
