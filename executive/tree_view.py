@@ -133,21 +133,49 @@ def live_statuses(root: py_trees.behaviour.Behaviour) -> dict[str, tuple[str, st
             for node in root.iterate()}
 
 
-def _unicode(structure: list[dict[str, Any]], statuses: Statuses | None) -> str:
+def bounds_text(entry: dict[str, Any]) -> str:
+    """A retry's tries and a timeout's bound, from a structure entry's ``params``: ``"up to 3
+    tries"``, ``"20 s bound"``; "" for other nodes."""
+    params = entry.get("params") or {}
+    if "num_attempts" in params:
+        n = int(params["num_attempts"])
+        return f"up to {n} {'try' if n == 1 else 'tries'}"
+    if "timeout_s" in params:
+        return f"{float(params['timeout_s']):g} s bound"
+    return ""
+
+
+def activity_text(a: NodeActivity | None) -> str:
+    """``"2 runs, 6.30 s"``: how often a node ran and its simulated time RUNNING."""
+    if a is None or not a.runs:
+        return ""
+    return f"{a.runs} {'run' if a.runs == 1 else 'runs'}, {a.sim_s:.2f} s"
+
+
+def _unicode(structure: list[dict[str, Any]], statuses: Statuses | None,
+             activity: Mapping[str, NodeActivity] | None = None) -> str:
     rows = []
     for entry, depth, lasts in _walk(structure):
         prefix = "".join("    " if last else "│   " for last in lasts[:-1])
         if depth:
             prefix += "└── " if lasts[-1] else "├── "
-        rows.append((entry["path"], f"{prefix}{entry['name']} ({entry['type']})"))
+        bounds = bounds_text(entry)
+        rows.append((entry["path"], f"{prefix}{entry['name']} ({entry['type']})"
+                                    + (f" {bounds}" if bounds else "")))
     if statuses is None:
         return "\n".join(text for _, text in rows) + "\n"
     width = max(len(text) for _, text in rows)
+    # how often each node ran, in a column of its own before the status
+    ran = {path: activity_text((activity or {}).get(path)) for path, _ in rows}
+    ran_width = max(len(r) for r in ran.values())
     lines = []
     for path, text in rows:
         status, message = _status(statuses, path)
         mark = STATUS_MARKS.get(status, "?")
-        line = f"{text.ljust(width)}  {mark} {status}"
+        line = f"{text.ljust(width)}  "
+        if ran_width:
+            line += f"{ran[path].rjust(ran_width)}  "
+        line += f"{mark} {status}"
         if message:
             line += f" — {' '.join(message.split())}"
         lines.append(line)
@@ -158,7 +186,8 @@ def _dot_string(text: str) -> str:
     return '"' + text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
 
 
-def _dot(structure: list[dict[str, Any]], statuses: Statuses | None) -> str:
+def _dot(structure: list[dict[str, Any]], statuses: Statuses | None,
+         activity: Mapping[str, NodeActivity] | None = None, legend: bool = True) -> str:
     walk = _walk(structure)
     ids = {entry["path"]: f"n{i}" for i, (entry, _, _) in enumerate(walk)}
     root_name = walk[0][0]["name"]
@@ -174,12 +203,18 @@ def _dot(structure: list[dict[str, Any]], statuses: Statuses | None) -> str:
         kind = node_kind(entry["type"], len(children))
         shape, style, symbol, fill = _KIND_STYLE[kind]
         name, type_name = entry["name"], entry["type"]
+        bounds = bounds_text(entry)
         if symbol:
             label = f"{symbol} {name}"
         elif kind == "leaf" and type_name == name:
             label = name
+        elif bounds:
+            label = f"{name}\n({type_name}, {bounds})"
         else:
             label = f"{name}\n({type_name})"
+        ran = activity_text((activity or {}).get(entry["path"]))
+        if ran:
+            label += f"\n{ran}"
         attrs = [f"label={_dot_string(label)}", f"shape={shape}",
                  f'style="{style}filled"']
         tooltip = f"{entry['path']} ({type_name})"
@@ -190,23 +225,63 @@ def _dot(structure: list[dict[str, Any]], statuses: Statuses | None) -> str:
             fill, border = STATUS_COLOURS.get(status, ("#ffffff", "#000000"))
             attrs += [f'fillcolor="{fill}"', f'color="{border}"']
             tooltip += f": {status}" + (f" — {message}" if message else "")
+        if ran:
+            tooltip += f" ({ran} running)"
         attrs.append(f"tooltip={_dot_string(tooltip)}")
         lines.append(f"    {ids[entry['path']]} [{', '.join(attrs)}];")
     for entry, _, _ in walk:
         for child in entry.get("children", []):
             lines.append(f"    {ids[entry['path']]} -> {ids[child]};")
+    if legend:
+        deepest = max(walk, key=lambda w: w[1])[0]["path"]
+        lines += _dot_legend(statuses is not None, below=ids[deepest])
     lines.append("}")
     return "\n".join(lines) + "\n"
 
 
+#: The legend's node kinds, in the order drawn.
+LEGEND_KINDS = (("sequence", "Sequence"), ("selector", "Fallback (Selector)"),
+                ("parallel", "Parallel"), ("decorator", "Decorator (Retry, Timeout)"),
+                ("leaf", "Leaf"))
+
+
+def _dot_legend(with_statuses: bool, below: str) -> list[str]:
+    """A boxed key of node shapes (and of status colours when the nodes are coloured), in a
+    row of its own under node ``below``; its node ids are ``legend_*``, never ``n<i>``."""
+    items = []
+    for kind, text in LEGEND_KINDS:
+        shape, style, symbol, fill = _KIND_STYLE[kind]
+        label = f"{symbol} {text}" if symbol else text
+        # coloured by status, the tree's fills are no longer the kinds'
+        items.append((f"legend_{kind}", label, shape, style,
+                      "#ffffff" if with_statuses else fill, "#555555"))
+    if with_statuses:
+        for status, (fill, border) in STATUS_COLOURS.items():
+            label = f"{STATUS_MARKS[status]} {status}"
+            items.append((f"legend_{status.lower()}", label, "box", "rounded,", fill, border))
+    out = ['    subgraph cluster_legend {',
+           '        label="legend"; fontsize=10; style="rounded"; color="#bbbbbb";',
+           '        node [fontsize=9, height=0.3, margin="0.08,0.03"];']
+    for node_id, label, shape, style, fill, border in items:
+        out.append(f'        {node_id} [label={_dot_string(label)}, shape={shape}, '
+                   f'style="{style}filled", fillcolor="{fill}", color="{border}"];')
+    out.append(f"        {{rank=same; {'; '.join(i[0] for i in items)};}}")
+    out.append("        " + " -> ".join(i[0] for i in items) + " [style=invis];")
+    out.append("    }")
+    out.append(f"    {below} -> {items[0][0]} [style=invis];")  # the key below the tree
+    return out
+
+
 def render_structure(structure: list[dict[str, Any]], statuses: Statuses | None = None,
-                     fmt: str = "unicode") -> str:
-    """Render a ``tree.json`` structure as ``unicode`` text or ``dot`` source, with each
-    node's status when ``statuses`` is given."""
+                     fmt: str = "unicode",
+                     activity: Mapping[str, NodeActivity] | None = None) -> str:
+    """Render a ``tree.json`` structure as ``unicode`` text or ``dot`` source (with a legend
+    of the shapes and colours), with each node's status when ``statuses`` is given, and how
+    often it ran and for how long with ``activity`` (`node_activity`)."""
     if fmt == "unicode":
-        return _unicode(structure, statuses)
+        return _unicode(structure, statuses, activity)
     if fmt == "dot":
-        return _dot(structure, statuses)
+        return _dot(structure, statuses, activity)
     raise ValueError(f"unknown format {fmt!r} for a tree structure; known formats: "
                      f"{', '.join(STRUCTURE_FORMATS)}")
 
@@ -234,13 +309,14 @@ def render_dot(source: str, fmt: str) -> str | bytes:
 
 
 def render_outline(structure: list[dict[str, Any]], fmt: str,
-                   statuses: Statuses | None = None) -> str | bytes:
+                   statuses: Statuses | None = None,
+                   activity: Mapping[str, NodeActivity] | None = None) -> str | bytes:
     """A structure in ``unicode``, ``dot``, ``svg`` or ``png`` (bytes): what `render_tree`
     gives for the built tree, from its shape alone (`executive.tree_outline`)."""
     if fmt in STRUCTURE_FORMATS:
-        return render_structure(structure, statuses, fmt)
+        return render_structure(structure, statuses, fmt, activity)
     if fmt in ("svg", "png"):
-        return render_dot(render_structure(structure, statuses, "dot"), fmt)
+        return render_dot(render_structure(structure, statuses, "dot", activity), fmt)
     raise ValueError(f"unknown format {fmt!r} for a tree structure; known formats: "
                      "unicode, dot, svg, png")
 
@@ -273,18 +349,21 @@ def render_tree(root: py_trees.behaviour.Behaviour, fmt: str,
 def replay_frames(structure: list[dict[str, Any]],
                   transitions: Iterable[Transition]) -> list[tuple[float, int, str]]:
     """One frame per tick that had transitions, in time order: (platform time [s], tick,
-    the unicode tree with every node's status after that tick)."""
+    the unicode tree with every node's status after that tick, and how often each node had
+    run by then and for how long)."""
     by_tick: dict[int, list[Transition]] = {}
     for tr in transitions:
         by_tick.setdefault(tr.tick, []).append(tr)
     ticks = sorted(by_tick, key=lambda tick: (min(tr.t for tr in by_tick[tick]), tick))
     state: dict[str, tuple[str, str]] = {}
+    counter = ActivityCounter()
     frames = []
     for tick in ticks:
         for tr in by_tick[tick]:
             state[tr.path] = (tr.new, tr.message)
+        counter.extend(by_tick[tick])
         t = min(tr.t for tr in by_tick[tick])
-        frames.append((t, tick, render_structure(structure, state, "unicode")))
+        frames.append((t, tick, render_structure(structure, state, "unicode", counter.at(t))))
     return frames
 
 
@@ -299,7 +378,8 @@ def replay_at(structure: list[dict[str, Any]], transitions: Iterable[Transition]
         header = f"t = {t:.3f} s, tick {last.tick} (last transition at {last.t:.3f} s)"
     else:
         header = f"t = {t:.3f} s, tick 0 (before the first transition)"
-    return header + "\n" + render_structure(structure, statuses_at(ordered, t), "unicode")
+    return header + "\n" + render_structure(structure, statuses_at(ordered, t), "unicode",
+                                             node_activity(before, t_end=t))
 
 
 # --------------------------------------------------------------------------- activity
@@ -327,19 +407,14 @@ class NodeActivity:
                 "outcome": self.outcome, "running": self.running_since is not None}
 
 
-def node_activity(transitions: Iterable[Transition],
-                  t_end: float | None = None) -> dict[str, NodeActivity]:
-    """Each node's runs and simulated time RUNNING, from a transitions log in time order.
+class ActivityCounter:
+    """`node_activity`, fed one transition at a time (a live session, a replay's frames)."""
 
-    A run starts when a node goes RUNNING (or goes straight to SUCCESS or FAILURE from
-    another status: it ran within one tick, for no simulated time) and ends at SUCCESS,
-    FAILURE or INVALID (halted). A node still RUNNING at the end is counted up to ``t_end``
-    (platform time [s]) when given. The log holds changes only: a node that succeeds again in
-    the tick after a success leaves no entry, and is not counted again.
-    """
-    out: dict[str, NodeActivity] = {}
-    for tr in transitions:
-        a = out.setdefault(tr.path, NodeActivity())
+    def __init__(self) -> None:
+        self.nodes: dict[str, NodeActivity] = {}
+
+    def add(self, tr: Transition) -> None:
+        a = self.nodes.setdefault(tr.path, NodeActivity())
         running = a.running_since is not None
         if tr.new == "RUNNING" and not running:
             a.runs += 1
@@ -364,8 +439,32 @@ def node_activity(transitions: Iterable[Transition],
         if a.first_start is None and tr.new != "INVALID":
             a.first_start = tr.t
         a.status, a.message = tr.new, tr.message
-    if t_end is not None:
-        for a in out.values():
-            if a.running_since is not None:
-                a.sim_s += max(0.0, t_end - a.running_since)
-    return out
+
+    def extend(self, transitions: Iterable[Transition]) -> None:
+        for tr in transitions:
+            self.add(tr)
+
+    def at(self, t_end: float | None = None) -> dict[str, NodeActivity]:
+        """Copies of the counts; a node still RUNNING counted up to ``t_end`` when given."""
+        out = {}
+        for path, a in self.nodes.items():
+            copy = NodeActivity(**a.__dict__)
+            if t_end is not None and a.running_since is not None:
+                copy.sim_s += max(0.0, t_end - a.running_since)
+            out[path] = copy
+        return out
+
+
+def node_activity(transitions: Iterable[Transition],
+                  t_end: float | None = None) -> dict[str, NodeActivity]:
+    """Each node's runs and simulated time RUNNING, from a transitions log in time order.
+
+    A run starts when a node goes RUNNING (or goes straight to SUCCESS or FAILURE from
+    another status: it ran within one tick, for no simulated time) and ends at SUCCESS,
+    FAILURE or INVALID (halted). A node still RUNNING at the end is counted up to ``t_end``
+    (platform time [s]) when given. The log holds changes only: a node that succeeds again in
+    the tick after a success leaves no entry, and is not counted again.
+    """
+    counter = ActivityCounter()
+    counter.extend(transitions)
+    return counter.at(t_end)

@@ -313,3 +313,53 @@ def test_replay_of_the_handover_tree_structure(root):
     text = replay_at(structure, transitions, 0.2)
     assert "Perceive (Perceive)" in text and "* RUNNING — capturing" in text
     assert len(text.splitlines()) == 1 + len(structure)
+
+
+# ---------------------------------------------------------------- bounds, legend, activity
+
+def test_retries_and_timeouts_show_their_bounds():
+    from executive.config import VLMConfig
+
+    root = create_tree(SessionConfig(vlm=VLMConfig(base_url="http://127.0.0.1:9/v1",
+                                                   attempts=4, timeout=2.5)))
+    text = render_tree(root, "unicode")
+    assert "Ask VLM (Retry) up to 4 tries" in text
+    assert "VLM timeout (Timeout) 2.5 s bound" in text
+    assert "Grasp and lift (Retry) up to 3 tries" in text
+    dot = render_tree(root, "dot")
+    assert "(Retry, up to 4 tries)" in _dot_node_for(dot, "Ask VLM")
+    assert "(Timeout, 2.5 s bound)" in _dot_node_for(dot, "VLM timeout")
+
+
+def test_dot_has_a_legend_of_shapes_and_statuses(root):
+    plain = render_tree(root, "dot")
+    assert "subgraph cluster_legend" in plain and 'label="legend"' in plain
+    for text in ("→ Sequence", "? Fallback (Selector)", "Decorator (Retry, Timeout)", "Leaf"):
+        assert text in plain
+    assert "SUCCESS" not in plain  # no statuses drawn, none explained
+    coloured = render_tree(root, "dot", {"Handover": ("RUNNING", "")})
+    for status, (fill, border) in tree_view.STATUS_COLOURS.items():
+        assert re.search(rf'legend_{status.lower()} \[label="[^"]*{status}", shape=box, '
+                         rf'style="rounded,filled", fillcolor="{fill}", color="{border}"\]',
+                         coloured), status
+    assert len(_dot_nodes(coloured)) == len(list(_depth_first(root)))  # the key is apart
+
+
+def test_activity_counts_runs_and_time_in_renderings_and_replays(root):
+    structure = tree_structure(root)
+    perceive = f"{PICK}/Look/Perceive"
+    log = [Transition(1, 0.0, perceive, "Perceive", "Perceive", "INVALID", "RUNNING", ""),
+           Transition(4, 0.3, perceive, "Perceive", "Perceive", "RUNNING", "FAILURE", "no"),
+           Transition(5, 0.4, perceive, "Perceive", "Perceive", "FAILURE", "RUNNING", ""),
+           Transition(9, 0.8, perceive, "Perceive", "Perceive", "RUNNING", "SUCCESS", "ok")]
+    activity = tree_view.node_activity(log)
+    assert activity[perceive].runs == 2 and abs(activity[perceive].sim_s - 0.7) < 1e-9
+    text = render_structure(structure, {perceive: ("SUCCESS", "ok")}, "unicode", activity)
+    assert "2 runs, 0.70 s  ✓ SUCCESS — ok" in text
+    dot = render_structure(structure, {perceive: ("SUCCESS", "ok")}, "dot", activity)
+    assert "2 runs, 0.70 s" in _dot_node_for(dot, "Perceive")
+    frames = replay_frames(structure, log)
+    assert "1 run, 0.00 s  * RUNNING" in frames[0][2]
+    assert "2 runs, 0.70 s  ✓ SUCCESS" in frames[-1][2]
+    # still running at the asked time: counted up to it
+    assert "2 runs, 0.50 s  * RUNNING" in replay_at(structure, log, 0.6)
