@@ -1,22 +1,15 @@
-"""Retreat: back off along the tool axis, then return to the observation pose."""
+"""Retreat: back off along the tool axis, then return to the observation pose (the moves
+are planned by `motion.retreat.RetreatPlanner`; this leaf runs them with their deadlines)."""
 
 from __future__ import annotations
 
-from typing import Any
-
-import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
 from behaviours.records import RetreatOutcome
-from motion.collision import GRIPPER, HELD, PERSON_HAND
-from motion.exceptions import MotionError, PlanningError
-from motion.grasp_plan import plan_carry
-from motion.trajectory import TrajectoryOptions, cartesian_line, time_optimal
-
-# the receiving hand and its forearm may still be at the object: moving away from them is safe
-_AWAY = (("*", PERSON_HAND), (HELD, "person forearm"), *((f, "person forearm") for f in GRIPPER))
-_BACK_OFF_IGNORE = (*_AWAY, *((f, "*") for f in GRIPPER))
+from motion.exceptions import MotionError
+from motion.retreat import RetreatOptions, RetreatPlanner
+from motion.trajectory import JointTrajectory
 
 
 class Retreat(HandoverLeaf):
@@ -36,12 +29,22 @@ class Retreat(HandoverLeaf):
         self.back_off = back_off
 
     def initialise(self) -> None:
+        self._planner: RetreatPlanner | None = None
         # already at the observation pose (a first look): nothing to do, not even backing off
-        at_home = self._platform is not None and self._at_home(self.platform.joint_positions())
+        at_home = (self._platform is not None and self._scene is not None
+                   and self._context is not None and self._context.robot is not None
+                   and self.planner.at_home(self.platform.joint_positions()))
         self._moves: list[str] = [] if at_home else ["back", "home"]
-        self._tried: set[str] = set()
-        self._home_error = ""
         self._active = False
+
+    @property
+    def planner(self) -> RetreatPlanner:
+        if self._planner is None:
+            self._planner = RetreatPlanner(
+                self.robot, self.scene, RetreatOptions(
+                    back_off=self.back_off, home_velocity_scale=self.config.tree.speed_scale),
+                speed_limit=self.zone)
+        return self._planner
 
     def step(self) -> Status:
         while self._moves:
@@ -77,50 +80,11 @@ class Retreat(HandoverLeaf):
         self.feedback_message = "retreated"
         return Status.SUCCESS
 
-    def _plan(self, move: str) -> Any:
+    def _plan(self, move: str) -> JointTrajectory | None:
         q = self.platform.joint_positions()
         if move == "back":
-            T = self.robot.fk(q, "tool_frame")
-            T_back = T.copy()
-            T_back[:3, 3] -= self.back_off * T[:3, 2]
-            try:
-                path = cartesian_line(self.robot, q, T, T_back, 6)
-                # the fingers leave the person's hand (or the object they let go of)
-                self.scene.check_path(path, "the back-off", ignore=_BACK_OFF_IGNORE, escape=True)
-            except MotionError:
-                return None  # no straight way back: go home directly
-            return time_optimal(path, self.robot.v_max, self.robot.a_max,
-                                TrajectoryOptions(velocity_scale=0.3), speed_limit=self.zone)
-        if move == "up":
-            T = self.robot.fk(q, "tool_frame")
-            T_up = T.copy()
-            T_up[2, 3] += 0.10
-            try:
-                path = cartesian_line(self.robot, q, T, T_up, 6)
-                self.scene.check_path(path, "the rise", ignore=_AWAY, escape=True)
-            except MotionError as exc:
-                raise MotionError(f"no collision-free way home ({self._home_error}); "
-                                  f"rising first: {exc}") from None
-            return time_optimal(path, self.robot.v_max, self.robot.a_max,
-                                TrajectoryOptions(velocity_scale=0.3), speed_limit=self.zone)
-        if self._at_home(q):
-            return None
-        try:
-            return self._home(q)
-        except PlanningError as exc:
-            if "up" in self._tried:
-                raise
-            self._home_error = str(exc)
-            # blocked straight home (low over the table): rise first, then go home
-            self._tried.add("up")
+            return self.planner.back_off(q)  # None: no straight way back, go home directly
+        planned, traj = self.planner.home(q)
+        if planned == "up":  # blocked straight home (low over the table): rise, then home
             self._moves.insert(0, "up")
-            return self._plan("up")
-
-    def _at_home(self, q: np.ndarray) -> bool:
-        return bool(np.abs(q - self.robot.observe).max() < 0.02)
-
-    def _home(self, q: np.ndarray) -> Any:
-        # straight in joint space if free, else through a raised via pose
-        return plan_carry(self.robot, q, self.robot.observe, self.scene,
-                          self.config.tree.speed_scale, speed_limit=self.zone, ignore=_AWAY,
-                          what="return to the observation pose", escape=True)
+        return traj
