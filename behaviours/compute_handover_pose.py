@@ -16,6 +16,8 @@ from perception.types import FloatArray, HandoverTarget
 
 
 class ComputeHandoverPose(AsyncLeaf):
+    """Finds the ergonomic handover pose for the person, off the tick thread."""
+
     reads = ("person", "regions", "grasp_plan", "observation")
     writes = ("target",)
 

@@ -45,13 +45,18 @@ PULL_WINDOW = 0.4  # s over which a change of wrist force counts as a person's p
 # further away is reaching or waiting, whatever the force does
 TAKE_HOLD_DISTANCE = 0.11  # m
 # While the arm moves, the wrist estimate changes with its configuration and the load's
-# inertia (a 0.5 kg bottle carried at 0.5 rad/s showed 9.9 N in 0.4 s with nobody touching
-# it): the threshold grows by this much per radian of the largest joint change in the window
+# inertia: the threshold grows by this much per radian of the largest joint change in the
+# window (docs/calibration.md)
 MOVING_SHIFT = 25.0  # N/rad
 
 
 
 class Deliver(HandoverLeaf):
+    """Carries the held object to the handover pose, following the person's hand.
+
+    It stops where a person takes hold of the object on the way.
+    """
+
     reads = ("target", "observation", "grasp_plan", "person")
     writes = ("target", "delivery", "carry")
 

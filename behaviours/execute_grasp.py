@@ -16,6 +16,8 @@ _PHASES = ("open", "to_pre", "approach", "close", "lift")
 
 
 class ExecuteGrasp(HandoverLeaf):
+    """Runs the planned grasp: open, approach, close and lift, each move within its deadline."""
+
     reads = ("grasp_plan", "grasp_attempts")
     writes = ("grasp_attempts",)
 

@@ -21,6 +21,11 @@ from motion.grasp_plan import GraspPlan, GraspPlanOptions, plan_grasp
 
 
 class PlanGrasp(AsyncLeaf):
+    """Plans the next ranked grasp (approach and lift), off the tick thread.
+
+    A grasp that cannot be planned is recorded and the next one is tried.
+    """
+
     reads = ("ranking",)
     writes = ("grasp_plan", "grasp_cursor", "grasp_attempts")
 

@@ -45,8 +45,8 @@ CLEAR_TIMEOUT = 2.0  # s: the arm moves off after this anyway (the person may st
 # A person who took hold during the carry: the force just before their pull is the reference
 # while the arm stopped within this of where it was then (largest joint change) ...
 EARLY_REFERENCE_RANGE = 0.5  # rad
-# ... the threshold grows by what the estimate can shift over that change (the simulated one
-# moved by ~13 N over ~0.9 rad of a carry) ...
+# ... the threshold grows by what the estimate can shift over that change
+# (docs/calibration.md) ...
 ESTIMATE_SHIFT = 15.0  # N/rad
 # ... and the pull must last this long (a bump does not)
 EARLY_HOLD_TIME = 0.5  # s
@@ -61,6 +61,8 @@ PULLED_OUT_WINDOW = 0.5  # s
 
 
 class ReleaseOnPull(HandoverLeaf):
+    """Opens the gripper only on evidence that the person pulls the object."""
+
     reads = ("target", "delivery")
     writes = ("release",)
 

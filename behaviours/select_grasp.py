@@ -14,6 +14,8 @@ from perception.types import Grasp, GraspRanking
 
 
 class SelectGrasp(AsyncLeaf):
+    """Proposes grasp candidates and ranks those of the robot region by the handover rule."""
+
     reads = ("observation", "regions")
     writes = ("ranking", "grasp_cursor", "grasp_attempts", "grasp_source", "grasp_candidates")
 

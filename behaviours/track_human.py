@@ -10,6 +10,8 @@ MIN_SEGMENT = 0.10  # m: shorter arm segments are a tracking error, not a person
 
 
 class TrackHuman(HandoverLeaf):
+    """Waits, bounded, for the receiving person in view and keeps their right-arm keypoints."""
+
     writes = ("person",)
 
     def initialise(self) -> None:

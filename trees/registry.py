@@ -255,7 +255,10 @@ LEAF_CLASSES: tuple[type[HandoverLeaf], ...] = (
 
 
 def _first_line(cls: type) -> str:
-    return (inspect.getdoc(cls) or cls.__name__).split("\n", 1)[0].strip()
+    """The first sentence of the class's own docstring (not a base class's)."""
+    doc = cls.__dict__.get("__doc__") or cls.__name__
+    paragraph = " ".join(inspect.cleandoc(doc).split("\n\n", 1)[0].split())
+    return paragraph.split(". ", 1)[0].rstrip(".") + "."
 
 
 LEAVES: dict[str, NodeSpec] = {

@@ -174,8 +174,8 @@ _KINDS = (
               "see the grasp miss, look again and re-grasp",
               {"force": 3.0, "duration": 0.1, "direction": [1.0, 0.0, 0.0]},
               when=Trigger(step="Execute grasp", after=0.2),
-              # 3 N for 0.1 s at the top tips a 0.34 kg mug over and slides a 0.15 kg tool
-              # 10-15 cm, but keeps them on the table
+              # enough to tip or slide the object, not to push it off the table
+              # (docs/calibration.md)
               draw=lambda r: {"force": float(r.uniform(2.5, 3.5)), "direction": _horizontal(r)}),
     FaultKind("no_person", "nobody comes to take the object", False,
               "wait for a person (bounded), abort holding the object",

@@ -19,7 +19,7 @@ from executive.config import PersonConfig
 from perception.types import FloatArray, HumanKeypoints
 
 HAND_LENGTH = 0.08  # wrist to palm centre, m
-HAND_MASS = 0.5  # kg; a lighter hand lets a taken object sag (see the design notes)
+HAND_MASS = 0.5  # kg; a lighter hand lets a taken object sag (docs/calibration.md)
 GRASP_RADIUS = 0.015  # the hand closes once the palm is this close to the part, m
 PULL_RAMP = 0.5  # s from no pull to the full pull force
 OVERLOAD_TIME = 0.1  # s a grip must be overloaded before the hand lets go
