@@ -119,7 +119,8 @@ def test_faults_interrupted_then_resumed_reports_as_one_run(stand_in: None, tmp_
     assert f"--resume {part} continues the campaign" in output
     assert len(read_results(part).records) == 4  # written before it was shown
     monkeypatch.setattr(CampaignProgress, "result", original)
-    code, output = _invoke(*CAMPAIGN, "--resume", str(part), "--report",
+    # kinds and seeds not given again: the resumed campaign's
+    code, output = _invoke("faults", "--workers", "2", "--resume", str(part), "--report",
                            str(tmp_path / "part.md"), "--json", str(tmp_path / "part.json"))
     assert code == 0, output
     assert "(4 done before)" in output and "[5/9] " in output

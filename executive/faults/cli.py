@@ -69,8 +69,8 @@ def faults(
     ctx: typer.Context,
     kinds: Annotated[str | None, typer.Option(
         help="comma-separated fault kinds (default: the whole catalogue, see --list)")] = None,
-    seeds: Annotated[int, typer.Option(min=1, max=1000, help="episodes per kind (seeds 0..N-1)")
-                     ] = 5,
+    seeds: Annotated[int | None, typer.Option(
+        min=1, max=1000, help="episodes per kind (seeds 0..N-1); default 5")] = None,
     workers: Annotated[int | None, typer.Option(
         min=1, help="parallel worker processes (default: the number of cores; with --backend "
                     "ray, the most episodes in flight, default the cluster's CPUs)")] = None,
@@ -96,8 +96,9 @@ def faults(
 
     Every fault kind over seeds, in parallel (here or on Ray), with the safety invariants
     checked on every control step. Every episode is appended to a results file as it ends:
-    `faults report FILE` rebuilds the tables from it, `--resume FILE` continues it. Exits 1
-    when an episode is unsafe or crashes."""
+    `faults report FILE` rebuilds the tables from it, `--resume FILE` continues it (with its
+    kinds, seeds and objects unless given again). Exits 1 when an episode is unsafe or
+    crashes."""
     if ctx.invoked_subcommand is not None:
         return
     if list_kinds:
@@ -108,6 +109,19 @@ def faults(
     from executive.faults.episode import NO_FAULT  # imports the whole simulation
     from executive.runner import options as runner_options
 
+    _check_out_path(json_path, "--json")
+    _check_out_path(report, "--report")
+    _check_out_dir(shared_dir, "--shared-dir")
+    runner_options.check_backend(backend, ray_address)
+    path, log = runner_options.results_path("faults", results, resume, json_path)
+    if log is not None:  # what was not given again is the resumed campaign's
+        before = log.headers[-1].get("config") or {}
+        if kinds is None and before.get("kinds"):
+            kinds = ",".join(map(str, before["kinds"]))
+        if seeds is None and isinstance(before.get("seeds"), int):
+            seeds = before["seeds"]
+        if objects is None and before.get("objects"):
+            objects = ",".join(map(str, before["objects"]))
     names = list(CATALOGUE) if kinds is None else [k.strip() for k in kinds.split(",")
                                                    if k.strip()]
     unknown = [k for k in names if k not in CATALOGUE and k != NO_FAULT]
@@ -120,12 +134,7 @@ def faults(
         object_list = [o.strip() for o in objects.split(",") if o.strip()]
         for o in object_list:
             _check_scene(o, 0)
-    _check_out_path(json_path, "--json")
-    _check_out_path(report, "--report")
-    _check_out_dir(shared_dir, "--shared-dir")
-    runner_options.check_backend(backend, ray_address)
-    path, log = runner_options.results_path("faults", results, resume, json_path)
-    _campaign(names, seeds, object_list, workers, timeout, backend, ray_address, ray_memory,
+    _campaign(names, seeds or 5, object_list, workers, timeout, backend, ray_address, ray_memory,
               max_retries, shared_dir, path, log, json_path, report)
 
 
@@ -133,31 +142,43 @@ def _campaign(names: list[str], seeds: int, object_list: list[str], workers: int
               timeout: float, backend_name: str, ray_address: str | None, ray_memory: int,
               max_retries: int, shared_dir: Path | None, path: Path, log: Any,
               json_path: Path | None, report: Path | None) -> None:
-    from functools import partial
-
-    from executive.faults.campaign import (
-        EpisodeSpec,
-        campaign_rows,
-        episode_key,
-        results_from_log,
-        results_record,
-    )
-    from executive.faults.episode import run_episode
+    from executive.faults.campaign import EpisodeSpec, episode_key, results_from_log
     from executive.runner import options as runner_options
-    from executive.runner.progress import CampaignProgress
-    from executive.runner.results import ResultsWriter, read_results
+    from executive.runner.results import read_results
 
     episodes = [EpisodeSpec(kind, seed, object=object_list[seed % len(object_list)]
                             if object_list else "")
                 for kind in names for seed in range(seeds)]
     skip = runner_options.skipped(episodes, episode_key, log)
+    if len(skip) < len(episodes):
+        _run(episodes, skip, workers, timeout, backend_name, ray_address, ray_memory,
+             max_retries, shared_dir, path, log,
+             {"kinds": names, "seeds": seeds, "objects": object_list, "timeout": timeout,
+              "backend": backend_name})
+    else:
+        err.print(f"every episode is in {path} already", soft_wrap=True, highlight=False)
+    err.print(f"results in {path} (handover faults report {path} rebuilds the tables)",
+              soft_wrap=True, highlight=False)
+    _show(results_from_log(read_results(path, "faults"), episodes), json_path, report)
+
+
+def _run(episodes: list[Any], skip: set[int], workers: int | None, timeout: float,
+         backend_name: str, ray_address: str | None, ray_memory: int, max_retries: int,
+         shared_dir: Path | None, path: Path, log: Any, config: dict[str, Any]) -> None:
+    """Run the episodes not in ``skip``, each row written to ``path`` as it ends."""
+    from functools import partial
+
+    from executive.faults.campaign import campaign_rows, results_record
+    from executive.faults.episode import run_episode
+    from executive.runner import options as runner_options
+    from executive.runner.progress import CampaignProgress
+    from executive.runner.results import ResultsWriter
+
     backend = runner_options.build_backend(backend_name, workers=workers,
                                            episode_timeout=timeout, ray_address=ray_address,
                                            memory_mib=ray_memory, max_retries=max_retries)
     run = partial(run_episode, record_dir=str(shared_dir.resolve())) if shared_dir else \
         run_episode
-    config = {"kinds": names, "seeds": seeds, "objects": object_list, "timeout": timeout,
-              "backend": backend_name}
     where = getattr(backend, "workers", None)
     description = (f"{len(episodes)} episodes, {where} workers" if where else
                    f"{len(episodes)} episodes on Ray")
@@ -177,15 +198,13 @@ def _campaign(names: list[str], seeds: int, object_list: list[str], workers: int
 
             def interrupted() -> None:
                 err.print(f"interrupted: the episodes that ended are in {path}; "
-                          f"--resume {path} continues the campaign")
+                          f"--resume {path} continues the campaign", soft_wrap=True,
+                          highlight=False)
 
             runner_options.run_rows(campaign_rows(episodes, run, backend, skip), keep,
                                     interrupted)
     finally:
         runner_options.close_backend(backend)
-    err.print(f"results in {path} (handover faults report {path} rebuilds the tables)",
-              soft_wrap=True, highlight=False)
-    _show(results_from_log(read_results(path, "faults"), episodes), json_path, report)
 
 
 @faults_app.command("report")
