@@ -22,6 +22,7 @@ from executive.sim.object_sets import (
     ObjectSetError,
     check_physics,
     load_object_set,
+    settle_objects,
 )
 from executive.sim.objects import base_link_pose, human_region_centroid, spawn_external
 
@@ -737,20 +738,26 @@ def test_box_mode_centroid_follows_the_base_link(tmp_path: Path, table: int,
     np.testing.assert_allclose(T[3], [0.0, 0.0, 0.0, 1.0])
     # pybullet's base pose is the inertial frame: the link frame moved by the inertial origin
     com = p.getBasePositionAndOrientation(spawned.body_id, physicsClientId=table)[0]
-    np.testing.assert_allclose(com, T[:3, :3] @ [0.05, 0.0, 0.01] + T[:3, 3], atol=1e-9)
+    # (to 1e-7 m: the pose it comes to rest in carries float32-sized rounding in pybullet)
+    np.testing.assert_allclose(com, T[:3, :3] @ [0.05, 0.0, 0.01] + T[:3, 3], atol=1e-7)
     expected = np.array([*xy, origin_z]) + R @ np.asarray(SLAB_BOX["center"])
     np.testing.assert_allclose(human_region_centroid(table, spawned), expected, atol=3e-3)
     np.testing.assert_allclose(human_region_centroid(table, spawned),
                                T[:3, :3] @ SLAB_BOX["center"] + T[:3, 3], atol=1e-12)
 
 
-def test_a_resting_rpy_that_does_not_rest_raises(tmp_path: Path, table: int) -> None:
+def test_a_resting_rpy_that_does_not_rest_falls_to_the_rest_it_finds(tmp_path: Path,
+                                                                       table: int) -> None:
     write_slab(tmp_path / "set", resting_rpy=[0.6, 0.0, 0.0])  # on its long edge: falls flat
     obj = load_object_set(tmp_path / "set").get("slab")
-    bodies = p.getNumBodies(physicsClientId=table)
-    with pytest.raises(RuntimeError, match=r"slab did not settle: tipped \d+\.\d deg"):
-        spawn_external(table, obj, (0.3, 0.0), 0.0, 0.0)
-    assert p.getNumBodies(physicsClientId=table) == bodies  # removed before raising
+    spawned = spawn_external(table, obj, (0.3, 0.0), 0.0, 0.0)
+    # kept in the pose it came to rest in: flat, about 0.6 rad from the pose it was dropped in
+    assert spawned.settled_tilt == pytest.approx(0.6, abs=0.05)
+    assert spawned.settle_time is not None and 0.0 < spawned.settle_time < 3.0
+    T = base_link_pose(table, spawned)
+    assert abs(T[2, 2]) > math.cos(math.radians(2.0))
+    lin, ang = p.getBaseVelocity(spawned.body_id, physicsClientId=table)
+    assert np.linalg.norm(lin) < 0.005 and np.linalg.norm(ang) < 0.05
 
 
 def test_check_physics(tmp_path: Path) -> None:
@@ -758,9 +765,12 @@ def test_check_physics(tmp_path: Path) -> None:
     folder = tmp_path / "set"
     write_tongs(folder)
     write_slab(folder, resting_rpy=[0.0, -0.7, 0.0])  # on its short edge: tips over
-    problems = check_physics(load_object_set(folder))
-    assert len(problems) == 1
-    assert problems[0].startswith("slab: slab did not settle"), problems
+    assert check_physics(load_object_set(folder)) == []  # tipping over is how it rests
+    results = {r.name: r for r in settle_objects(load_object_set(folder))}
+    assert results["slab"].problem is None and results["tongs"].problem is None
+    assert results["slab"].tilt_deg == pytest.approx(math.degrees(0.7), abs=3.0)
+    assert results["tongs"].tilt_deg < 1.0
+    assert all(0.0 < r.settle_s < 3.0 for r in results.values())  # type: ignore[operator]
 
 
 # --- in the simulated cell ------------------------------------------------------------------

@@ -29,9 +29,10 @@ The JSON object's keys:
 ``urdf`` (optional)
     The URDF's file name in the folder; default ``<stem>.urdf``.
 ``resting_rpy`` (optional)
-    Roll, pitch, yaw (rad) of the base link in the pose the object rests in on a table;
-    default ``[0, 0, 0]``. The object is dropped in that pose, turned about the vertical by
-    the scene's seeded yaw, with its lowest point 2 mm above the table.
+    Roll, pitch, yaw (rad) of the base link in the pose the object is dropped in; default
+    ``[0, 0, 0]``. The object is dropped in that pose, turned about the vertical by the
+    scene's seeded yaw, with its lowest point 2 mm above the table, and kept in the pose it
+    comes to rest in (a tool whose natural rest is tilted tilts).
 ``description`` (optional)
     Free text, shown by ``handover objects --objects DIR``.
 
@@ -44,9 +45,11 @@ elsewhere on the machine. Every link needs an ``<inertial>`` with a finite mass 
 (0, 50] kg and a finite, positive-definite inertia whose moments satisfy the triangle
 inequality; every ``<origin>`` is finite, within 2 m and 2 pi rad; every box size, cylinder
 or capsule radius and length, sphere radius and mesh scale is finite, > 0 and at most 2 (m).
-Each error names the file and the field (and the link or joint). `check_physics` also loads
-every object into a pybullet world and lets it settle on a table, which catches a URDF
-pybullet refuses or an object that does not rest in its ``resting_rpy``.
+Each error names the file and the field (and the link or joint). `check_physics` (and
+`settle_objects`, which also reports each object's settled tilt and settling time) loads
+every object into a pybullet world and lets it come to rest on a table, which catches a URDF
+pybullet refuses and an object that never comes to rest within 3 s, leaves the table or
+explodes.
 """
 
 from __future__ import annotations
@@ -67,9 +70,11 @@ __all__ = [
     "HumanBox",
     "ObjectSet",
     "ObjectSetError",
+    "SettleResult",
     "check_physics",
     "load_object_set",
     "normalise_category",
+    "settle_objects",
 ]
 
 _KEYS = {"category", "human", "urdf", "resting_rpy", "description"}
@@ -495,19 +500,34 @@ def load_object_set(folder: Path | str) -> ObjectSet:
     return ObjectSet(folder.resolve(), objects, warnings)
 
 
-def check_physics(objects: ObjectSet, settle_s: float = 1.0) -> list[str]:
-    """Load each object into its own pybullet world on a table and let it settle.
+@dataclass(frozen=True)
+class SettleResult:
+    """How one object of a set came to rest on a table in pybullet (`settle_objects`).
 
-    Returns
-    -------
-    list of str
-        One problem per object that pybullet refused or that did not come to rest in its
-        ``resting_rpy``; empty when all are fine.
+    Attributes
+    ----------
+    name : the object's name
+    tilt_deg : how far its vertical axis turned from ``resting_rpy`` while coming to rest,
+        degrees (None when it was refused)
+    settle_s : simulated time until it came to rest, s (None when refused)
+    problem : why it was refused (pybullet would not load it, it never came to rest, left
+        the table or exploded), or None
     """
-    from executive.sim import quiet_stdout
-    from executive.sim.objects import spawn_external
 
-    problems = []
+    name: str
+    tilt_deg: float | None = None
+    settle_s: float | None = None
+    problem: str | None = None
+
+
+def settle_objects(objects: ObjectSet, max_settle_s: float | None = None) -> list[SettleResult]:
+    """Load each object into its own pybullet world on a table and let it come to rest
+    (`executive.sim.objects.spawn_external`; the tilt it settles at is information, not a
+    failure)."""
+    from executive.sim import quiet_stdout
+    from executive.sim.objects import REST_BOUND, spawn_external
+
+    results = []
     for obj in objects.objects:
         with quiet_stdout():
             client = p.connect(p.DIRECT)
@@ -517,9 +537,24 @@ def check_physics(objects: ObjectSet, settle_s: float = 1.0) -> list[str]:
             plane = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.5, 0.5, 0.02],
                                            physicsClientId=client)
             p.createMultiBody(0, plane, basePosition=[0, 0, -0.02], physicsClientId=client)
-            spawn_external(client, obj, (0.0, 0.0), 0.0, 0.0, settle_s=settle_s)
+            spawned = spawn_external(client, obj, (0.0, 0.0), 0.0, 0.0,
+                                     max_settle_s=max_settle_s or REST_BOUND)
+            results.append(SettleResult(obj.name, math.degrees(spawned.settled_tilt or 0.0),
+                                        spawned.settle_time))
         except (RuntimeError, p.error) as exc:
-            problems.append(f"{obj.name}: {exc}")
+            results.append(SettleResult(obj.name, problem=f"{obj.name}: {exc}"))
         finally:
             p.disconnect(client)
-    return problems
+    return results
+
+
+def check_physics(objects: ObjectSet, max_settle_s: float | None = None) -> list[str]:
+    """Load each object into its own pybullet world on a table and let it come to rest.
+
+    Returns
+    -------
+    list of str
+        One problem per object that pybullet refused, that never came to rest, left the
+        table or exploded; empty when all are fine.
+    """
+    return [r.problem for r in settle_objects(objects, max_settle_s) if r.problem is not None]

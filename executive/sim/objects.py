@@ -53,6 +53,7 @@ __all__ = [
     "object_urdf",
     "robot_link_indices",
     "base_link_pose",
+    "settle_until_rest",
     "spawn_external",
     "spawn_object",
 ]
@@ -71,6 +72,14 @@ SETTLED_SPEED = 0.01  # m/s, fastest link speed that still counts as at rest
 TIP_TOLERANCE = math.radians(5.0)  # rad, tilt from the designed resting pose that counts as tipped
 SLIDE_TOLERANCE = 0.02  # m, horizontal drift while settling that counts as unexpected
 FALL_TOLERANCE = 0.01  # m, lowest point below the support that counts as fallen off
+# External objects rest the way they really rest (`settle_until_rest`): stepped until still,
+# within a bound, and kept in the pose they came to rest in.
+REST_SPEED = 0.005  # m/s, fastest link speed that counts as still
+REST_SPIN = 0.05  # rad/s, fastest turning that counts as still
+REST_HOLD = 0.25  # s, how long it must stay still to have come to rest
+REST_BOUND = 3.0  # s, simulated time it may take
+EXPLODE_SPEED = 5.0  # m/s, a link faster than this after a 2 mm drop means the physics blew up
+SUPPORT_MATCH = 0.005  # m, a fixed box whose top is this close to the support height is the table
 
 # Natural material colours.
 _WOOD: RGBA = (0.63, 0.44, 0.26, 1.0)
@@ -810,6 +819,11 @@ class SpawnedObject:
     human_box: HumanBox | None = None
     """The part a person holds as a box in the base link frame (objects of an external set
     whose handle is no link of its own); None when the links' labels say it."""
+    settle_time: float | None = None
+    """External objects: simulated time (s) from the drop until it came to rest."""
+    settled_tilt: float | None = None
+    """External objects: how far (rad) its vertical axis turned from ``resting_rpy`` while
+    it came to rest."""
 
     def __post_init__(self) -> None:
         if not self.name and self.model is not None:
@@ -973,19 +987,116 @@ def _absolute_mesh_urdf(urdf: Path, folder: Path) -> Path:
     return out
 
 
-def spawn_external(client: int, obj: ExternalObject, position_xy: tuple[float, float],
-                   yaw: float, support_z: float, settle_s: float = 1.0) -> SpawnedObject:
-    """Load an object of an external set resting on a horizontal support and let it settle.
+def _supports(client: int, support_z: float, skip: int) -> list[tuple[float, ...]]:
+    """(x_min, x_max, y_min, y_max) of each fixed, single-link body whose top is at
+    ``support_z``: the table(s) an object rests on."""
+    rects: list[tuple[float, ...]] = []
+    for k in range(p.getNumBodies(physicsClientId=client)):
+        body = p.getBodyUniqueId(k, physicsClientId=client)
+        if body == skip or p.getNumJoints(body, physicsClientId=client) != 0:
+            continue
+        if p.getDynamicsInfo(body, -1, physicsClientId=client)[0] != 0.0:
+            continue
+        lo, hi = p.getAABB(body, -1, physicsClientId=client)
+        if abs(hi[2] - support_z) <= SUPPORT_MATCH:
+            rects.append((float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])))
+    return rects
 
-    The base link is turned to the object's ``resting_rpy`` and then by ``yaw`` about world z,
-    placed at (x, y) with its lowest point 2 mm above ``support_z``, given the library's
-    friction, and stepped for ``settle_s``.
+
+def settle_until_rest(client: int, body_id: int, name: str, support_z: float,
+                      max_settle_s: float = REST_BOUND) -> tuple[float, float]:
+    """Step the client until ``body_id`` comes to rest; it stays in the pose it rests in.
+
+    At rest: every link slower than 5 mm/s and the body turning slower than 0.05 rad/s for
+    0.25 s. The table is every fixed single-link body whose top is within 5 mm of
+    ``support_z``; with none found only the fall below ``support_z`` is checked.
+
+    Returns
+    -------
+    (settle_time, tilt)
+        When it came to rest (s after the first step) and how far its vertical axis turned
+        meanwhile (rad).
 
     Raises
     ------
     RuntimeError
-        When pybullet cannot load the URDF, or after settling the object still moves, has
-        fallen, tilted more than 5 degrees or slid more than 2 cm (it is removed first).
+        One line naming the object, after removing it from the simulation, when it does not
+        come to rest within ``max_settle_s``, leaves the table (its centre of mass more than
+        1 cm below the table top, or beyond the table's edges) or explodes
+        (a link faster than 5 m/s, or a pose or velocity that is not finite).
+    """
+    if not max_settle_s > 0.0:
+        raise ValueError(f"max_settle_s must be > 0, got {max_settle_s}")
+    dt = float(p.getPhysicsEngineParameters(physicsClientId=client)["fixedTimeStep"])
+    links = _link_ids(client, body_id)
+    masses = np.array([p.getDynamicsInfo(body_id, li, physicsClientId=client)[0]
+                       for li in links])
+    supports = _supports(client, support_z, body_id)
+    _, orn0 = p.getBasePositionAndOrientation(body_id, physicsClientId=client)
+    r0 = np.array(p.getMatrixFromQuaternion(orn0)).reshape(3, 3)
+
+    def refuse(problem: str) -> None:
+        p.removeBody(body_id, physicsClientId=client)
+        raise RuntimeError(f"{name} {problem}")
+
+    still = 0
+    hold = max(1, int(math.ceil(REST_HOLD / dt - 1e-9)))
+    speed = spin = 0.0
+    for step in range(1, int(math.ceil(max_settle_s / dt - 1e-9)) + 1):
+        p.stepSimulation(physicsClientId=client)
+        t = step * dt
+        pos, orn = p.getBasePositionAndOrientation(body_id, physicsClientId=client)
+        lin, ang = p.getBaseVelocity(body_id, physicsClientId=client)
+        coms, speeds = [np.asarray(pos, dtype=float)], [float(np.linalg.norm(lin))]
+        if len(links) > 1:
+            for state in p.getLinkStates(body_id, links[1:], computeLinkVelocity=1,
+                                         computeForwardKinematics=1, physicsClientId=client):
+                coms.append(np.asarray(state[0], dtype=float))
+                speeds.append(float(np.linalg.norm(state[6])))
+        spin = float(np.linalg.norm(ang))
+        speed = max(speeds)
+        if not (np.all(np.isfinite(coms)) and np.all(np.isfinite(orn)) and math.isfinite(speed)
+                and math.isfinite(spin)):
+            refuse(f"explodes: its pose or velocity is not finite after {t:.2f} s")
+        if speed > EXPLODE_SPEED:
+            refuse(f"explodes: a link moved at {speed:.1f} m/s (over {EXPLODE_SPEED:g} m/s) "
+                   f"after {t:.2f} s")
+        # the centre of mass, not the AABB: a compound (convex-decomposed) link's AABB is its
+        # local box turned, which dips below the table when a tilted tool rests on it
+        com = (masses[:, None] * np.asarray(coms)).sum(axis=0) / masses.sum()
+        if com[2] < support_z - FALL_TOLERANCE:
+            refuse(f"left the table: its centre of mass fell {(support_z - com[2]) * 1000:.0f} "
+                   f"mm below the table top after {t:.2f} s")
+        if supports and not any(x0 <= com[0] <= x1 and y0 <= com[1] <= y1
+                                for x0, x1, y0, y1 in supports):
+            refuse(f"left the table: its centre of mass went over the edge at "
+                   f"({com[0]:.3f}, {com[1]:.3f}) m after {t:.2f} s")
+        still = still + 1 if speed < REST_SPEED and spin < REST_SPIN else 0
+        if still >= hold:
+            r1 = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
+            tilt = math.acos(float(np.clip((r1 @ r0.T)[2, 2], -1.0, 1.0)))
+            return (step - still) * dt, tilt
+    refuse(f"did not come to rest within {max_settle_s:g} s (still moving at "
+           f"{speed * 1000:.0f} mm/s, turning at {spin:.2f} rad/s)")
+    raise AssertionError("unreachable")  # refuse raised
+
+
+def spawn_external(client: int, obj: ExternalObject, position_xy: tuple[float, float],
+                   yaw: float, support_z: float,
+                   max_settle_s: float = REST_BOUND) -> SpawnedObject:
+    """Load an object of an external set onto a horizontal support and let it come to rest.
+
+    The base link is turned to the object's ``resting_rpy`` and then by ``yaw`` about world z,
+    placed at (x, y) with its lowest point 2 mm above ``support_z``, given the library's
+    friction, and stepped until it rests (`settle_until_rest`, at most ``max_settle_s``): a
+    tool whose natural rest is tilted, or whose heavy head creeps for a while, is kept in the
+    pose it comes to rest in. ``settle_time`` and ``settled_tilt`` say how it went.
+
+    Raises
+    ------
+    RuntimeError
+        When pybullet cannot load the URDF, or the object never comes to rest within the
+        bound, leaves the table or explodes (it is removed first; one line naming it).
     """
     q_rest = p.getQuaternionFromEuler(obj.resting_rpy)
     q_yaw = p.getQuaternionFromEuler((0.0, 0.0, float(yaw)))
@@ -1008,21 +1119,10 @@ def spawn_external(client: int, obj: ExternalObject, position_xy: tuple[float, f
     labels = {li: ("human" if name in obj.human_links else "robot")
               for li, name in _link_names(client, body_id).items()}
     _set_friction(client, body_id)
-    spawned = SpawnedObject(body_id, None, labels, name=obj.name, human_box=obj.human_box)
-
-    com0 = np.array(start)
-    r0 = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
-    _step_for(client, settle_s)
-    com, orn1 = p.getBasePositionAndOrientation(body_id, physicsClientId=client)
-    r1 = np.array(p.getMatrixFromQuaternion(orn1)).reshape(3, 3)
-    # tilt: how far the body's vertical axis turned while settling
-    tilt = math.acos(float(np.clip((r1 @ r0.T)[2, 2], -1.0, 1.0)))
-    slide = float(np.linalg.norm(np.asarray(com)[:2] - com0[:2]))
-    low = min(p.getAABB(body_id, li, physicsClientId=client)[0][2] for li in links)
-    _check_settled(client, body_id, obj.name, low - support_z, tilt, slide,
-                   _max_link_speed(client, body_id), settle_s,
-                   f"its resting_rpy {list(obj.resting_rpy)}")
-    return spawned
+    settle_time, tilt = settle_until_rest(client, body_id, obj.name, float(support_z),
+                                          max_settle_s)
+    return SpawnedObject(body_id, None, labels, name=obj.name, human_box=obj.human_box,
+                         settle_time=settle_time, settled_tilt=tilt)
 
 
 def base_link_pose(client: int, spawned: SpawnedObject) -> np.ndarray:
