@@ -102,8 +102,10 @@ def main() -> int:
         from executive.runner.ray_backend import RayBackend
 
         t0 = time.perf_counter()
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-                 runtime_env={"env_vars": {"PYTHONPATH": str(ROOT)}})
+        # No runtime_env: even one of env_vars only starts every worker through Ray's
+        # setup_worker, a second interpreter per worker (the episode function, defined in
+        # __main__, travels by value; executive is installed)
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
         starts["ray.init, 2 CPUs"] = round(time.perf_counter() - t0, 2)
         try:
             for work in ("none", "sleep", "compute"):
@@ -123,8 +125,7 @@ def main() -> int:
                               head_node_args={**node, "include_dashboard": False})
             for _ in range(3):
                 cluster.add_node(**node)
-            ray.init(address=cluster.address, log_to_driver=False,
-                     runtime_env={"env_vars": {"PYTHONPATH": str(ROOT)}})
+            ray.init(address=cluster.address, log_to_driver=False)
             cluster.wait_for_nodes()
             starts["Cluster, 4 nodes of 1 CPU"] = round(time.perf_counter() - t0, 2)
             try:

@@ -3,6 +3,7 @@ lost workers retried then failed. Skipped where Ray is not installed."""
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -21,13 +22,18 @@ ROOT = str(Path(__file__).resolve().parent.parent)
 
 @pytest.fixture(scope="module")
 def local_ray() -> Iterator[Any]:
-    """A local Ray instance with 2 CPUs whose workers import ``tests.*`` from the repository."""
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {"PYTHONPATH": ROOT}})
+    """A local Ray instance with 2 CPUs whose workers import ``tests.*`` from the repository.
+
+    Ray puts the driver's working directory on its workers' path; a runtime_env would do it
+    too but starts every worker through a second interpreter (much slower)."""
+    cwd = os.getcwd()
+    os.chdir(ROOT)
     try:
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
         yield ray
     finally:
         ray.shutdown()
+        os.chdir(cwd)
 
 
 def _outcomes(rows: list[Any]) -> list[tuple[int, Any, Any, str | None]]:
@@ -82,8 +88,8 @@ def test_ray_backend_refuses_bad_options() -> None:
 
 
 def test_without_ray_the_backend_says_how_to_install(monkeypatch: pytest.MonkeyPatch) -> None:
-    from executive.runner import BackendUnavailableError, make_backend
+    from executive.runner import BackendUnavailableError
 
-    monkeypatch.setitem(sys.modules, "ray", None)
+    monkeypatch.setitem(sys.modules, "ray", None)  # makes `import ray` fail
     with pytest.raises(BackendUnavailableError, match=r"pip install -e '\.\[cluster\]'"):
-        make_backend("ray", workers=1, episode_timeout=10.0)
+        RayBackend().connect()

@@ -57,39 +57,5 @@ def run_episodes(specs: Sequence[S], fn: Callable[[S], Any], backend: Backend | 
         yield from backend.run(todo, fn)
 
 
-def make_backend(name: str, *, workers: int, episode_timeout: float,
-                 ray_address: str | None = None, memory_mib: float | None = None,
-                 max_retries: int = 2, max_in_flight: int | None = None) -> Backend:
-    """A back end by name, as the command line asks for it.
-
-    Parameters
-    ----------
-    name
-        ``"local"`` or ``"ray"``.
-    workers
-        Local: child processes at once. Ray: ignored unless ``max_in_flight`` is given.
-    episode_timeout
-        Wall-clock limit per episode, s.
-    ray_address, memory_mib, max_retries, max_in_flight
-        `RayBackend`'s.
-
-    Raises
-    ------
-    ValueError
-        For an unknown name or a bad option.
-    BackendUnavailableError
-        For ``"ray"`` when Ray is not installed.
-    """
-    if name == "local":
-        return LocalBackend(workers, episode_timeout)
-    if name == "ray":
-        from executive.runner.ray_backend import RayBackend, load_ray
-
-        load_ray()
-        return RayBackend(ray_address, memory_mib=memory_mib, max_retries=max_retries,
-                          episode_timeout=episode_timeout, max_in_flight=max_in_flight)
-    raise ValueError(f"unknown back end {name!r}; known: {', '.join(BACKENDS)}")
-
-
 __all__ = ["BACKENDS", "Backend", "BackendUnavailableError", "EpisodeRow", "Failure",
-           "LocalBackend", "Report", "RunnerError", "make_backend", "run_episodes"]
+           "LocalBackend", "Report", "RunnerError", "run_episodes"]
