@@ -665,8 +665,16 @@ def serve(
     pace: Annotated[float, typer.Option(
         min=0.0, help="simulated seconds per wall second (1 real time, 0 as fast as possible)")
     ] = 1.0,
+    rerun_viewer: Annotated[bool, typer.Option(
+        help="also serve Rerun's web viewer of the running session, shown in the page "
+             "(its data on this machine's loopback only, without the token)")] = False,
+    rerun_web_port: Annotated[int, typer.Option(
+        min=1, max=65535, help="with --rerun-viewer: the viewer's TCP port")] = 9090,
+    rerun_grpc_port: Annotated[int, typer.Option(
+        min=1, max=65535, help="with --rerun-viewer: the recording stream's TCP port")] = 9876,
 ) -> None:
-    """Serve the operator page and API: start handovers, watch the tree, STOP."""
+    """Serve the operator page and API: start handovers, watch the camera, the cell and the
+    tree, STOP."""
     if sessions is not None:
         _check_out_dir(sessions, "--sessions")
         sessions.mkdir(parents=True, exist_ok=True)
@@ -682,7 +690,8 @@ def serve(
     try:
         run_service(host=host, port=port, token=token, sessions_dir=sessions, pace=pace,
                     echo=lambda line: out.print(line, highlight=False, markup=False,
-                                                soft_wrap=True))
+                                                soft_wrap=True),
+                    rerun_ports=(rerun_web_port, rerun_grpc_port) if rerun_viewer else None)
     except KeyboardInterrupt:
         pass
 

@@ -293,6 +293,9 @@ class SessionRecorder:
         Rerun application id (the viewer groups recordings by it).
     spawn
         Also start a Rerun viewer and stream to it; by default only the file is written.
+    serve
+        Also serve the recording over gRPC on this (bind address, port), for Rerun's web
+        viewer to show it live (``rerun+http://<address>:<port>/proxy``).
     urdf_path
         The robot description drawn; defaults to `motion.robot.URDF_PATH` (the model's).
     jpeg_quality
@@ -303,7 +306,7 @@ class SessionRecorder:
 
     def __init__(self, path: Path, robot: RobotModel, application_id: str = "handover",
                  spawn: bool = False, *, urdf_path: Path | None = None,
-                 jpeg_quality: int = 80) -> None:
+                 jpeg_quality: int = 80, serve: tuple[str, int] | None = None) -> None:
         if not isinstance(robot, RobotModel):
             raise ValueError(f"robot must be a RobotModel, got {type(robot).__name__}")
         if isinstance(jpeg_quality, bool) or not isinstance(jpeg_quality, int) \
@@ -356,9 +359,16 @@ class SessionRecorder:
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.rec = rr.RecordingStream(application_id)
+        sinks: list[Any] = [rr.FileSink(self.path)]
         if spawn:
             self.rec.spawn(connect=False)
-            self.rec.set_sinks(rr.FileSink(self.path), rr.GrpcSink())
+            sinks.append(rr.GrpcSink())
+        if serve is not None:
+            # a late viewer gets the session from its start: the server keeps it in memory
+            sinks.append(rr.GrpcServerSink(bind_ip=serve[0], port=serve[1],
+                                           server_memory_limit="512MiB"))
+        if len(sinks) > 1:
+            self.rec.set_sinks(*sinks)
         else:
             self.rec.save(self.path)
         self._log_static()

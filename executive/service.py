@@ -27,7 +27,16 @@ checked (422, with a short message that never quotes the input)::
     GET  /tree                    structure, statuses and messages (live snapshot)
     GET  /tree.svg                that tree drawn by Graphviz (503 without `dot`)
     GET  /tree.txt                that tree as text
-    GET  /frame.jpg               the latest camera frame with the region masks blended in
+    GET  /frame.jpg               the wrist camera, live (simulation: rendered at a bounded
+                                  rate), with the regions and the chosen grasp drawn in
+    GET  /scene.jpg               the cell from a fixed third-person viewpoint (simulation)
+    GET  /live                    the images' and the tree's versions, for polling
+    GET  /sessions/{id}/files/{name}  a finished session's session.json, recording.rrd, ...
+
+``/frame.jpg`` and ``/scene.jpg`` take ``?after=N``: 204 (no body) while the image's version
+is still N, so a page polls them cheaply; the version is in the ``X-Image-Version`` header.
+A page's <img> cannot send the token, so the page fetches the images with the header and
+shows them through blob URLs.
 
 Run it with ``handover serve`` (`serve`): it binds 127.0.0.1 unless told otherwise.
 """
@@ -35,9 +44,12 @@ Run it with ``handover serve`` (`serve`): it binds 127.0.0.1 unless told otherwi
 from __future__ import annotations
 
 import contextlib
+import inspect
 import json
 import logging
 import secrets
+import shutil
+import tempfile
 import threading
 import time
 import traceback
@@ -56,19 +68,27 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.datastructures import Headers
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from executive.config import SessionConfig
+from executive.config import PersonBehaviour, SessionConfig
+from executive.live_view import LiveView, jpeg
+from executive.run_summary import LeafClock, leaf_rows
 from executive.session import (
     Session,
     SessionResult,
     _blackboard_value,
+    new_session_id,
     simulated_session,
     write_session_folder,
 )
 from executive.sim.objects import CATEGORIES, instances_of
 from executive.transitions import node_path, tree_structure
-from executive.tree_view import GraphvizMissingError, render_dot, render_structure
+from executive.tree_view import (
+    ActivityCounter,
+    GraphvizMissingError,
+    render_dot,
+    render_structure,
+)
 from perception.redaction import redact_url
-from trees.handover import create_tree
+from trees.handover import STEPS, create_tree
 
 log = logging.getLogger(__name__)
 
@@ -83,6 +103,14 @@ SVG_CACHE = 8
 MIN_TOKEN_LENGTH = 16  # characters; token_urlsafe(24) makes 32
 MAX_BODY_BYTES = 64 * 1024  # a request body is a few dozen bytes of JSON
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+CAMERA_FPS = 6.0  # live wrist-camera renders per wall second, at most
+SCENE_FPS = 3.0  # third-person renders per wall second, at most
+TABLE_PERIOD = 0.25  # s of wall time between updates of the leaf table and safety figures
+MAX_PACE = 20.0  # simulated seconds per wall second a request may ask for
+#: What a session folder holds that the page may download.
+SESSION_FILES = {"session.json": "application/json", "recording.rrd": "application/octet-stream",
+                 "transitions.jsonl": "application/x-ndjson", "tree.json": "application/json",
+                 "prompt.png": "image/png"}
 
 
 class ServiceError(Exception):
@@ -104,6 +132,11 @@ class HandoverRequest(BaseModel):
                         description="object category, see GET /objects")
     seed: int = Field(0, ge=0, le=2**31 - 1, description="scene seed")
     instance: int = Field(0, ge=0, le=2**31 - 1, description="which instance of the category")
+    person: PersonBehaviour | None = Field(
+        None, description="the simulated person's behaviour (default: the service's)")
+    pace: float | None = Field(None, ge=0.0, le=MAX_PACE, allow_inf_nan=False,
+                               description="simulated s per wall s (0: as fast as possible; "
+                                           "default: the service's)")
 
 
 @dataclass
@@ -115,10 +148,16 @@ class TreeSnapshot:
     statuses: dict[str, str]
     messages: dict[str, str]
     version: int = 0
+    # path -> how often it ran and its simulated time RUNNING (`NodeActivity.as_json`)
+    activity: dict[str, dict[str, Any]] = field(default_factory=dict)
+    # the node that was running when an e-stop or abort ended the session, and which it was
+    stopped_at: str | None = None
+    stop: str | None = None
 
     def as_json(self) -> dict[str, Any]:
         return {"session": self.session, "structure": self.structure,
                 "statuses": self.statuses, "messages": self.messages,
+                "activity": self.activity, "stopped_at": self.stopped_at, "stop": self.stop,
                 "version": self.version}
 
     def render_statuses(self) -> dict[str, tuple[str, str]]:
@@ -136,6 +175,10 @@ class SessionRun:
     status: str = "running"  # "running" | "ended"
     step: str = ""
     message: str = ""
+    running: str = ""  # the deepest RUNNING node's name
+    pace: float = 1.0
+    leaves: list[dict[str, Any]] = field(default_factory=list)  # the leaf table, live
+    safety: dict[str, Any] | None = None  # speed and separation figures, live
     sim_time: float = 0.0
     started: float = field(default_factory=time.time)  # wall clock, s since the epoch
     result: SessionResult | None = None
@@ -143,6 +186,7 @@ class SessionRun:
     reason: str | None = None
     error: str | None = None  # why the session thread failed, when it did
     folder: Path | None = None
+    files: list[str] = field(default_factory=list)  # in the folder, for the page to download
     platform_open: bool = True
     wake: threading.Event = field(default_factory=threading.Event)  # cuts a pacing sleep
 
@@ -150,7 +194,10 @@ class SessionRun:
         out: dict[str, Any] = {
             "id": self.id, "status": self.status, "object": self.config.object,
             "seed": self.config.seed, "instance": self.config.instance,
-            "step": self.step, "message": self.message, "sim_time": self.sim_time,
+            "person": self.config.sim.person.behaviour, "pace": self.pace,
+            "step": self.step, "message": self.message, "running": self.running,
+            "sim_time": self.sim_time, "leaves": self.leaves, "safety": self.safety,
+            "files": self.files,
             "started": self.started, "outcome": self.outcome, "reason": self.reason,
             "error": self.error, "wall_time": None, "steps": None,
             "folder": None if self.folder is None else str(self.folder),
@@ -159,8 +206,9 @@ class SessionRun:
             out["wall_time"] = self.result.wall_time
             out["digest"] = self.result.digest
             out["steps"] = {name: {"status": r.status, "message": r.message,
-                                   "duration_s": r.duration}
+                                   "duration_s": r.duration, "wall_s": r.wall}
                             for name, r in self.result.steps.items()}
+            out["protective_stops"] = len(self.result.protective_stops)
         return out
 
 
@@ -203,14 +251,20 @@ class SessionManager:
 
     def __init__(self, sessions_dir: Path | None = None, pace: float = 1.0,
                  config_base: SessionConfig | None = None,
-                 session_factory: Callable[[SessionConfig], Session] = simulated_session,
-                 ) -> None:
+                 session_factory: Callable[..., Session] = simulated_session,
+                 camera_fps: float = CAMERA_FPS, scene_fps: float = SCENE_FPS,
+                 rerun_grpc: tuple[str, int] | None = None) -> None:
         if pace < 0:
             raise ValueError(f"pace must be >= 0 (0: as fast as possible), got {pace}")
         self.sessions_dir = sessions_dir
         self.pace = pace
         self.config_base = config_base or SessionConfig()
         self._factory = session_factory
+        # a factory that takes a recorder gets one (the session's recording.rrd)
+        self._factory_records = "recorder" in inspect.signature(session_factory).parameters
+        self.camera_fps, self.scene_fps = camera_fps, scene_fps
+        #: (bind address, port) of the live recording's gRPC server for Rerun's web viewer
+        self.rerun_grpc = rerun_grpc
         self._lock = threading.Lock()
         self._start_lock = threading.Lock()  # held while a session is being built
         self._runs: dict[str, SessionRun] = {}
@@ -218,6 +272,8 @@ class SessionManager:
         self._estop = False
         self._frame: bytes | None = None
         self._frame_version = 0
+        self._scene: bytes | None = None
+        self._scene_version = 0
         self._svg: dict[int, str] = {}
         # before any session: the tree the base configuration builds, every node INVALID
         root = create_tree(self.config_base)
@@ -239,6 +295,8 @@ class SessionManager:
                                     f"(instance 0..{n - 1}), not {request.instance}")
         data = self.config_base.model_dump()
         data.update(object=request.object, seed=request.seed, instance=request.instance)
+        if request.person is not None:
+            data["sim"]["person"]["behaviour"] = request.person
         try:
             return SessionConfig.model_validate(data)
         except ValidationError as exc:
@@ -262,19 +320,35 @@ class SessionManager:
             with self._lock:
                 self._refuse_if_busy()
             # built here, before its thread starts: nothing else touches a tree meanwhile
+            session_id = new_session_id()
+            recorder = None
             try:
-                session = self._factory(config)
+                recorder = self._recorder(session_id)
+                session = (self._factory(config, recorder=recorder) if self._factory_records
+                           else self._factory(config))
             except Exception as exc:
+                if recorder is not None:
+                    with contextlib.suppress(Exception):
+                        recorder.close()
                 log.error("could not build a session:\n%s", traceback.format_exc())
                 raise ServiceError(500, f"could not start the session: "
                                         f"{type(exc).__name__}: {exc}") from None
+            if self._factory_records:
+                session.session_id = session_id  # its folder is named before it is built
+            clock = LeafClock()
+            clock.attach(session)
             with self._lock:
                 try:
                     self._refuse_if_busy()  # an e-stop may have come while it was built
                 except ServiceError:
                     _close_platform(session)
+                    if recorder is not None:
+                        with contextlib.suppress(Exception):
+                            recorder.close()
                     raise
-                run = SessionRun(id=session.session_id, config=config, session=session)
+                pace = self.pace if request.pace is None else float(request.pace)
+                run = SessionRun(id=session.session_id, config=config, session=session,
+                                 pace=pace)
                 self._runs[run.id] = run
                 self._current = run
                 self._snapshot = TreeSnapshot(
@@ -282,10 +356,12 @@ class SessionManager:
                     {e["path"]: Status.INVALID.value for e in session.structure},
                     {e["path"]: "" for e in session.structure},
                     self._snapshot.version + 1)
-                self._frame = None
+                self._frame = self._scene = None
                 self._frame_version += 1
+                self._scene_version += 1
                 self._forget_old()
-                run.thread = threading.Thread(target=self._work, args=(run, session),
+                run.thread = threading.Thread(target=self._work,
+                                              args=(run, session, recorder, clock),
                                               name=f"handover-session-{run.id}", daemon=True)
                 run.thread.start()
             return run
@@ -336,8 +412,56 @@ class SessionManager:
         with self._lock:
             return {"current": None if self._current is None else self._current.id,
                     "estop": self._estop, "frame_version": self._frame_version,
+                    "scene_version": self._scene_version,
                     "tree_version": self._snapshot.version,
                     "sessions": [r.as_json() for r in self._runs.values()]}
+
+    def live(self) -> dict[str, Any]:
+        """The versions a page polls often, without the sessions."""
+        with self._lock:
+            run = self._current
+            return {"current": None if run is None else run.id, "estop": self._estop,
+                    "frame_version": self._frame_version,
+                    "scene_version": self._scene_version,
+                    "tree_version": self._snapshot.version,
+                    "sim_time": None if run is None else run.sim_time}
+
+    def image(self, which: str) -> tuple[bytes | None, int]:
+        """The latest ``frame`` (wrist camera) or ``scene`` JPEG and its version."""
+        with self._lock:
+            if which == "scene":
+                return self._scene, self._scene_version
+            return self._frame, self._frame_version
+
+    def session_file(self, session_id: str, name: str) -> Path:
+        """A file of a finished session's folder (ServiceError 404 when there is none)."""
+        if name not in SESSION_FILES:
+            raise ServiceError(404, f"no file {name!r}; a session folder holds "
+                                    f"{', '.join(SESSION_FILES)}")
+        with self._lock:
+            run = self._runs.get(session_id)
+            folder = None if run is None else run.folder
+        if run is None:
+            raise ServiceError(404, f"no session {session_id!r}")
+        if folder is None or not (folder / name).is_file():
+            raise ServiceError(404, f"session {session_id} has no {name}"
+                                    + ("" if folder is not None else
+                                       " (the service keeps no folders: serve --sessions DIR)"))
+        return folder / name
+
+    def _recorder(self, session_id: str) -> Any | None:
+        """The Rerun recording of a session about to be built: ``recording.rrd`` in its folder
+        (as ``handover run --record`` writes it), also served live for Rerun's web viewer."""
+        if not self._factory_records or (self.sessions_dir is None and self.rerun_grpc is None):
+            return None
+        from executive.recording import SessionRecorder
+        from motion.robot import RobotModel
+
+        if self.sessions_dir is not None:
+            path = self.sessions_dir / session_id / "recording.rrd"
+        else:  # served only: a scratch file, removed when the session ends
+            path = Path(tempfile.mkdtemp(prefix="handover-live-")) / "recording.rrd"
+        return SessionRecorder(path, RobotModel(), serve=self.rerun_grpc)
 
     @property
     def estopped(self) -> bool:
@@ -398,51 +522,128 @@ class SessionManager:
         for key in ended[:max(0, len(self._runs) - MAX_KEPT)]:
             del self._runs[key]
 
-    def _publish(self, run: SessionRun, session: Session,
-                 nodes: list[tuple[Any, str]], seen: dict[str, int]) -> None:
-        """Copy what the HTTP side shows of ``session`` (session thread only)."""
-        statuses = {path: node.status.value for node, path in nodes}
-        messages = {path: str(node.feedback_message or "") for node, path in nodes}
+    def _publish(self, run: SessionRun, session: Session, view: _View) -> None:
+        """Copy what the HTTP side shows of ``session`` (session thread only): the tree after
+        every tick; the images, the leaf table and the safety figures at bounded wall rates."""
+        statuses = {path: node.status.value for node, path in view.nodes}
+        messages = {path: str(node.feedback_message or "") for node, path in view.nodes}
         step, message = session.current_step()
+        tip = session.root.tip()
+        running = tip.name if tip is not None and tip.status == Status.RUNNING else ""
+        if not step and running:  # between the steps (Execute grasp, Retreat): the leaf
+            step, message = running, str(tip.feedback_message or "") if tip else ""
         sim_time = session.platform.now()
-        frame_value, regions = _blackboard_value("frame"), _blackboard_value("regions")
-        jpeg = None
-        key = (id(frame_value), id(regions))
-        if frame_value is not None and (seen.get("frame"), seen.get("regions")) != key:
-            seen["frame"], seen["regions"] = key
-            try:
-                jpeg = encode_frame(frame_value.rgb, regions)
-            except Exception as exc:  # a bad frame must not stop the session
-                log.warning("camera frame not shown: %s", exc)
+        new = session.transitions.transitions[view.seen:]
+        view.seen += len(new)
+        view.activity.extend(new)
+        now = time.monotonic()
+        frame_jpeg, scene_jpeg = self._images(session, view, now)
+        table = None
+        if now - view.last_table >= TABLE_PERIOD or session.root.status != Status.RUNNING:
+            view.last_table = now
+            table = self._table(session, view)
+        activity = {p: a.as_json() for p, a in view.activity.at(sim_time).items()}
         with self._lock:
             snap = self._snapshot
             if snap.session != run.id or snap.statuses != statuses or \
-                    snap.messages != messages:
+                    snap.messages != messages or (new and snap.activity != activity):
                 self._snapshot = TreeSnapshot(run.id, session.structure, statuses, messages,
-                                              snap.version + 1)
-            run.step, run.message, run.sim_time = step, message, sim_time
-            if jpeg is not None:
-                self._frame = jpeg
+                                              snap.version + 1, activity)
+            run.sim_time = sim_time
+            if step:  # the last step stays shown once the tree has ended
+                run.step, run.message = step, message
+            run.running = running
+            if table is not None:
+                run.leaves, run.safety = table
+            if frame_jpeg is not None:
+                self._frame = frame_jpeg
                 self._frame_version += 1
+            if scene_jpeg is not None:
+                self._scene = scene_jpeg
+                self._scene_version += 1
 
-    def _work(self, run: SessionRun, session: Session) -> None:
-        nodes = [(node, node_path(node)) for node in session.root.iterate()]
-        seen: dict[str, int] = {}
-        pace = self.pace
-        clock: dict[str, float] = {}
+    def _images(self, session: Session, view: _View,
+                now: float) -> tuple[bytes | None, bytes | None]:
+        """New camera and scene JPEGs when they are due (None otherwise). A simulated platform
+        renders them (reading the world, changing nothing); another shows the last frame the
+        tree captured, with the region masks."""
+        frame_value, regions = _blackboard_value("frame"), _blackboard_value("regions")
+        frame_jpeg = scene_jpeg = None
+        platform = session.platform
+        try:
+            if LiveView.can_render(platform):
+                plan = _blackboard_value("grasp_plan")
+                held = view.live.carry_state(platform, regions, plan)  # every tick: the grip
+                if self.camera_fps > 0 and now - view.last_frame >= 1.0 / self.camera_fps:
+                    view.last_frame = now
+                    frame_jpeg = jpeg(view.live.camera(platform, regions, plan, held))
+                if self.scene_fps > 0 and now - view.last_scene >= 1.0 / self.scene_fps:
+                    view.last_scene = now
+                    scene_jpeg = jpeg(view.live.scene(platform))
+            elif frame_value is not None:
+                key = (id(frame_value), id(regions))
+                if view.frame_key != key:
+                    view.frame_key = key
+                    frame_jpeg = encode_frame(frame_value.rgb, regions)
+        except Exception as exc:  # a bad image must not stop the session
+            log.warning("camera image not shown: %s", exc)
+        return frame_jpeg, scene_jpeg
+
+    @staticmethod
+    def _table(session: Session, view: _View) -> tuple[list[dict[str, Any]],
+                                                       dict[str, Any] | None]:
+        rows = leaf_rows(session.structure, session.transitions.transitions, view.clock.walls,
+                         STEPS)
+        monitor = getattr(session.platform, "monitor", None)
+        safety = None
+        if monitor is not None:
+            with contextlib.suppress(Exception):
+                safety = monitor.summary()
+                safety["protective_stops"] = len(session.guard.events)
+        return [{"path": r.path, "name": r.name, "depth": r.depth, "runs": r.runs,
+                 "status": r.status, "start_s": r.start, "sim_s": r.sim_s, "wall_s": r.wall_s,
+                 "message": r.message} for r in rows], safety
+
+    def _stopped_snapshot(self, run: SessionRun, outcome: str) -> None:
+        """After an e-stop or abort: the tree as it was when the stop came (the last snapshot,
+        published after the last tick), with the node then running marked."""
+        with self._lock:
+            snap = self._snapshot
+            if snap.session != run.id:
+                return
+            running = [p for p, st in snap.statuses.items() if st == Status.RUNNING.value]
+            deepest = max(running, key=lambda p: p.count("/"), default=None)
+            messages = dict(snap.messages)
+            if deepest is not None:
+                what = "e-stop" if outcome == "estopped" else "abort"
+                messages[deepest] = f"{what} here" + (f" — {messages[deepest]}"
+                                                      if messages.get(deepest) else "")
+            self._snapshot = TreeSnapshot(run.id, snap.structure, snap.statuses, messages,
+                                          snap.version + 1, snap.activity, deepest, outcome)
+
+    def _work(self, run: SessionRun, session: Session, recorder: Any | None = None,
+              clock: LeafClock | None = None) -> None:
+        if clock is None:
+            clock = LeafClock()
+            clock.attach(session)
+        view = _View(nodes=[(node, node_path(node)) for node in session.root.iterate()],
+                     clock=clock, live=LiveView(session.robot))
+        pace = run.pace
+        timing: dict[str, float] = {}
 
         def on_tick(s: Session) -> None:
-            self._publish(run, s, nodes, seen)
+            view.clock.after_tick(s)
+            self._publish(run, s, view)
             if pace <= 0:
                 return
             now, sim = time.perf_counter(), s.platform.now()
-            if not clock:
-                clock["wall0"], clock["sim0"] = now, sim
-            delay = clock["wall0"] + (sim - clock["sim0"]) / pace - now
+            if not timing:
+                timing["wall0"], timing["sim0"] = now, sim
+            delay = timing["wall0"] + (sim - timing["sim0"]) / pace - now
             if delay > 0:
                 run.wake.wait(delay)  # an abort or e-stop cuts the wait short
             else:  # behind (a slow tick): go on from here, never run fast to catch up
-                clock["wall0"] -= delay
+                timing["wall0"] -= delay
 
         result: SessionResult | None = None
         error: str | None = None
@@ -455,11 +656,24 @@ class SessionManager:
                 session.root.stop(Status.INVALID)
             with contextlib.suppress(Exception):
                 session.platform.stop()
-        with contextlib.suppress(Exception):
-            self._publish(run, session, nodes, seen)
+        if result is not None and result.outcome in ("estopped", "aborted"):
+            with contextlib.suppress(Exception):
+                self._stopped_snapshot(run, result.outcome)
+        else:
+            with contextlib.suppress(Exception):
+                self._publish(run, session, view)
+        with contextlib.suppress(Exception):  # the figures as the session ended
+            run_table = self._table(session, view)
+            with self._lock:
+                run.leaves, run.safety = run_table
         with self._lock:
             run.platform_open = False
         _close_platform(session)
+        if recorder is not None:
+            with contextlib.suppress(Exception):
+                recorder.close()
+            if self.sessions_dir is None:  # a scratch recording for the live viewer
+                shutil.rmtree(recorder.path.parent, ignore_errors=True)
         folder = None
         if result is not None and self.sessions_dir is not None:
             folder = self.sessions_dir / run.id
@@ -468,9 +682,12 @@ class SessionManager:
             except Exception as exc:
                 log.error("session %s: could not write %s: %s", run.id, folder, exc)
                 folder = None
+        files = [] if folder is None else sorted(n for n in SESSION_FILES
+                                                 if (folder / n).is_file())
         with self._lock:
             run.result = result
             run.folder = folder
+            run.files = files
             run.error = error
             if result is not None:
                 run.outcome, run.reason = result.outcome, result.reason
@@ -481,6 +698,21 @@ class SessionManager:
             run.session = None
             if self._current is run:
                 self._current = None
+
+
+@dataclass
+class _View:
+    """What the session thread keeps between publishes."""
+
+    nodes: list[tuple[Any, str]]
+    clock: LeafClock
+    live: LiveView
+    activity: ActivityCounter = field(default_factory=ActivityCounter)
+    seen: int = 0  # transitions already counted
+    frame_key: tuple[int, int] | None = None
+    last_frame: float = -1e9
+    last_scene: float = -1e9
+    last_table: float = -1e9
 
 
 def _shown_config(config: SessionConfig) -> SessionConfig:
@@ -628,14 +860,19 @@ Auth = Annotated[None, Depends(require_token)]
 
 def create_app(token: str, sessions_dir: Path | None = None, pace: float = 1.0,
                config_base: SessionConfig | None = None,
-               session_factory: Callable[[SessionConfig], Session] = simulated_session,
-               ) -> FastAPI:
+               session_factory: Callable[..., Session] = simulated_session,
+               camera_fps: float = CAMERA_FPS, scene_fps: float = SCENE_FPS,
+               rerun_viewer: RerunViewer | None = None) -> FastAPI:
     """The operator service. ``token`` guards every endpoint but the page; ``pace``: simulated
     seconds per wall second (1 real time, 0 as fast as possible); ``sessions_dir``: where each
-    session's folder is written; ``config_base``: the configuration every request starts from.
+    session's folder is written; ``config_base``: the configuration every request starts from;
+    ``rerun_viewer``: Rerun's web viewer showing the running session (`start_rerun_viewer`).
     """
     check_token(token)
-    manager = SessionManager(sessions_dir, pace, config_base, session_factory)
+    manager = SessionManager(sessions_dir, pace, config_base, session_factory,
+                             camera_fps=camera_fps, scene_fps=scene_fps,
+                             rerun_grpc=None if rerun_viewer is None else
+                             (rerun_viewer.grpc_host, rerun_viewer.grpc_port))
 
     @contextlib.asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
@@ -715,14 +952,71 @@ def create_app(token: str, sessions_dir: Path | None = None, pace: float = 1.0,
         return Response(manager.tree_text(), media_type="text/plain; charset=utf-8",
                         headers={"Cache-Control": "no-store"})
 
+    def image(which: str, after: int | None) -> Response:
+        data, version = manager.image(which)
+        headers = {"Cache-Control": "no-store", "X-Image-Version": str(version)}
+        if after is not None and version <= after:
+            return Response(status_code=204, headers=headers)
+        if data is None:
+            raise ServiceError(404, "no camera frame yet" if which == "frame"
+                               else "no scene image yet (rendered in simulation only)")
+        return Response(data, media_type="image/jpeg", headers=headers)
+
     @app.get("/frame.jpg")
-    def frame(_: Auth) -> Response:
-        jpeg = manager.frame()
-        if jpeg is None:
-            raise ServiceError(404, "no camera frame yet")
-        return Response(jpeg, media_type="image/jpeg", headers={"Cache-Control": "no-store"})
+    def frame(_: Auth, after: int | None = None) -> Response:
+        return image("frame", after)
+
+    @app.get("/scene.jpg")
+    def scene(_: Auth, after: int | None = None) -> Response:
+        return image("scene", after)
+
+    @app.get("/live")
+    def live(_: Auth) -> dict[str, Any]:
+        return manager.live()
+
+    @app.get("/viewer")
+    def viewer(_: Auth) -> dict[str, Any]:
+        if rerun_viewer is None:
+            return {"url": None, "why": "Rerun's web viewer is off (handover serve "
+                                        "--rerun-viewer)"}
+        return {"url": rerun_viewer.url}
+
+    @app.get("/sessions/{session_id}/files/{name}")
+    def session_file(session_id: str, name: str, _: Auth) -> FileResponse:
+        path = manager.session_file(session_id, name)
+        return FileResponse(path, media_type=SESSION_FILES[name], filename=name,
+                            headers={"Cache-Control": "no-store"})
 
     return app
+
+
+@dataclass(frozen=True)
+class RerunViewer:
+    """Rerun's web viewer, served by the SDK next to the service, and where it reads the
+    running session's recording (a gRPC server bound to ``grpc_host``)."""
+
+    web_port: int
+    grpc_port: int
+    grpc_host: str = "127.0.0.1"
+    page_host: str = "127.0.0.1"
+
+    @property
+    def url(self) -> str:
+        from urllib.parse import quote
+
+        data = f"rerun+http://{self.grpc_host}:{self.grpc_port}/proxy"
+        return f"http://{self.page_host}:{self.web_port}/?url={quote(data, safe='')}"
+
+
+def start_rerun_viewer(web_port: int = 9090, grpc_port: int = 9876,
+                       page_host: str = "127.0.0.1") -> RerunViewer:
+    """Serve Rerun's web viewer (bundled with rerun-sdk: works offline) on ``web_port``; each
+    session's recording is served on ``grpc_port`` of this machine's loopback only, as the
+    viewer's data carries no token."""
+    import rerun as rr
+
+    rr.serve_web_viewer(web_port=web_port, open_browser=False)
+    return RerunViewer(web_port=web_port, grpc_port=grpc_port, page_host=page_host)
 
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
@@ -736,13 +1030,20 @@ def page_url(host: str, port: int, token: str) -> str:
 def serve(host: str = "127.0.0.1", port: int = 8765, token: str | None = None,
           sessions_dir: Path | None = None, pace: float = 1.0,
           config_base: SessionConfig | None = None,
-          echo: Callable[[str], None] = print) -> None:
+          echo: Callable[[str], None] = print,
+          rerun_ports: tuple[int, int] | None = None) -> None:
     """Run the service with uvicorn until interrupted; a random token is made when none is
-    given, and printed with the page's URL."""
+    given, and printed with the page's URL. ``rerun_ports`` (web, gRPC): also serve Rerun's
+    web viewer of the running session, embedded in the page."""
     import uvicorn
 
     token = token or secrets.token_urlsafe(24)
-    app = create_app(token, sessions_dir, pace, config_base)
+    viewer = None
+    if rerun_ports is not None:
+        viewer = start_rerun_viewer(*rerun_ports)
+        echo(f"Rerun web viewer: http://127.0.0.1:{rerun_ports[0]}/ (its recording stream on "
+             f"127.0.0.1:{rerun_ports[1]}, without the token: only this machine reads it)")
+    app = create_app(token, sessions_dir, pace, config_base, rerun_viewer=viewer)
     if host not in LOOPBACK:
         echo(f"warning: listening on {host}, not only this machine: anyone who can reach it "
              "and has the token can move the robot")
@@ -752,6 +1053,6 @@ def serve(host: str = "127.0.0.1", port: int = 8765, token: str | None = None,
     uvicorn.run(app, host=host, port=port, log_level="warning", access_log=False)
 
 
-__all__ = ["HandoverRequest", "ServiceError", "SessionManager",
+__all__ = ["HandoverRequest", "RerunViewer", "ServiceError", "SessionManager",
            "SessionRun", "TreeSnapshot", "create_app", "encode_frame", "serve",
-           "simulated_session"]
+           "simulated_session", "start_rerun_viewer"]

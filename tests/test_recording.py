@@ -434,3 +434,25 @@ def test_bad_inputs_raise_value_error(tmp_path: Path, robot: RobotModel,
         rec.log_grasps(grasps, [], [], None, [])
     with pytest.raises(ValueError):
         SessionRecorder(tmp_path / "q.rrd", robot, jpeg_quality=0)
+
+
+def test_a_recording_can_also_be_served_for_the_web_viewer(robot: RobotModel,
+                                                           tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = int(s.getsockname()[1])
+    path = tmp_path / "live.rrd"
+    with SessionRecorder(path, robot, serve=("127.0.0.1", port)) as rec:
+        rec.set_time(0.0, 0)
+        rec.log_arm(robot.observe)
+        deadline = time.monotonic() + 10
+        while True:  # the gRPC server listens on the loopback only
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "the recording's gRPC server is not up"
+                time.sleep(0.1)
+    assert path.stat().st_size > 1000  # the file is written as well

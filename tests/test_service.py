@@ -64,7 +64,9 @@ def test_every_endpoint_but_the_page_needs_the_token() -> None:
     app = create_app(TOKEN, pace=0.0, config_base=ORACLE)
     with TestClient(app) as bare:
         for method, path in [("GET", "/objects"), ("GET", "/tree"), ("GET", "/tree.svg"),
-                             ("GET", "/frame.jpg"), ("GET", "/sessions"),
+                             ("GET", "/frame.jpg"), ("GET", "/scene.jpg"), ("GET", "/live"),
+                             ("GET", "/viewer"), ("GET", "/sessions/x/files/session.json"),
+                             ("GET", "/sessions"),
                              ("GET", "/sessions/x"), ("POST", "/sessions"),
                              ("POST", "/sessions/x/abort"), ("POST", "/estop"),
                              ("POST", "/estop/reset")]:
@@ -397,9 +399,15 @@ def test_abort_while_running() -> None:
         assert state["outcome"] == "aborted"
         assert "operator" in state["reason"]
         tree = client.get("/tree").json()
-        for path in HANDOVER_NODES:
-            assert tree["statuses"][path] == "INVALID", path
-        assert "RUNNING" not in tree["statuses"].values()
+        # the tree as it was when the abort came, the node then running marked
+        for path in HANDOVER_NODES[:2]:
+            assert tree["statuses"][path] == "RUNNING", path
+        assert tree["stop"] == "aborted"
+        stopped = tree["stopped_at"]
+        assert tree["statuses"][stopped] == "RUNNING"
+        assert all(not p.startswith(stopped + "/") or s != "RUNNING"
+                   for p, s in tree["statuses"].items())  # the deepest one
+        assert tree["messages"][stopped].startswith("abort here")
         assert client.get("/sessions").json()["current"] is None
 
 
@@ -414,7 +422,9 @@ def test_estop_while_running_latches_until_reset() -> None:
         assert time.monotonic() - t0 < 5.0
         assert state["outcome"] == "estopped"
         tree = client.get("/tree").json()
-        assert "RUNNING" not in tree["statuses"].values()
+        assert tree["stop"] == "estopped" and tree["statuses"]["Handover"] == "RUNNING"
+        assert tree["messages"][tree["stopped_at"]].startswith("e-stop here")
+        assert client.get(f"/sessions/{sid}").json()["step"]  # the step as it was
         for _ in range(2):  # stays refused
             r = client.post("/sessions", json={"object": "mug"})
             assert r.status_code == 409
@@ -431,6 +441,8 @@ def test_pace_keeps_sim_time_behind_wall_time() -> None:
     with _client(pace=1.0) as client:
         t0 = time.monotonic()
         sid = _start(client)
+        # the first tick does the perception and planning: seconds on a busy machine
+        _wait(client, sid, lambda s: s["sim_time"] > 0.0, 30.0)
         time.sleep(1.5)
         state = client.get(f"/sessions/{sid}").json()
         wall = time.monotonic() - t0
@@ -461,8 +473,8 @@ def test_a_session_that_cannot_be_built_is_a_500_and_frees_the_service() -> None
             assert r.json()["detail"] == ("could not start the session: "
                                           "RuntimeError: no physics today")
         assert client.get("/sessions").json() == {
-            "current": None, "estop": False, "frame_version": 0, "tree_version": 0,
-            "sessions": []}
+            "current": None, "estop": False, "frame_version": 0, "scene_version": 0,
+            "tree_version": 0, "sessions": []}
 
 
 def test_serve_makes_and_prints_a_token(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -507,3 +519,69 @@ def test_the_serve_command(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> N
     assert runner.invoke(app, ["serve", "--token", " "]).exit_code != 0
     (tmp_path / "f").write_text("")
     assert runner.invoke(app, ["serve", "--sessions", str(tmp_path / "f")]).exit_code != 0
+
+
+# --------------------------------------------------------------------------- the live page's data
+
+def test_a_session_with_its_folder_images_tables_and_downloads(tmp_path: Path) -> None:
+    with _client(sessions_dir=tmp_path) as client:
+        assert client.get("/frame.jpg?after=0").status_code == 204  # nothing newer
+        sid = _start(client, person="cooperative", pace=0.0)
+        steps_seen = set()
+        while True:
+            state = client.get(f"/sessions/{sid}").json()
+            if state["status"] == "ended":
+                break
+            if state["sim_time"] > 0.2:
+                assert state["step"], state  # never blank, between the steps too
+                steps_seen.add(state["step"])
+            time.sleep(0.02)
+        assert state["outcome"] == "success", state
+        assert state["person"] == "cooperative" and state["pace"] == 0.0
+        # the leaf table, with simulated and wall seconds, and the safety figures
+        leaves = {row["name"]: row for row in state["leaves"]}
+        for leaf in ("Go to observe", "Execute grasp", "Verify held", "Retreat"):
+            assert leaves[leaf]["status"] == "SUCCESS" and leaves[leaf]["runs"] == 1, leaf
+        assert leaves["Execute grasp"]["sim_s"] > 1.0 and leaves["Execute grasp"]["wall_s"] > 0
+        assert state["safety"]["violations"] == [] and "protective_stops" in state["safety"]
+        # the folder as `handover run --record` writes it, and its files for download
+        folder = tmp_path / sid
+        assert (folder / "recording.rrd").stat().st_size > 10_000
+        assert {"session.json", "recording.rrd", "transitions.jsonl"} <= set(state["files"])
+        rrd = client.get(f"/sessions/{sid}/files/recording.rrd")
+        assert rrd.status_code == 200 and rrd.content == (folder / "recording.rrd").read_bytes()
+        assert "attachment" in rrd.headers["content-disposition"]
+        saved = client.get(f"/sessions/{sid}/files/session.json").json()
+        assert saved["session_id"] == sid and saved["outcome"] == "success"
+        assert client.get(f"/sessions/{sid}/files/..%2Fsecret").status_code == 404
+        assert client.get(f"/sessions/{sid}/files/notes.txt").status_code == 404
+        # the images: a camera frame and a scene render, versioned
+        live = client.get("/live").json()
+        assert live["frame_version"] > 1 and live["scene_version"] > 1
+        for path in ("/frame.jpg", "/scene.jpg"):
+            image = client.get(path)
+            assert image.status_code == 200 and image.content[:2] == b"\xff\xd8"
+            version = int(image.headers["x-image-version"])
+            assert client.get(f"{path}?after={version}").status_code == 204
+        # how often each node ran, and for how long, in the tree
+        tree = client.get("/tree").json()
+        execute = tree["activity"]["Handover/Deliver handover/Pick/Look and pick/"
+                                   "Grasp and lift/Try grasp/Execute grasp"]
+        assert execute["runs"] == 1 and execute["sim_s"] > 1.0
+        assert tree["stopped_at"] is None
+        assert client.get("/viewer").json()["url"] is None
+
+
+def test_the_persons_behaviour_and_the_pace_are_checked() -> None:
+    with _client() as client:
+        for body in ('{"object": "mug", "person": "ghost"}', '{"object": "mug", "pace": -1}',
+                     '{"object": "mug", "pace": 1e400}', '{"object": "mug", "pace": "1"}',
+                     '{"object": "mug", "pace": 21}'):
+            r = client.post("/sessions", content=body,
+                            headers={"Content-Type": "application/json"})
+            assert r.status_code == 422, body
+        sid = _start(client, person="never_pull", pace=2)
+        state = client.get(f"/sessions/{sid}").json()
+        assert state["person"] == "never_pull" and state["pace"] == 2.0
+        client.post(f"/sessions/{sid}/abort")
+        assert _wait(client, sid, _ended, 10.0)["outcome"] == "aborted"
