@@ -56,7 +56,7 @@ import traceback
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, get_args
 
 import numpy as np
 from fastapi import Depends, FastAPI, HTTPException, Request
@@ -84,6 +84,7 @@ from executive.transitions import node_path, tree_structure
 from executive.tree_view import (
     ActivityCounter,
     GraphvizMissingError,
+    node_kind,
     render_dot,
     render_structure,
 )
@@ -155,8 +156,11 @@ class TreeSnapshot:
     stop: str | None = None
 
     def as_json(self) -> dict[str, Any]:
+        # the kind of each node (sequence, selector, ..., leaf) for the page's symbols
+        kinds = {e["path"]: node_kind(e["type"], len(e.get("children", [])))
+                 for e in self.structure}
         return {"session": self.session, "structure": self.structure,
-                "statuses": self.statuses, "messages": self.messages,
+                "statuses": self.statuses, "messages": self.messages, "kinds": kinds,
                 "activity": self.activity, "stopped_at": self.stopped_at, "stop": self.stop,
                 "version": self.version}
 
@@ -545,8 +549,10 @@ class SessionManager:
         activity = {p: a.as_json() for p, a in view.activity.at(sim_time).items()}
         with self._lock:
             snap = self._snapshot
+            # the running nodes' time grows without transitions: refreshed with the table
             if snap.session != run.id or snap.statuses != statuses or \
-                    snap.messages != messages or (new and snap.activity != activity):
+                    snap.messages != messages or \
+                    ((new or table is not None) and snap.activity != activity):
                 self._snapshot = TreeSnapshot(run.id, session.structure, statuses, messages,
                                               snap.version + 1, activity)
             run.sim_time = sim_time
@@ -906,8 +912,11 @@ def create_app(token: str, sessions_dir: Path | None = None, pace: float = 1.0,
 
     @app.get("/objects")
     def objects(_: Auth) -> dict[str, Any]:
+        base = manager.config_base
         return {"objects": list(CATEGORIES),
-                "instances": {name: instances_of(name) for name in CATEGORIES}}
+                "instances": {name: instances_of(name) for name in CATEGORIES},
+                "persons": list(get_args(PersonBehaviour)),
+                "person": base.sim.person.behaviour, "pace": manager.pace}
 
     @app.post("/sessions", status_code=201)
     def start_session(body: HandoverRequest, _: Auth) -> dict[str, Any]:

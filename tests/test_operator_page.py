@@ -24,7 +24,7 @@ from executive.service import create_app
 pytestmark = pytest.mark.integration
 
 T = TypeVar("T")
-TOKEN = "page-test-token"
+TOKEN = "page-test-token-0123"  # 16 characters or more
 
 
 def _find(env: str, *candidates: str) -> str | None:
@@ -78,7 +78,8 @@ def browser() -> Iterator[Any]:
     options = webdriver.ChromeOptions()
     options.binary_location = CHROMIUM
     for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--disable-gpu",
-                "--window-size=1400,1000", "--no-first-run", "--disable-extensions"):
+                "--window-size=1400,900", "--no-first-run", "--disable-extensions",
+                "--hide-scrollbars", "--force-device-scale-factor=1"):
         options.add_argument(arg)
     driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
     driver.set_page_load_timeout(30)
@@ -101,6 +102,11 @@ def _until(what: str, check: Callable[[], T | None], timeout: float) -> T:
 STATUSES_JS = """
 return Array.from(document.querySelectorAll('#tree li[data-path]'))
     .map(li => [li.getAttribute('data-path'), li.getAttribute('data-status')]);
+"""
+STOPPED_JS = """
+const li = document.querySelector('#tree li[data-stopped="true"]');
+return li ? [li.getAttribute('data-path'), li.getAttribute('data-status'),
+             li.querySelector(':scope > .line > .msg').textContent] : null;
 """
 
 
@@ -136,11 +142,15 @@ def test_stop_on_the_page_estops_the_running_handover(
            lambda: browser.find_element(By.ID, "outcome").text == "estopped", 5)
     assert time.monotonic() - t0 < 5
     assert "emergency stop" in browser.find_element(By.ID, "reason").text
-    statuses = _until("the halted tree",
-                      lambda: (lambda st: st if st and all(s != "RUNNING" for _, s in st)
-                               else None)(browser.execute_script(STATUSES_JS)), 5)
-    assert dict(statuses)["Handover"] == "INVALID"
-    assert dict(statuses)["Handover/Deliver handover"] == "INVALID"
+    # the tree as it was at the stop, the node then running marked
+    stopped = _until("the node running at the stop, marked",
+                     lambda: browser.execute_script(STOPPED_JS), 5)
+    path, status, message = stopped
+    assert status == "RUNNING" and message.startswith("e-stop here")
+    statuses = dict(browser.execute_script(STATUSES_JS))
+    assert statuses["Handover"] == "RUNNING" and statuses[path] == "RUNNING"
+    assert not any(p.startswith(path + "/") and s == "RUNNING" for p, s in statuses.items())
+    assert browser.find_element(By.ID, "step").text not in ("", "-")
     assert manager.get(current)["outcome"] == "estopped"
     # latched: the banner shows, Hand over is refused until the reset
     assert browser.find_element(By.ID, "estop-banner").is_displayed()
@@ -158,3 +168,96 @@ def test_the_page_without_a_token_says_so(service: tuple[str, Any], browser: Any
     browser.get(f"{base}/")
     text = _until("the notice", lambda: browser.find_element(By.ID, "notice").text, 10)
     assert "token" in text
+
+
+RECT_JS = """
+const r = document.getElementById(arguments[0]).getBoundingClientRect();
+return [r.left, r.top, r.right, r.bottom];
+"""
+
+
+def _png(data: bytes) -> Any:
+    import cv2
+    import numpy as np
+
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    assert image is not None
+    return image.astype(np.float32)
+
+
+def test_camera_cell_and_tree_drawn_side_by_side_and_changing(
+        service: tuple[str, Any], browser: Any, tmp_path: Path) -> None:
+    """Screenshots of the camera, the cell and the tree at three moments of a session: each
+    drawn (not blank), each changing between moments, all three in view at 1400 x 900."""
+    import numpy as np
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select
+
+    base, app = service
+    # the page's own size, whatever the window's frame takes
+    browser.execute_cdp_cmd("Emulation.setDeviceMetricsOverride", {
+        "width": 1400, "height": 900, "deviceScaleFactor": 1, "mobile": False})
+    browser.get(f"{base}/?token={TOKEN}")
+    assert browser.execute_script("return [innerWidth, innerHeight]") == [1400, 900]
+    _until("the object list", lambda: browser.find_elements(By.CSS_SELECTOR, "#object option"),
+           15)
+    Select(browser.find_element(By.ID, "object")).select_by_value("mug")
+    Select(browser.find_element(By.ID, "pace")).select_by_value("2")
+    assert "Esc is STOP" in browser.find_element(By.ID, "stop-hint").text
+    browser.find_element(By.ID, "handover").click()
+    manager = app.state.manager
+    sid = _until("the session", lambda: manager.overview()["current"], 20)
+
+    def sim_time() -> float:
+        return float(manager.get(sid)["sim_time"])
+
+    ids = ("camera", "scene-view", "tree-view")
+    shots: list[dict[str, Any]] = []
+    for i, at in enumerate((1.0, 7.5, 18.0)):  # grasping, delivering, releasing
+        _until(f"sim time {at} s", lambda at=at: sim_time() >= at or
+               manager.get(sid)["status"] == "ended", 120)
+        _until("both images", lambda: browser.execute_script(
+            "return !document.getElementById('frame').hidden && "
+            "!document.getElementById('scene').hidden && "
+            "document.getElementById('frame').complete && "
+            "document.getElementById('scene').complete"), 15)
+        time.sleep(0.5)  # the images of this moment
+        shot = {}
+        for name in ids:
+            png = browser.find_element(By.ID, name).screenshot_as_png
+            (tmp_path / f"{i}-{name}.png").write_bytes(png)
+            shot[name] = _png(png)
+        full = browser.get_screenshot_as_png()
+        (tmp_path / f"{i}-page.png").write_bytes(full)
+        shots.append(shot)
+        # side by side, all in view without scrolling
+        rects = [browser.execute_script(RECT_JS, name) for name in ids]
+        assert browser.execute_script("return window.scrollY") == 0
+        assert rects[0][2] <= rects[1][0] + 1 and rects[1][2] <= rects[2][0] + 1, rects
+        assert max(r[1] for r in rects) - min(r[1] for r in rects) < 5, rects  # one row
+        for name, (_, top, _, bottom) in zip(ids, rects, strict=True):
+            assert top < 900 and min(bottom, 900) - top > 250, (name, top, bottom)
+        assert browser.execute_script(RECT_JS, "frame")[3] <= 900  # the whole image
+    out = os.environ.get("HANDOVER_PAGE_SHOTS")
+    if out:  # for a person to look at
+        import shutil as sh
+
+        sh.copytree(tmp_path, out, dirs_exist_ok=True)
+    for shot in shots:
+        for name, image in shot.items():
+            assert float(np.std(image)) > 12.0, f"{name} looks blank"
+    for a, b in zip(shots, shots[1:], strict=False):
+        for name in ids:  # a share of the pixels changed clearly (the tree: its text, colours)
+            changed = float(np.mean(np.max(np.abs(a[name] - b[name]), axis=2) > 40))
+            assert changed > 0.002, f"{name} did not change ({changed:.4f} of its pixels)"
+    # the tree shows how often each node ran and for how long; the step table fills in
+    ran = browser.execute_script(
+        "return Array.from(document.querySelectorAll('#tree .ran')).map(e => e.textContent)")
+    assert ran and all(r.startswith("×") and r.endswith(" s") for r in ran)
+    leaves = browser.execute_script(
+        "return Array.from(document.querySelectorAll('#leaves tbody tr'))"
+        ".map(tr => tr.getAttribute('data-leaf'))")
+    assert "Execute grasp" in leaves and "Go to observe" in leaves
+    assert "SUCCESS" in browser.find_element(By.ID, "tree-legend").text
+    browser.find_element(By.ID, "stop").click()
+    _until("the stop", lambda: manager.get(sid)["status"] == "ended", 10)
