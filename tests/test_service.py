@@ -585,3 +585,29 @@ def test_the_persons_behaviour_and_the_pace_are_checked() -> None:
         assert state["person"] == "never_pull" and state["pace"] == 2.0
         client.post(f"/sessions/{sid}/abort")
         assert _wait(client, sid, _ended, 10.0)["outcome"] == "aborted"
+
+
+def test_rerun_viewer_serves_the_running_session() -> None:
+    import socket
+    import urllib.request
+
+    from executive.service import start_rerun_viewer
+
+    def free_port() -> int:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            return int(s.getsockname()[1])
+
+    viewer = start_rerun_viewer(free_port(), free_port())
+    app = create_app(TOKEN, pace=1.0, config_base=ORACLE, rerun_viewer=viewer)
+    with TestClient(app, headers=AUTH) as client:
+        url = client.get("/viewer").json()["url"]
+        assert url.startswith(f"http://127.0.0.1:{viewer.web_port}/?url=rerun%2Bhttp")
+        page = urllib.request.urlopen(f"http://127.0.0.1:{viewer.web_port}/", timeout=10)
+        assert b"Rerun" in page.read()  # the SDK's bundled viewer: no download
+        sid = _start(client)
+        _wait(client, sid, lambda s: s["sim_time"] > 0.0, 60.0)
+        # the running session's recording, on the loopback
+        socket.create_connection(("127.0.0.1", viewer.grpc_port), timeout=5).close()
+        client.post(f"/sessions/{sid}/abort")
+        assert _wait(client, sid, _ended, 10.0)["outcome"] == "aborted"
