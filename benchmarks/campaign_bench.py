@@ -8,13 +8,15 @@ the worker-seconds each episode cost beyond its own work (process start, imports
 scheduling). Configurations:
 
 * the local pool (a spawned process per episode) with 1 and 2 workers;
-* Ray on this machine with 2 CPUs (a fresh worker process per episode, as campaigns run, and
-  reused workers, which shows Ray's scheduling alone);
+* Ray on this machine with 2 CPUs, in each isolation: "child" (the default: a reused Ray
+  worker spawns a child per episode), "worker" (a fresh Ray worker per episode) and "shared"
+  (the episode in the reused Ray worker: Ray's scheduling alone);
 * ``ray.cluster_utils.Cluster`` with 4 nodes of 1 CPU on this machine, at 100 and 2,000
   do-nothing episodes (the nodes share this machine's cores, so this measures the driver's and
   the scheduler's cost per task, not a real cluster's throughput).
 
-Ray's start (``ray.init``, the cluster's nodes) is timed apart from the episodes.
+Ray's start (``ray.init``, the cluster's nodes) is timed apart from the episodes, and a few
+untimed episodes start Ray's first workers before the timed ones.
 """
 
 from __future__ import annotations
@@ -59,9 +61,13 @@ def trivial(spec: Trivial) -> int:
 def measure(name: str, backend: Backend, episodes: int, work: str, seconds: float,
             parallel: int) -> dict[str, Any]:
     """Run the episodes on ``backend``; the campaign's wall time and overhead per episode."""
-    specs = [Trivial(i, work, seconds if work != "none" else 0.0) for i in range(episodes)]
+    # by its module's name, so a Ray worker's child imports it (not this script's __main__)
+    from benchmarks.campaign_bench import Trivial as Spec
+    from benchmarks.campaign_bench import trivial as episode
+
+    specs = [Spec(i, work, seconds if work != "none" else 0.0) for i in range(episodes)]
     t0 = time.perf_counter()
-    rows = list(run_episodes(specs, trivial, backend))
+    rows = list(run_episodes(specs, episode, backend))
     wall = time.perf_counter() - t0
     failed = sum(1 for r in rows if not r.ok)
     if failed or sorted(r.value for r in rows) != sorted(s.seed ** 2 for s in specs):
@@ -72,10 +78,18 @@ def measure(name: str, backend: Backend, episodes: int, work: str, seconds: floa
            "parallel": parallel, "wall_s": round(wall, 3),
            "wall_per_episode_ms": round(1000.0 * wall / episodes, 1),
            "overhead_per_episode_ms": round(1000.0 * overhead, 1)}
-    print(f"{name:44s} {episodes:5d} {work:7s} {wall:8.2f} s  "
+    print(f"{name:48s} {episodes:5d} {work:7s} {wall:8.2f} s  "
           f"{row['wall_per_episode_ms']:8.1f} ms/episode  overhead "
           f"{row['overhead_per_episode_ms']:8.1f} ms", flush=True)
     return row
+
+
+def warm(backend: Backend, episodes: int) -> None:
+    """Run a few do-nothing episodes, untimed: Ray starts its first workers on demand."""
+    from benchmarks.campaign_bench import Trivial as Spec
+    from benchmarks.campaign_bench import trivial as episode
+
+    list(run_episodes([Spec(i, "none", 0.0) for i in range(episodes)], episode, backend))
 
 
 def main() -> int:
@@ -102,18 +116,23 @@ def main() -> int:
         from executive.runner.ray_backend import RayBackend
 
         t0 = time.perf_counter()
-        # No runtime_env: even one of env_vars only starts every worker through Ray's
-        # setup_worker, a second interpreter per worker (the episode function, defined in
-        # __main__, travels by value; executive is installed)
+        # Workers find benchmarks.campaign_bench on the driver's working directory. No
+        # runtime_env: even one of env_vars only starts every worker through Ray's
+        # setup_worker, a second interpreter per worker
+        os.chdir(ROOT)
         ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
         starts["ray.init, 2 CPUs"] = round(time.perf_counter() - t0, 2)
         try:
+            warm(RayBackend(isolation="shared"), 4)
             for work in ("none", "sleep", "compute"):
-                rows.append(measure("Ray local, 2 CPUs, fresh worker per episode",
+                rows.append(measure("Ray local, 2 CPUs, child per episode (default)",
                                     RayBackend(), n, work, args.work, 2))
             for work in ("none", "sleep"):
-                rows.append(measure("Ray local, 2 CPUs, reused workers",
-                                    RayBackend(fresh_process=False), n, work, args.work, 2))
+                rows.append(measure("Ray local, 2 CPUs, fresh Ray worker per episode",
+                                    RayBackend(isolation="worker"), n, work, args.work, 2))
+            for work in ("none", "sleep"):
+                rows.append(measure("Ray local, 2 CPUs, shared workers",
+                                    RayBackend(isolation="shared"), n, work, args.work, 2))
         finally:
             ray.shutdown()
         if not args.no_cluster:
@@ -129,10 +148,11 @@ def main() -> int:
             cluster.wait_for_nodes()
             starts["Cluster, 4 nodes of 1 CPU"] = round(time.perf_counter() - t0, 2)
             try:
+                warm(RayBackend(isolation="shared"), 8)
                 for count in big:
-                    rows.append(measure("Cluster 4 nodes, reused workers",
-                                        RayBackend(fresh_process=False), count, "none", 0.0, 4))
-                rows.append(measure("Cluster 4 nodes, fresh worker per episode",
+                    rows.append(measure("Cluster 4 nodes, shared workers",
+                                        RayBackend(isolation="shared"), count, "none", 0.0, 4))
+                rows.append(measure("Cluster 4 nodes, child per episode (default)",
                                     RayBackend(), big[0], "none", 0.0, 4))
             finally:
                 ray.shutdown()

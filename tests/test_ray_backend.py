@@ -53,19 +53,23 @@ def test_ray_and_local_give_the_same_rows(local_ray: Any) -> None:
     for row in via_ray:
         assert row.backend == "ray" and row.attempts == 1 and row.wall_s >= 0
         assert row.peak_rss_mib is not None and row.peak_rss_mib > 1.0
-    # one worker process per episode (max_calls=1)
+    # one process per episode (a child of the reused Ray worker)
     assert len({r.host for r in via_ray}) == len(specs)
 
 
-def test_a_lost_worker_is_retried_then_failed(local_ray: Any, tmp_path: Path) -> None:
+@pytest.mark.parametrize(("isolation", "lost"), [("child", "WorkerDied"),
+                                                 ("worker", "WorkerCrashedError")])
+def test_a_lost_worker_is_retried_then_failed(local_ray: Any, tmp_path: Path, isolation: str,
+                                              lost: str) -> None:
+    """``os._exit`` in the episode: its child (isolation "child") or its Ray worker
+    ("worker") dies; the episode starts again, twice, then its row fails."""
     specs = [FakeSpec("dies", 0, "exit"), FakeSpec("once", 1, "exit_once",
                                                    marker=str(tmp_path / "m")),
              FakeSpec("ok", 2)]
-    rows = sorted(run_episodes(specs, fake_episode, RayBackend(max_retries=2,
-                                                               episode_timeout=60.0)),
-                  key=lambda r: r.index)
-    dies, once, ok = rows
-    assert dies.failure is not None and dies.failure.type == "WorkerCrashedError"
+    backend = RayBackend(max_retries=2, episode_timeout=60.0,
+                         isolation=isolation)  # type: ignore[arg-type]
+    dies, once, ok = sorted(run_episodes(specs, fake_episode, backend), key=lambda r: r.index)
+    assert dies.failure is not None and dies.failure.type == lost
     assert dies.attempts == 3 and not dies.failure.raised and dies.value is None
     assert once.ok and once.attempts == 2 and once.value["square"] == 1
     assert ok.ok and ok.attempts == 1
@@ -82,7 +86,7 @@ def test_a_task_over_its_time_is_cancelled(local_ray: Any) -> None:
 
 def test_ray_backend_refuses_bad_options() -> None:
     for kwargs in ({"num_cpus": 0}, {"memory_mib": -1}, {"max_retries": -1},
-                   {"episode_timeout": 0}, {"max_in_flight": 0}):
+                   {"episode_timeout": 0}, {"max_in_flight": 0}, {"isolation": "none"}):
         with pytest.raises(ValueError):
             RayBackend(**kwargs)
 

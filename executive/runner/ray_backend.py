@@ -1,9 +1,14 @@
-"""The Ray back end: each episode a Ray task in its own worker process, on any node.
+"""The Ray back end: each episode a Ray task, its episode in a process of its own, on any node.
 
-Each task asks for ``num_cpus`` (1) and ``memory_mib`` of the cluster, runs one episode in a
-fresh worker process (``max_calls=1``: pybullet and the py_trees blackboard are per process) and
-returns the small `Report` to the driver as data. Tasks whose worker is lost (a crash, an OOM
-kill, a node that died) are resubmitted by the driver up to ``max_retries`` times, then become
+Each task asks for ``num_cpus`` (1) and ``memory_mib`` of the cluster and returns the small
+`Report` to the driver as data. Pybullet and the py_trees blackboard are per process, so an
+episode never shares its process with another: by default (``isolation="child"``) a Ray worker,
+reused from task to task, runs each episode in a child process it spawns (as the local back
+end does, with the same wall-clock timeout, enforced on the node); ``"worker"`` gives every
+task a fresh Ray worker instead (``max_calls=1``), which costs a Ray worker start per episode.
+
+Tasks whose process is lost (the episode's child or the Ray worker died: a crash, an OOM kill,
+a node that went away) are resubmitted by the driver up to ``max_retries`` times, then become
 failed rows. Ray's own task retries are off (``max_retries=0``): retrying here counts every
 attempt in the row, and OOM kills, which Ray retries under a separate and by default unbounded
 budget, come under the same bound.
@@ -15,7 +20,7 @@ import os
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 from executive.runner.core import (
     BackendUnavailableError,
@@ -49,9 +54,25 @@ def load_ray() -> Any:
     return ray
 
 
+Isolation = Literal["child", "worker", "shared"]
+ISOLATIONS: tuple[str, ...] = ("child", "worker", "shared")
+# Time the driver waits past the episode timeout for a task whose node enforces that timeout
+# (isolation "child") before it cancels the task itself, s: a worker and a child to start
+_DRIVER_GRACE = 120.0
+
+
 def _task(fn: Callable[[Any], Any], spec: Any) -> Report:
-    """The body of every Ray task: run one episode in this worker."""
+    """A Ray task that runs its episode in the Ray worker itself."""
     return execute(fn, spec)
+
+
+def _task_in_child(fn: Callable[[Any], Any], spec: Any, episode_timeout: float) -> Report:
+    """A Ray task that runs its episode in a child process of the Ray worker (the local back
+    end, one worker), so the Ray worker can be reused and the timeout holds on the node."""
+    from executive.runner.local import LocalBackend
+
+    row = next(iter(LocalBackend(1, episode_timeout).run([(0, spec)], fn)))
+    return Report(row.value, row.failure, row.wall_s, row.peak_rss_mib, row.host)
 
 
 def _retryable_types(ray: Any) -> tuple[type[BaseException], ...]:
@@ -86,16 +107,19 @@ class RayBackend:
     max_retries
         Times an episode whose worker was lost is started again before its row fails.
     episode_timeout
-        Wall-clock limit per episode from its submission, s; a task over it is cancelled (its
-        worker killed) and its row fails with ``EpisodeTimeout``.
+        Wall-clock limit per episode, s; its row fails with ``EpisodeTimeout``. With isolation
+        "child" the node stops the episode's child that long after it started (the driver
+        cancels the task only `_DRIVER_GRACE` s later); otherwise the driver counts from
+        submission and cancels the task (its worker killed).
     max_in_flight
         Most tasks submitted and unfinished at once; None: the cluster's CPUs over
         ``num_cpus``, re-read every few seconds (nodes that join are used). Keeping no more in
-        flight than can run makes the timeout, counted from submission, count running time.
-    fresh_process
-        One worker process per episode (Ray's ``max_calls=1``). False lets Ray reuse workers,
-        which is quicker for trivial episodes but lets one episode's process state reach the
-        next.
+        flight than can run makes a timeout counted from submission count running time.
+    isolation
+        Where an episode runs: "child" (default), a child process that a reused Ray worker
+        spawns for it; "worker", a fresh Ray worker per task (Ray's ``max_calls=1``);
+        "shared", the Ray worker itself, reused (quickest for trivial episodes, but one
+        episode's process state reaches the next: only for episodes that keep none).
     init_kwargs
         Extra arguments to ``ray.init`` when this back end starts a local instance.
 
@@ -110,7 +134,8 @@ class RayBackend:
     def __init__(self, address: str | None = None, *, num_cpus: float = 1.0,
                  memory_mib: float | None = None, max_retries: int = 2,
                  episode_timeout: float = 600.0, max_in_flight: int | None = None,
-                 fresh_process: bool = True, init_kwargs: dict[str, Any] | None = None) -> None:
+                 isolation: Isolation = "child",
+                 init_kwargs: dict[str, Any] | None = None) -> None:
         if not num_cpus > 0:
             raise ValueError(f"num_cpus must be positive, got {num_cpus!r}")
         if memory_mib is not None and not memory_mib > 0:
@@ -119,6 +144,8 @@ class RayBackend:
             raise ValueError(f"max_retries must be a non-negative integer, got {max_retries!r}")
         if not episode_timeout > 0:
             raise ValueError(f"episode_timeout must be positive, got {episode_timeout!r}")
+        if isolation not in ISOLATIONS:
+            raise ValueError(f"isolation must be one of {ISOLATIONS}, got {isolation!r}")
         if max_in_flight is not None and max_in_flight < 1:
             raise ValueError(f"max_in_flight must be at least 1, got {max_in_flight!r}")
         self.address = address
@@ -127,7 +154,7 @@ class RayBackend:
         self.max_retries = max_retries
         self.episode_timeout = float(episode_timeout)
         self.max_in_flight = max_in_flight
-        self.fresh_process = fresh_process
+        self.isolation = isolation
         self.init_kwargs = dict(init_kwargs or {})
         self._started = False  # this back end started the Ray instance (and shuts it down)
 
@@ -212,17 +239,21 @@ class RayBackend:
                                    "retry_exceptions": False}
         if self.memory_mib is not None:
             options["memory"] = int(self.memory_mib * 2**20)
-        if self.fresh_process:
+        if self.isolation == "worker":
             options["max_calls"] = 1  # only ray.remote takes it, not .options()
-        remote = ray.remote(**options)(_task)
+        in_child = self.isolation == "child"
+        remote = ray.remote(**options)(_task_in_child if in_child else _task)
+        # the node enforces the timeout on the child; the driver's is a backstop
+        limit = self.episode_timeout + (_DRIVER_GRACE if in_child else 0.0)
         pending = list(specs)[::-1]  # popped from the end, so submitted in the given order
         flight: dict[Any, _Task] = {}
         capacity, sized = self._capacity(ray), time.monotonic()
 
         def submit(index: int, spec: Any, attempts: int) -> None:
             now = time.monotonic()
-            flight[remote.remote(fn, spec)] = _Task(index, spec, attempts, now,
-                                                    now + self.episode_timeout)
+            ref = remote.remote(fn, spec, self.episode_timeout) if in_child else \
+                remote.remote(fn, spec)
+            flight[ref] = _Task(index, spec, attempts, now, now + limit)
 
         try:
             while pending or flight:
@@ -251,14 +282,18 @@ class RayBackend:
                         yield make_row(task.index, task.spec, None, failure,
                                        now - task.submitted, task.attempts, self.name)
                         continue
+                    lost = report.failure is not None and report.failure.type == "WorkerDied"
+                    if lost and task.attempts <= self.max_retries:
+                        # the episode's child died without a result: lost as a worker is
+                        submit(task.index, task.spec, task.attempts + 1)
+                        continue
                     yield make_row(task.index, task.spec, report, None, report.wall_s,
                                    task.attempts, self.name)
                 for ref, task in list(flight.items()):
                     if ref not in ready and now >= task.deadline:
                         flight.pop(ref)
                         ray.cancel(ref, force=True)
-                        failure = Failure("EpisodeTimeout",
-                                          f"no end within {self.episode_timeout:g} s (wall)")
+                        failure = Failure("EpisodeTimeout", f"no end within {limit:g} s (wall)")
                         yield make_row(task.index, task.spec, None, failure,
                                        now - task.submitted, task.attempts, self.name)
         finally:
