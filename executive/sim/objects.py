@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import tempfile
 import uuid
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -77,6 +78,7 @@ FALL_TOLERANCE = 0.01  # m, lowest point below the support that counts as fallen
 REST_SPEED = 0.005  # m/s, fastest link speed that counts as still
 REST_SPIN = 0.05  # rad/s, fastest turning that counts as still
 REST_HOLD = 0.25  # s, how long it must stay still to have come to rest
+REST_SLOW_SHARE = 0.75  # of the steps in that time slow enough: one-step solver jitter passes
 REST_BOUND = 3.0  # s, simulated time it may take
 EXPLODE_SPEED = 5.0  # m/s, a link faster than this after a 2 mm drop means the physics blew up
 SUPPORT_MATCH = 0.005  # m, a fixed box whose top is this close to the support height is the table
@@ -1003,19 +1005,35 @@ def _supports(client: int, support_z: float, skip: int) -> list[tuple[float, ...
     return rects
 
 
+def _rested(window: deque[tuple[np.ndarray, tuple[float, ...], bool]], dt: float) -> bool:
+    """Whether the body rested over ``window`` (link centres, base quaternion, whether each
+    step was slow): on average slower than the rest speeds from its first entry to its last,
+    and slow at most steps. A contact's solver jitter kicks the velocity of a body that does
+    not move for one step in several; it does not count as moving."""
+    span = (len(window) - 1) * dt
+    coms0, q0, _ = window[0]
+    coms1, q1, _ = window[-1]
+    moved = float(np.max(np.linalg.norm(coms1 - coms0, axis=1)))
+    turned = 2.0 * math.acos(min(1.0, abs(float(np.dot(q0, q1)))))
+    slow = sum(flag for _, _, flag in list(window)[1:]) / (len(window) - 1)
+    return moved < REST_SPEED * span and turned < REST_SPIN * span and slow >= REST_SLOW_SHARE
+
+
 def settle_until_rest(client: int, body_id: int, name: str, support_z: float,
                       max_settle_s: float = REST_BOUND) -> tuple[float, float]:
     """Step the client until ``body_id`` comes to rest; it stays in the pose it rests in.
 
     At rest: every link slower than 5 mm/s and the body turning slower than 0.05 rad/s for
-    0.25 s. The table is every fixed single-link body whose top is within 5 mm of
-    ``support_z``; with none found only the fall below ``support_z`` is checked.
+    0.25 s: on average over that time (each link's displacement, the base's rotation) and at
+    three steps in four (a contact's one-step solver jitter, which kicks the velocity of a
+    body that does not move, passes). The table is every fixed single-link body whose top is
+    within 5 mm of ``support_z``; with none found only the fall below it is checked.
 
     Returns
     -------
     (settle_time, tilt)
-        When it came to rest (s after the first step) and how far its vertical axis turned
-        meanwhile (rad).
+        When it came to rest (the last step it moved faster than the rest speeds, s after
+        the drop) and how far its vertical axis turned meanwhile (rad).
 
     Raises
     ------
@@ -1039,9 +1057,9 @@ def settle_until_rest(client: int, body_id: int, name: str, support_z: float,
         p.removeBody(body_id, physicsClientId=client)
         raise RuntimeError(f"{name} {problem}")
 
-    still = 0
     hold = max(1, int(math.ceil(REST_HOLD / dt - 1e-9)))
-    speed = spin = 0.0
+    window: deque[tuple[np.ndarray, tuple[float, ...], bool]] = deque(maxlen=hold + 1)
+    speed = spin = last_moving = 0.0
     for step in range(1, int(math.ceil(max_settle_s / dt - 1e-9)) + 1):
         p.stepSimulation(physicsClientId=client)
         t = step * dt
@@ -1071,11 +1089,13 @@ def settle_until_rest(client: int, body_id: int, name: str, support_z: float,
                                 for x0, x1, y0, y1 in supports):
             refuse(f"left the table: its centre of mass went over the edge at "
                    f"({com[0]:.3f}, {com[1]:.3f}) m after {t:.2f} s")
-        still = still + 1 if speed < REST_SPEED and spin < REST_SPIN else 0
-        if still >= hold:
+        slow = speed < REST_SPEED and spin < REST_SPIN
+        last_moving = last_moving if slow else t
+        window.append((np.asarray(coms), tuple(orn), slow))
+        if len(window) > hold and _rested(window, dt):
             r1 = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
             tilt = math.acos(float(np.clip((r1 @ r0.T)[2, 2], -1.0, 1.0)))
-            return (step - still) * dt, tilt
+            return last_moving, tilt
     refuse(f"did not come to rest within {max_settle_s:g} s (still moving at "
            f"{speed * 1000:.0f} mm/s, turning at {spin:.2f} rad/s)")
     raise AssertionError("unreachable")  # refuse raised
