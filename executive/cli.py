@@ -500,14 +500,21 @@ def prompt(
     out.print(f"{grid}x{grid} prompt over box {vp.bbox} written to {out_path}")
 
 
-@app.command()
+objects_app = typer.Typer(add_completion=False)
+
+
+@objects_app.callback(invoke_without_command=True)
 def objects(
+    ctx: typer.Context,
     objects_dir: Annotated[Path | None, typer.Option(
         "--objects", help="list (and check) an external object set folder instead")] = None,
     check: Annotated[bool, typer.Option(
-        help="with --objects: also load each object in pybullet and let it settle")] = False,
+        help="with --objects: also load each object in pybullet and let it come to rest "
+             "(prints each one's settled tilt and settling time)")] = False,
 ) -> None:
-    """List the object categories of the simulated library, or of an external object set."""
+    """List the library's object categories, or an external set's objects; or `generate` one."""
+    if ctx.invoked_subcommand is not None:
+        return
     if objects_dir is None:
         from executive.sim.objects import CATEGORIES, HUMAN_PART_OF, instances_of
 
@@ -515,8 +522,6 @@ def objects(
             out.print(f"{name:12s} {instances_of(name)} instances, a person holds the "
                       f"{HUMAN_PART_OF[name]}")
         return
-    from executive.sim.object_sets import check_physics
-
     found = _load_objects(objects_dir)
     for category in found.categories:
         for i, obj in enumerate(found.instances(category)):
@@ -526,10 +531,9 @@ def objects(
     for warning in found.warnings:
         err.print(f"[yellow]warning[/yellow]: {escape(warning)}")
     if check:
-        problems = check_physics(found)
-        for problem in problems:
-            err.print(f"[red]{escape(problem)}[/red]")
-        if problems:
+        from executive.generate_cli import print_settling
+
+        if not print_settling(found, out, err):
             raise typer.Exit(1)
         out.print(f"all {len(found.objects)} objects load and settle in pybullet")
 
@@ -702,6 +706,13 @@ def _add_bench() -> None:
     app.add_typer(bench_app, name="bench")
 
 
+def _add_objects() -> None:
+    from executive.generate_cli import GENERATE_HELP, generate
+
+    objects_app.command("generate", help=GENERATE_HELP)(generate)
+    app.add_typer(objects_app, name="objects")
+
+
 def _add_faults() -> None:
     from executive.faults.cli import faults_app
 
@@ -710,6 +721,7 @@ def _add_faults() -> None:
 
 _add_faults()
 _add_bench()
+_add_objects()
 
 # last: ``python -m executive.cli`` runs the app only once every command is registered
 if __name__ == "__main__":

@@ -565,17 +565,19 @@ def test_objects_with_a_broken_set(cli: Any, tmp_path: Path) -> None:
     assert "Traceback" not in output
 
 
-def test_objects_check_reports_an_object_that_tips(cli: Any, tmp_path: Path) -> None:
+def test_objects_check_prints_the_tilt_an_object_settles_at(cli: Any, tmp_path: Path) -> None:
     folder = tmp_path / "tips"
     shutil.copytree(EXAMPLES, folder)
     spec = json.loads((folder / "mallet.json").read_text())
     (folder / "mallet.json").write_text(json.dumps({**spec, "resting_rpy": [0.9, 0.0, 0.0]}))
     (folder / "spare.urdf").write_text((folder / "mallet.urdf").read_text())
     code, output, _ = cli("objects", "--objects", str(folder), "--check")
-    assert code == 1, output
+    assert code == 0, output  # it tips over onto its side: information, not a failure
     assert "spare.urdf has no JSON description and is not used" in output
-    assert "mallet: mallet did not settle" in output
-    assert "all 3 objects" not in output
+    row = next(ln for ln in output.splitlines() if ln.strip("│ ").startswith("mallet "))
+    tilt = float(row.split("│")[3])
+    assert 30.0 < tilt < 90.0, row
+    assert "all 3 objects load and settle in pybullet" in output
 
 
 def test_bench_runs_as_a_module() -> None:
