@@ -512,7 +512,10 @@ def test_bench_ablation_command(cli: Any, tmp_path: Path) -> None:
     for row in report["rows"]:
         assert row["n"] == 2 and 0.0 <= row["success_rate"] <= 1.0
         assert set(row["per_category"]) == {"mug", "knife"}
-    assert report["physical"]["n"] == 0 and report["physical"]["success_rate"] == 0.0
+    # no physical session ran: no rate (not 0), and every rate has its interval
+    assert report["physical"]["n"] == 0 and report["physical"]["success_rate"] is None
+    assert all(len(row["success_rate_ci"]) == 2 for row in report["rows"])
+    assert report["version"]["version"]
     assert report["config"]["categories"] == ["mug", "knife"]
     assert report["config"]["workers"] == 1
 

@@ -31,6 +31,65 @@ def _pct(rate: float | None) -> str:
     return "-" if rate is None else f"{100.0 * rate:.1f}%"
 
 
+Z_95 = 1.959963984540054  # the standard normal's 97.5th percentile
+
+
+def wilson(k: int, n: int, z: float = Z_95) -> list[float] | None:
+    """The Wilson score interval of a rate of ``k`` in ``n`` (95 % by default), as
+    [low, high]; None without trials. Unlike the normal approximation it stays in [0, 1] and
+    is not empty at 0/n or n/n, as small ablations often are."""
+    if n <= 0:
+        return None
+    p, z2 = k / n, z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z * ((p * (1 - p) / n + z2 / (4 * n * n)) ** 0.5) / (1 + z2 / n)
+    # exactly 0 and 1 at the ends (rounding leaves 1 - 1e-16 at n/n)
+    return [0.0 if k == 0 else max(0.0, centre - half),
+            1.0 if k == n else min(1.0, centre + half)]
+
+
+def _pct_ci(rate: float | None, ci: list[float] | None) -> str:
+    """``"45.0% (32.1-58.6)"``: a rate and its 95 % interval."""
+    if rate is None:
+        return "-"
+    return _pct(rate) + ("" if ci is None else f" ({100 * ci[0]:.1f}-{100 * ci[1]:.1f})")
+
+
+def with_intervals(report: dict[str, Any]) -> dict[str, Any]:
+    """The report with a Wilson 95 % interval beside every rate (``*_ci``), the project's
+    version and commit (``version``), and no rate for what did not run: with no physical
+    sessions ``physical.success_rate`` is None, not 0."""
+    from executive.version import version_info
+
+    out = dict(report)
+    rows = []
+    for row in report["rows"]:
+        row = dict(row)
+        n = row["n"]
+        row["success_rate_ci"] = wilson(row["successes"], n)
+        row["success_rate_surface_ci"] = None if n == 0 or row.get("success_rate_surface") \
+            is None else wilson(round(row["success_rate_surface"] * n), n)
+        row["per_category"] = {cat: {**v, "success_rate_ci": wilson(v["successes"], v["n"])}
+                               for cat, v in row["per_category"].items()}
+        rows.append(row)
+    out["rows"] = rows
+    phys = dict(report["physical"])
+    if not phys["n"]:
+        phys["success_rate"] = None
+    phys["success_rate_ci"] = wilson(phys["successes"], phys["n"])
+    phys["per_category"] = {cat: {**v, "success_rate_ci": wilson(v["successes"], v["n"])}
+                            for cat, v in phys["per_category"].items()}
+    out["physical"] = phys
+    n_trials = rows[0]["n"] if rows else 0
+    if report.get("best_choice_rate") is not None and n_trials:
+        out["best_choice_rate_ci"] = wilson(round(report["best_choice_rate"] * n_trials),
+                                            n_trials)
+    else:
+        out["best_choice_rate_ci"] = None
+    out.setdefault("version", version_info())
+    return out
+
+
 def ablation_tables(report: dict[str, Any]) -> list[Table]:
     """The summary (beside the paper), the per-category table and the physical result."""
     rows = report["rows"]
@@ -38,11 +97,14 @@ def ablation_tables(report: dict[str, Any]) -> list[Table]:
     cfg = report["config"]
     summary = Table(title=f"handover-grasp success, {n} trials ({cfg['grounder']} grounder, "
                           f"{cfg['grasps']} grasps)")
-    for col in ("method", "", "successes", "ours", "ours, whole part", "paper"):
+    for col in ("method", "", "successes", "ours (95% CI)", "ours, whole part (95% CI)",
+                "paper"):
         summary.add_column(col, justify="left" if col in ("method", "") else "right")
     for row in rows:
         summary.add_row(row["method"], row["description"], f"{row['successes']}/{row['n']}",
-                        _pct(row["success_rate"]), _pct(row["success_rate_surface"]),
+                        _pct_ci(row["success_rate"], row.get("success_rate_ci")),
+                        _pct_ci(row["success_rate_surface"],
+                                row.get("success_rate_surface_ci")),
                         _pct(row["paper"]))
     per_cat = Table(title="per category (successes / trials)")
     per_cat.add_column("category")
@@ -56,11 +118,13 @@ def ablation_tables(report: dict[str, Any]) -> list[Table]:
     phys = report["physical"]
     if phys["n"]:
         physical = Table(title="A3 carried out in pybullet (whole handover sessions)")
-        for col in ("category", "handed over", "rate"):
+        for col in ("category", "handed over", "rate (95% CI)"):
             physical.add_column(col, justify="left" if col == "category" else "right")
         for cat, v in phys["per_category"].items():
-            physical.add_row(cat, f"{v['successes']}/{v['n']}", _pct(v["success_rate"]))
-        physical.add_row("all", f"{phys['successes']}/{phys['n']}", _pct(phys["success_rate"]))
+            physical.add_row(cat, f"{v['successes']}/{v['n']}",
+                             _pct_ci(v["success_rate"], v.get("success_rate_ci")))
+        physical.add_row("all", f"{phys['successes']}/{phys['n']}",
+                         _pct_ci(phys["success_rate"], phys.get("success_rate_ci")))
         tables.append(physical)
     return tables
 
@@ -69,18 +133,24 @@ def ablation_markdown(report: dict[str, Any]) -> str:
     """The ablation's tables in Markdown (for docs and reports)."""
     rows, cfg = report["rows"], report["config"]
     n = rows[0]["n"] if rows else 0
+    version = report.get("version") or {}
+    made = (f"{version.get('version', '?')}" + (f", commit {version['commit']}"
+                                                if version.get("commit") else ""))
     lines = [f"{n} trials, {cfg['grounder']} grounder, {cfg['grasps']} grasps, seed "
              f"{cfg['seed']}"
              + (f", objects from {cfg['objects_dir']}" if cfg.get("objects_dir") else ""), "",
-             "| method | | successes | ours | ours, whole part | paper |",
+             f"handover-executive {made}; the configuration: "
+             f"`{json.dumps(cfg, sort_keys=True, default=str)}`. Intervals: Wilson 95 %.", "",
+             "| method | | successes | ours (95% CI) | ours, whole part (95% CI) | paper |",
              "|---|---|---:|---:|---:|---:|"]
     for row in rows:
         lines.append(f"| {row['method']} | {row['description']} | {row['successes']}/{row['n']}"
-                     f" | {_pct(row['success_rate'])} | {_pct(row['success_rate_surface'])} | "
-                     f"{_pct(row['paper'])} |")
+                     f" | {_pct_ci(row['success_rate'], row.get('success_rate_ci'))} | "
+                     f"{_pct_ci(row['success_rate_surface'], row.get('success_rate_surface_ci'))}"
+                     f" | {_pct(row['paper'])} |")
     lines += ["", f"A perfect choice among the same candidates: "
-                  f"{_pct(report['best_choice_rate'])}; trials that failed before any choice: "
-                  f"{report['failed_trials']}.", "",
+                  f"{_pct_ci(report['best_choice_rate'], report.get('best_choice_rate_ci'))}; "
+                  f"trials that failed before any choice: {report['failed_trials']}.", "",
               "| category | " + " | ".join(r["method"] for r in rows) + " |",
               "|---|" + "---:|" * len(rows)]
     for cat in (rows[0]["per_category"] if rows else {}):
@@ -91,7 +161,8 @@ def ablation_markdown(report: dict[str, Any]) -> str:
     if phys["n"]:
         outcomes = ", ".join(f"{k} {v}" for k, v in sorted(phys["outcomes"].items()))
         lines += ["", f"A3 carried out in pybullet: {phys['successes']}/{phys['n']} handed over "
-                      f"({_pct(phys['success_rate'])}; {outcomes}; dropped {phys['dropped']})."]
+                      f"({_pct_ci(phys['success_rate'], phys.get('success_rate_ci'))}; "
+                      f"{outcomes}; dropped {phys['dropped']})."]
     return "\n".join(lines) + "\n"
 
 
@@ -238,13 +309,15 @@ def _show_ablation(report: dict[str, Any], json_path: Path | None,
     from executive.bench.ablation import paper_order_holds
     from executive.cli import json_default
 
+    report = with_intervals(report)
     for table in ablation_tables(report):
         out.print(table)
     order = paper_order_holds(report)
     out.print("paper's ordering: " + ", ".join(
         f"{k} {'holds' if v else '[red]does not hold[/red]'}" for k, v in order.items()))
     out.print(f"a perfect choice among the same candidates: "
-              f"{_pct(report['best_choice_rate'])} (some candidate passes the metric)")
+              f"{_pct_ci(report['best_choice_rate'], report.get('best_choice_rate_ci'))} "
+              "(some candidate passes the metric)")
     if report["failed_trials"]:
         out.print(f"{report['failed_trials']} trial(s) failed before any choice (counted as "
                   "failures of every method); reasons in the JSON")
