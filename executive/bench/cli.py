@@ -27,6 +27,11 @@ err = Console(stderr=True)
 out = Console()
 
 
+def plural(n: int, word: str) -> str:
+    """``"1 worker"``, ``"2 workers"``."""
+    return f"{n} {word if n == 1 else word + 's'}"
+
+
 def _pct(rate: float | None) -> str:
     return "-" if rate is None else f"{100.0 * rate:.1f}%"
 
@@ -268,11 +273,12 @@ def ablation(
         episode_timeout=timeout, ray_address=ray_address, memory_mib=ray_memory,
         max_retries=max_retries)
     n_physical = total - len(specs)
-    where = f"{options.workers} workers" if backend == "local" else "on Ray"
+    where = plural(options.workers, "worker") if backend == "local" else "on Ray"
     try:
         with ResultsWriter(path, "ablation", config_json(options),
                            resume=log is not None) as writer, \
-                CampaignProgress(err, f"{len(specs)} trials + {n_physical} handovers, {where}",
+                CampaignProgress(err, f"{plural(len(specs), 'trial')} + "
+                                 f"{plural(n_physical, 'handover')}, {where}",
                                  total, len(log.keys()) if log is not None else 0) as bar:
 
             def done(kind: str, result: Any) -> None:
@@ -319,8 +325,8 @@ def _show_ablation(report: dict[str, Any], json_path: Path | None,
               f"{_pct_ci(report['best_choice_rate'], report.get('best_choice_rate_ci'))} "
               "(some candidate passes the metric)")
     if report["failed_trials"]:
-        out.print(f"{report['failed_trials']} trial(s) failed before any choice (counted as "
-                  "failures of every method); reasons in the JSON")
+        out.print(f"{plural(report['failed_trials'], 'trial')} failed before any choice "
+                  "(counted as failures of every method); reasons in the JSON")
     if json_path is not None:
         json_path.write_text(json.dumps(report, indent=1, default=json_default))
     if report_path is not None:
