@@ -22,3 +22,23 @@ def vlm_server() -> Iterator[ScriptedVLMServer]:
     """A fresh scripted chat-completions server (one good reply until a test sets a script)."""
     with ScriptedVLMServer() as server:
         yield server
+
+
+@pytest.fixture(autouse=True)
+def _simulated_worlds_are_integration(request: pytest.FixtureRequest,
+                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    """A simulated handover world belongs to the integration lane: the unit lane stays fast.
+
+    Building a `PyBulletPlatform` (a whole world with a table, the arm, an object and a person)
+    in a test without the ``integration`` marker fails that test, so the marker cannot drift.
+    Plain pybullet use (loading one URDF to cross-check kinematics) stays allowed.
+    """
+    if request.node.get_closest_marker("integration") is not None:
+        return
+    from executive.sim import platform
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        pytest.fail("this test builds a simulated world: mark it @pytest.mark.integration",
+                    pytrace=False)
+
+    monkeypatch.setattr(platform.PyBulletPlatform, "__init__", refuse)

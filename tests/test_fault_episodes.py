@@ -16,6 +16,9 @@ from executive.faults.campaign import EpisodeSpec
 from executive.faults.episode import classify, episode_config, faulty_session
 from executive.faults.spec import FaultSpec
 
+# every test here runs whole simulated sessions (the campaign in its own processes)
+pytestmark = pytest.mark.integration
+
 # Kinds with each expected end: recovery after a retry, a fallback, a re-grasp; a safe abort
 SHORT = {"detector_miss": {"recovered"}, "vlm_rate_limit": {"recovered"},
          "grasp_slip": {"recovered", "safe_abort"}, "estop": {"safe_abort"}}

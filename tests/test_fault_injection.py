@@ -332,6 +332,7 @@ def test_depth_holes_only_on_the_object() -> None:
     assert np.array_equal(inj.platform.capture().depth, clean.depth)  # count 1: used up
 
 
+@pytest.mark.integration
 def test_depth_holes_on_a_simulated_frame() -> None:
     """The real camera's names and segmentation ids match what the fault looks for."""
     from executive.sim.platform import PyBulletPlatform

@@ -96,6 +96,7 @@ def test_json_default_writes_paths_and_numpy_values() -> None:
         json.dumps(object(), default=json_default)
 
 
+@pytest.mark.integration
 def test_run_json_holds_the_objects_folder_as_text(tmp_path: Path,
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
     """The request's ``sim.objects_dir`` (a Path) was the TypeError after a whole session."""
@@ -393,7 +394,7 @@ def test_replay_reads_its_session_files_bounded(tmp_path: Path) -> None:
     (tmp_path / "tree.json").write_text("[]")
     (tmp_path / "transitions.jsonl").write_text(DEEP_JSON + "\n")
     line = usage_error("replay", str(tmp_path))
-    assert "SESSION" in line and "nested too deeply" in line
+    assert "SESSION" in line and "nested deeper than" in line
 
 
 # ------------------------------------------------------------- 4: the VLM's URL and key

@@ -333,6 +333,7 @@ def test_encode_frame_blends_the_regions() -> None:
 
 # --------------------------------------------------------------------------- sessions
 
+@pytest.mark.integration
 def test_a_session_runs_to_success(tmp_path: Path) -> None:
     with _client(sessions_dir=tmp_path) as client:
         sid = _start(client)
@@ -385,6 +386,7 @@ def test_tree_svg_is_the_live_tree(client: TestClient) -> None:
     assert "Deliver handover" in svg.text
 
 
+@pytest.mark.integration
 def test_abort_while_running() -> None:
     with _client(pace=8.0) as client:
         sid = _start(client)
@@ -411,6 +413,7 @@ def test_abort_while_running() -> None:
         assert client.get("/sessions").json()["current"] is None
 
 
+@pytest.mark.integration
 def test_estop_while_running_latches_until_reset() -> None:
     with _client(pace=8.0) as client:
         sid = _start(client)
@@ -437,6 +440,7 @@ def test_estop_while_running_latches_until_reset() -> None:
         assert _wait(client, sid2, _ended, 10.0)["outcome"] == "aborted"
 
 
+@pytest.mark.integration
 def test_pace_keeps_sim_time_behind_wall_time() -> None:
     with _client(pace=1.0) as client:
         t0 = time.monotonic()
@@ -452,6 +456,7 @@ def test_pace_keeps_sim_time_behind_wall_time() -> None:
         assert _wait(client, sid, _ended, 10.0)["outcome"] == "aborted"
 
 
+@pytest.mark.integration
 def test_leaving_the_app_stops_its_session() -> None:
     client = _client(pace=1.0)
     with client:
@@ -523,6 +528,7 @@ def test_the_serve_command(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> N
 
 # --------------------------------------------------------------------------- the live page's data
 
+@pytest.mark.integration
 def test_a_session_with_its_folder_images_tables_and_downloads(tmp_path: Path) -> None:
     with _client(sessions_dir=tmp_path) as client:
         assert client.get("/frame.jpg?after=0").status_code == 204  # nothing newer
@@ -572,6 +578,7 @@ def test_a_session_with_its_folder_images_tables_and_downloads(tmp_path: Path) -
         assert client.get("/viewer").json()["url"] is None
 
 
+@pytest.mark.integration
 def test_the_persons_behaviour_and_the_pace_are_checked() -> None:
     with _client() as client:
         for body in ('{"object": "mug", "person": "ghost"}', '{"object": "mug", "pace": -1}',
