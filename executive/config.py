@@ -74,7 +74,7 @@ class ReleaseConfig(_Model):
     threshold: float = Field(6.0, gt=0.0, description="pull above the still baseline, N")
     hold_time: float = Field(0.05, ge=0.0, description="pull must last this long, s")
     settle_time: float = Field(0.30, ge=0.0, description="stillness before the baseline, s")
-    baseline_time: float = Field(0.15, gt=0.0, description="the still baseline's window (its median), s")
+    baseline_time: float = Field(0.15, gt=0.0, description="still baseline window (median), s")
     timeout: float = Field(15.0, gt=0.0, description="wait for a pull at most, s")
     hand_distance: float = Field(0.15, gt=0.0, description="person wrist within this, m")
 
