@@ -17,8 +17,10 @@ budget, come under the same bound.
 from __future__ import annotations
 
 import os
+import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -66,12 +68,33 @@ def _task(fn: Callable[[Any], Any], spec: Any) -> Report:
     return execute(fn, spec)
 
 
+@contextmanager
+def _without_main_path() -> Iterator[None]:
+    """Hide ``__main__.__file__`` while a child is spawned.
+
+    A spawned child first runs its parent's main script (to find what was pickled from it);
+    a Ray worker's is Ray's ``default_worker.py``, which imports Ray: about 1 s of each child's
+    start, for nothing, since episode functions come from importable modules.
+    """
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if main is None or path is None:
+        yield
+        return
+    del main.__file__
+    try:
+        yield
+    finally:
+        main.__file__ = path
+
+
 def _task_in_child(fn: Callable[[Any], Any], spec: Any, episode_timeout: float) -> Report:
     """A Ray task that runs its episode in a child process of the Ray worker (the local back
     end, one worker), so the Ray worker can be reused and the timeout holds on the node."""
     from executive.runner.local import LocalBackend
 
-    row = next(iter(LocalBackend(1, episode_timeout).run([(0, spec)], fn)))
+    with _without_main_path():
+        row = next(iter(LocalBackend(1, episode_timeout).run([(0, spec)], fn)))
     return Report(row.value, row.failure, row.wall_s, row.peak_rss_mib, row.host)
 
 
