@@ -594,6 +594,7 @@ def test_the_persons_behaviour_and_the_pace_are_checked() -> None:
         assert _wait(client, sid, _ended, 10.0)["outcome"] == "aborted"
 
 
+@pytest.mark.integration
 def test_rerun_viewer_serves_the_running_session() -> None:
     import socket
     import urllib.request
