@@ -112,10 +112,9 @@ from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 from perception.exceptions import NoGraspError
-from perception.types import FloatArray, Grasp, GraspRanking
+from perception.types import FloatArray, Grasp, GraspRanking, IntArray
 from perception.validation import as_points
 
-IntArray = NDArray[np.intp]
 Precision = Literal["auto", "float64", "float32"]
 SelectionMode = Literal["A1", "A2", "A3", "B1", "B2"]
 RngLike = np.random.Generator | int
