@@ -225,7 +225,10 @@ def test_bench_report_rebuilds_the_tables(tmp_path: Path) -> None:
     assert code == 0, output
     assert "handover-grasp success, 2 trials" in output and "knife" in output
     report = json.loads((tmp_path / "b.json").read_text())
-    expected = summarise(options, [job_result(r) for r in rows[:2]], [job_result(lost)])
+    from executive.bench.cli import with_intervals
+
+    expected = with_intervals(summarise(options, [job_result(r) for r in rows[:2]],
+                                        [job_result(lost)]))
     expected = json.loads(json.dumps(expected))
     report.pop("wall_s"), expected.pop("wall_s")
     assert report == expected
@@ -277,6 +280,26 @@ def test_ray_and_local_fault_campaigns_agree_and_a_real_one_resumes(tmp_path: Pa
     code, output = _invoke(*short, "--results", str(part))
     assert code == 130 and len(read_results(part).records) == 1, output
     monkeypatch.setattr(CampaignProgress, "result", original)
-    code, output = _invoke(*short, "--resume", str(part), "--json", str(tmp_path / "p.json"))
+    sessions = tmp_path / "sessions"
+    code, output = _invoke(*short, "--resume", str(part), "--json", str(tmp_path / "p.json"),
+                           "--shared-dir", str(sessions))
     assert code == 0, output
     assert _episodes(tmp_path / "p.json") == [e for e in local if e[1] == 0]
+    # the resumed episode kept its session folder; the one from before had none
+    (folder,) = sessions.iterdir()
+    assert {"session.json", "transitions.jsonl", "recording.rrd", "episode.json"} <= \
+        {p.name for p in folder.iterdir()}
+    episode = json.loads((folder / "episode.json").read_text())
+    assert folder.name == f"{episode['kind']}-seed0"
+    assert json.loads((folder / "session.json").read_text())["digest"] == episode["digest"]
+
+
+def test_episode_folders_are_named_after_the_spec(tmp_path: Path) -> None:
+    from executive.faults.episode import episode_folder
+
+    assert episode_folder(tmp_path, EpisodeSpec("estop", 3)) == tmp_path / "estop-seed3"
+    assert episode_folder(tmp_path, EpisodeSpec("estop", 3, object="mug")).name == \
+        "estop-seed3-mug"
+    a = episode_folder(tmp_path, EpisodeSpec("estop", 3, {"after": 1.0}))
+    b = episode_folder(tmp_path, EpisodeSpec("estop", 3, {"after": 2.0}))
+    assert a != b and a.name.startswith("estop-seed3-")
