@@ -273,3 +273,46 @@ def test_a_tool_that_rests_tilted_is_kept_tilted(tmp_path: Path, table: int) -> 
     T = base_link_pose(table, spawned)  # it stays in the pose it came to rest in
     assert math.degrees(math.acos(min(1.0, T[2, 2]))) == pytest.approx(
         math.degrees(spawned.settled_tilt), abs=0.5)
+
+
+CUBE_URDF = """<?xml version="1.0"?>
+<robot name="cube">
+  <link name="block">
+    <inertial><origin xyz="0 0 0"/><mass value="0.2"/>
+      <inertia ixx="5.33e-5" ixy="0" ixz="0" iyy="5.33e-5" iyz="0" izz="5.33e-5"/></inertial>
+    <visual><geometry><box size="0.04 0.04 0.04"/></geometry></visual>
+    <collision><geometry><box size="0.04 0.04 0.04"/></geometry></collision>
+  </link>
+  <link name="grip">
+    <inertial><origin xyz="0 0 0"/><mass value="0.001"/>
+      <inertia ixx="1e-8" ixy="0" ixz="0" iyy="1e-8" iyz="0" izz="1e-8"/></inertial>
+  </link>
+  <joint name="block_to_grip" type="fixed">
+    <parent link="block"/><child link="grip"/><origin xyz="0 0 0"/>
+  </joint>
+</robot>
+"""
+
+
+@pytest.mark.integration
+def test_an_object_dropped_balanced_on_an_edge_falls_before_it_counts_as_resting(
+        tmp_path: Path, table: int) -> None:
+    """A cube dropped on one edge with its centre of mass right above it can stay balanced
+    for a while in pybullet; the nudge after its first rest tips it over there and then, so
+    it does not tip later, in the session."""
+    import pybullet as p
+
+    from executive.sim.objects import spawn_external
+
+    folder = tmp_path / "cube"
+    folder.mkdir()
+    (folder / "cube.urdf").write_text(CUBE_URDF)
+    (folder / "cube.json").write_text(json.dumps({
+        "category": "cube", "human": {"links": ["grip"]}, "resting_rpy": [math.pi / 4, 0, 0]}))
+    spawned = spawn_external(table, load_object_set(folder).objects[0], (0.3, 0.0), 0.0, 0.0)
+    assert spawned.settled_tilt == pytest.approx(math.pi / 4, abs=math.radians(2.0))  # flat
+    _, q0 = p.getBasePositionAndOrientation(spawned.body_id, physicsClientId=table)
+    for _ in range(480):
+        p.stepSimulation(physicsClientId=table)
+    _, q1 = p.getBasePositionAndOrientation(spawned.body_id, physicsClientId=table)
+    assert abs(float(np.dot(q0, q1))) > math.cos(math.radians(0.5) / 2.0)  # stays put

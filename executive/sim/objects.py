@@ -79,6 +79,8 @@ REST_SPEED = 0.005  # m/s, fastest link speed that counts as still
 REST_SPIN = 0.05  # rad/s, fastest turning that counts as still
 REST_HOLD = 0.25  # s, how long it must stay still to have come to rest
 REST_SLOW_SHARE = 0.75  # of the steps in that time slow enough: one-step solver jitter passes
+NUDGE_SAME = math.radians(0.5)  # rad, back within this of where it first rested after a nudge
+_NUDGE_AXIS = np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0)  # horizontal; nudged at REST_SPIN
 REST_BOUND = 3.0  # s, simulated time it may take
 EXPLODE_SPEED = 5.0  # m/s, a link faster than this after a 2 mm drop means the physics blew up
 SUPPORT_MATCH = 0.005  # m, a fixed box whose top is this close to the support height is the table
@@ -1005,18 +1007,27 @@ def _supports(client: int, support_z: float, skip: int) -> list[tuple[float, ...
     return rects
 
 
-def _rested(window: deque[tuple[np.ndarray, tuple[float, ...], bool]], dt: float) -> bool:
-    """Whether the body rested over ``window`` (link centres, base quaternion, whether each
-    step was slow): on average slower than the rest speeds from its first entry to its last,
-    and slow at most steps. A contact's solver jitter kicks the velocity of a body that does
-    not move for one step in several; it does not count as moving."""
+def _rested(window: deque[tuple[np.ndarray, tuple[float, ...], float]], dt: float) -> bool:
+    """Whether the body rested over ``window`` (per step: link centres, base quaternion, and
+    its motion: the larger of speed / REST_SPEED and spin / REST_SPIN).
+
+    At rest: on average slower than the rest speeds from the first entry to the last, slow
+    (motion < 1) at three steps in four, and slow and not speeding up at the end (the median
+    motion of the last quarter at most 0.5, and at most the whole window's + 0.1; the first
+    quarter may still hold the landing). A contact's solver jitter kicks the
+    velocity of a body that does not move for one step in several: it does not count. A tool
+    balanced where it was dropped starts to tip over slowly and ever faster: that does.
+    """
     span = (len(window) - 1) * dt
     coms0, q0, _ = window[0]
     coms1, q1, _ = window[-1]
     moved = float(np.max(np.linalg.norm(coms1 - coms0, axis=1)))
     turned = 2.0 * math.acos(min(1.0, abs(float(np.dot(q0, q1)))))
-    slow = sum(flag for _, _, flag in list(window)[1:]) / (len(window) - 1)
-    return moved < REST_SPEED * span and turned < REST_SPIN * span and slow >= REST_SLOW_SHARE
+    motion = np.array([m for _, _, m in list(window)[1:]])
+    quarter = max(1, len(motion) // 4)
+    return bool(moved < REST_SPEED * span and turned < REST_SPIN * span
+                and np.mean(motion < 1.0) >= REST_SLOW_SHARE
+                and np.median(motion[-quarter:]) <= min(0.5, np.median(motion) + 0.1))
 
 
 def settle_until_rest(client: int, body_id: int, name: str, support_z: float,
@@ -1024,16 +1035,22 @@ def settle_until_rest(client: int, body_id: int, name: str, support_z: float,
     """Step the client until ``body_id`` comes to rest; it stays in the pose it rests in.
 
     At rest: every link slower than 5 mm/s and the body turning slower than 0.05 rad/s for
-    0.25 s: on average over that time (each link's displacement, the base's rotation) and at
+    0.25 s: on average over that time (each link's displacement, the base's rotation), at
     three steps in four (a contact's one-step solver jitter, which kicks the velocity of a
-    body that does not move, passes). The table is every fixed single-link body whose top is
-    within 5 mm of ``support_z``; with none found only the fall below it is checked.
+    body that does not move, passes) and not speeding up (a tool balanced where it was
+    dropped, slowly starting to tip over, has not come to rest). Once it rests it is nudged
+    (0.05 rad/s about a horizontal axis) and stepped until it rests again, so a tool the
+    symmetric drop left balanced (an unstable rest pybullet can hold for a second) tips over
+    now rather than during the session. The table is every fixed
+    single-link body whose top is within 5 mm of ``support_z``; with none found only the fall
+    below it is checked.
 
     Returns
     -------
     (settle_time, tilt)
         When it came to rest (the last step it moved faster than the rest speeds, s after
-        the drop) and how far its vertical axis turned meanwhile (rad).
+        the drop; before the nudge when the nudge left it where it was) and how far its
+        vertical axis turned meanwhile (rad).
 
     Raises
     ------
@@ -1058,8 +1075,9 @@ def settle_until_rest(client: int, body_id: int, name: str, support_z: float,
         raise RuntimeError(f"{name} {problem}")
 
     hold = max(1, int(math.ceil(REST_HOLD / dt - 1e-9)))
-    window: deque[tuple[np.ndarray, tuple[float, ...], bool]] = deque(maxlen=hold + 1)
+    window: deque[tuple[np.ndarray, tuple[float, ...], float]] = deque(maxlen=hold + 1)
     speed = spin = last_moving = 0.0
+    first_rest: tuple[float, np.ndarray] | None = None
     for step in range(1, int(math.ceil(max_settle_s / dt - 1e-9)) + 1):
         p.stepSimulation(physicsClientId=client)
         t = step * dt
@@ -1089,13 +1107,27 @@ def settle_until_rest(client: int, body_id: int, name: str, support_z: float,
                                 for x0, x1, y0, y1 in supports):
             refuse(f"left the table: its centre of mass went over the edge at "
                    f"({com[0]:.3f}, {com[1]:.3f}) m after {t:.2f} s")
-        slow = speed < REST_SPEED and spin < REST_SPIN
-        last_moving = last_moving if slow else t
-        window.append((np.asarray(coms), tuple(orn), slow))
+        motion = max(speed / REST_SPEED, spin / REST_SPIN)
+        last_moving = last_moving if motion < 1.0 else t
+        window.append((np.asarray(coms), tuple(orn), motion))
         if len(window) > hold and _rested(window, dt):
             r1 = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
+            if first_rest is None:
+                # nudge it and let it rest again: a tool balanced where it was dropped (an
+                # unstable rest the symmetric drop can hold for a second) tips over now,
+                # not later in the session
+                first_rest = (last_moving, r1)
+                lin_now, ang_now = p.getBaseVelocity(body_id, physicsClientId=client)
+                p.resetBaseVelocity(body_id, lin_now,
+                                    np.asarray(ang_now) + REST_SPIN * _NUDGE_AXIS,
+                                    physicsClientId=client)
+                window.clear()
+                continue
             tilt = math.acos(float(np.clip((r1 @ r0.T)[2, 2], -1.0, 1.0)))
-            return last_moving, tilt
+            back = math.acos(float(np.clip((np.trace(r1 @ first_rest[1].T) - 1.0) / 2.0,
+                                           -1.0, 1.0)))
+            # back where the nudge found it: it had come to rest then
+            return (first_rest[0] if back < NUDGE_SAME else last_moving), tilt
     refuse(f"did not come to rest within {max_settle_s:g} s (still moving at "
            f"{speed * 1000:.0f} mm/s, turning at {spin:.2f} rad/s)")
     raise AssertionError("unreachable")  # refuse raised
