@@ -56,7 +56,7 @@ import json
 import math
 import tempfile
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 from xml.sax.saxutils import quoteattr
@@ -79,6 +79,7 @@ __all__ = [
     "generate_object",
     "generate_set",
     "parse_families",
+    "write_object",
 ]
 
 TUNING_SEEDS = 1000
@@ -230,7 +231,6 @@ class GeneratedObject:
     seed: int
     links: list[Link]
     description: str
-    notes: dict[str, Any] = field(default_factory=dict)
 
     @property
     def name(self) -> str:
@@ -439,10 +439,6 @@ class Handle:
             path + o, w / 2.0 * scale, h / 2.0 * scale, _section(self.section),
             (0.0, 0.0, 1.0), name))
 
-    @property
-    def end_half_height(self) -> float:
-        return self.thickness * self.taper / 2.0
-
 
 def _handle(rng: np.random.Generator, length: tuple[float, float] = (0.08, 0.20),
             diameter: tuple[float, float] = (0.015, 0.040),
@@ -499,7 +495,8 @@ def _mesh(mesh: Any, material: str) -> Solid:
 
 
 # --------------------------------------------------------------------------------------------
-# Families. Each takes a seeded generator and returns (links, description parts, notes).
+# Families. Each takes a seeded generator and the object's name and returns its links (the
+# base link first) and the words of its description.
 # --------------------------------------------------------------------------------------------
 
 _Built = tuple[list[Link], str]
