@@ -243,10 +243,8 @@ def encode_frame(rgb: np.ndarray, regions: Any = None) -> bytes:
 
 
 def _close_platform(session: Session) -> None:
-    close = getattr(session.platform, "close", None)  # the abstract platform has none
-    if close is not None:
-        with contextlib.suppress(Exception):
-            close()
+    with contextlib.suppress(Exception):  # a platform that fails to close is still done with
+        session.platform.close()
 
 
 class SessionManager:
