@@ -58,6 +58,11 @@ EARLY_MIN_ALIGNMENT = 0.0
 STILL_SPEED = 0.05  # rad/s
 # fingers closing past the object count as pulled out only this soon after a pull was seen
 PULLED_OUT_WINDOW = 0.5  # s
+# ... after this many readings in a row looked like one
+PULL_LIKE_READINGS = 3
+# the fingers closing in by more than this from their opening at the baseline: the object
+# slides out of them (a rigid object pulled or held keeps them where they are)
+SLIP_WIDTH = 0.002  # m
 
 
 class ReleaseOnPull(HandoverLeaf):
@@ -90,6 +95,8 @@ class ReleaseOnPull(HandoverLeaf):
         self._why_not = ""  # the last reason a force change was not taken for a pull
         self._released_with: PullEvidence | None = None
         self._candidate_at: float | None = None  # last reading that looked like a pull
+        self._held_width: float | None = None  # the fingers' opening at the baseline, m
+        self._pull_like_run = 0  # readings in a row that looked like a pull
 
     def step(self) -> Status:
         cfg = self.config.release
@@ -123,6 +130,7 @@ class ReleaseOnPull(HandoverLeaf):
             self._samples.append(self.platform.wrench().force)
             if now - self._base_t0 >= cfg.baseline_time and len(self._samples) >= 3:
                 self._baseline = still_baseline(self._samples)
+                self._held_width = self.platform.gripper_state().width
                 q_ref = self.platform.joint_positions()
                 hold = cfg.hold_time
                 if self._early and self._before_hold is not None and None not in \
@@ -150,17 +158,25 @@ class ReleaseOnPull(HandoverLeaf):
             return Status.RUNNING
         if self._phase == "watch":
             assert self._detector is not None  # made with the baseline
-            evidence = self._detector.update(self._sample(now))
+            sample = self._sample(now)
+            evidence = self._detector.update(sample)
             self._peak = max(self._peak, evidence.change)
             self._threshold = evidence.threshold
             at_object = evidence.at_object
             self._person_came |= at_object
             # a pull that takes the object clean out may pass the threshold between readings:
             # half of it, the right way, with the hand at the object, is evidence enough here
-            if evidence.at_object and evidence.along >= 0.5 * evidence.threshold and \
-                    evidence.alignment >= self._detector.options.min_alignment:
+            pull_like = (sample.held and evidence.at_object
+                         and evidence.along >= 0.5 * evidence.threshold
+                         and evidence.alignment >= self._detector.options.min_alignment)
+            # ... for a few readings in a row: an object shoved out of the fingers jolts the
+            # wrench pull-like for one
+            self._pull_like_run = self._pull_like_run + 1 if pull_like else 0
+            if self._pull_like_run >= PULL_LIKE_READINGS:
                 self._candidate_at = now
-            if self.platform.gripper_state().width < VerifyHeld.min_width:
+            width = self.platform.gripper_state().width
+            if width < VerifyHeld.min_width or (self._held_width is not None
+                                                and self._held_width - width > SLIP_WIDTH):
                 if not self._person_came:
                     return self.fail("the object slipped out of the gripper with nobody at it")
                 pulled = self._early or (self._candidate_at is not None
@@ -227,7 +243,9 @@ class ReleaseOnPull(HandoverLeaf):
             handle=np.asarray(self.bb.target.hand_point, float),
             wrist=None if person is None else np.asarray(person.wrist, float),
             shoulder=None if person is None else np.asarray(person.shoulder, float),
-            arm_still=self.platform.arm_still(STILL_SPEED), object_bottom=bottom)
+            arm_still=self.platform.arm_still(STILL_SPEED), object_bottom=bottom,
+            held=self._held_width is None
+            or self._held_width - self.platform.gripper_state().width <= SLIP_WIDTH)
 
     def _wrist(self) -> np.ndarray | None:
         people = self.platform.people()

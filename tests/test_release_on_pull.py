@@ -108,16 +108,16 @@ def test_pulled_out_after_the_person_came_opens_the_empty_fingers() -> None:
     def script(t: float):
         if t < 1.01:
             return BASE, HAND_POINT, 0.03
-        if t < 1.04:
-            # one reading of the pull (towards the shoulder, +x) on its way past the
-            # threshold: more than half of it, the right way, with the hand at the object
+        if t < 1.14:
+            # the pull (towards the shoulder, +x) on its way past the threshold for a few
+            # readings: more than half of it, the right way, with the hand at the object
             return BASE + [4.0, 0.0, 0.0], HAND_POINT, 0.03
         # the person has taken it and is already 30 cm away; the fingers closed on nothing
         return np.zeros(3), HAND_POINT + [0.3, 0.0, 0.0], 0.0
 
     status, platform, _ = _run(script)
     assert status == Status.SUCCESS and platform.opened_at is not None
-    assert platform.opened_at > 1.04
+    assert platform.opened_at > 1.14
     release = py_trees.blackboard.Blackboard.get(f"{NAMESPACE}/release")
     assert release.pulled_out is True
 
@@ -141,3 +141,29 @@ def test_a_slip_with_nobody_there_fails_without_opening() -> None:
     status, platform, leaf = _run(script)
     assert status == Status.FAILURE and platform.opened_at is None
     assert "slipped" in leaf.feedback_message
+
+
+def test_one_pull_like_jolt_as_the_object_is_shoved_out_keeps_the_gripper_closed() -> None:
+    def script(t: float):
+        if t < 1.01:
+            return BASE, HAND_POINT, 0.03
+        if t < 1.04:  # the object leaving the fingers jolts the wrench the pull's way once
+            return BASE + [9.0, 0.0, 0.0], HAND_POINT, 0.03
+        return np.zeros(3), HAND_POINT, 0.0
+
+    status, platform, leaf = _run(script)
+    assert status == Status.FAILURE and platform.opened_at is None
+    assert "without a pull" in leaf.feedback_message
+
+
+def test_a_pull_like_change_while_the_fingers_close_in_is_no_pull() -> None:
+    def script(t: float):
+        if t < 1.0:
+            return BASE, HAND_POINT, 0.030
+        # the object slides: the fingers close in by 1.5 mm and then hold there, the wrench
+        # changes by its weight leaving them, the pull's way
+        return BASE + [9.0, 0.0, 0.0], HAND_POINT, 0.0275
+
+    status, platform, leaf = _run(script)
+    assert status == Status.FAILURE and platform.opened_at is None
+    assert "without a pull" in leaf.feedback_message
