@@ -15,7 +15,8 @@ class FakeSpec:
 
     ``ok`` returns a value computed from the seed (after ``sleep`` s); ``raise`` raises;
     ``exit`` ends its process with ``os._exit(3)``; ``exit_once`` does so unless ``marker``
-    exists (and makes it), so a retry succeeds; ``hang`` sleeps ``sleep`` s.
+    exists (and makes it), so a retry succeeds; ``hang`` sleeps ``sleep`` s (writing its process
+    id to ``marker`` first, when given).
     """
 
     name: str
@@ -37,6 +38,8 @@ def fake_episode(spec: FakeSpec) -> dict[str, object]:
             marker.write_text("x")
             os._exit(3)
     if spec.mode == "hang":
+        if spec.marker:  # say which process hangs
+            Path(spec.marker).write_text(str(os.getpid()))
         time.sleep(spec.sleep)
     if spec.sleep:
         time.sleep(spec.sleep)

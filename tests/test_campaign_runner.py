@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import io
 import json
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -21,6 +23,8 @@ from executive.runner.results import (
     read_results,
 )
 from tests.runner_episodes import FakeSpec, fake_episode
+
+ROOT = str(Path(__file__).resolve().parent.parent)
 
 
 def _by_index(rows: list[EpisodeRow[FakeSpec]]) -> list[EpisodeRow[FakeSpec]]:
@@ -76,6 +80,40 @@ def test_closing_early_stops_the_children_in_flight() -> None:
     first = next(rows)
     rows.close()
     assert first.spec.name == "quick" and time.monotonic() - start < 20.0
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            return not any(line.startswith("State:") and "Z" in line.split()[1] for line in f)
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="prctl(PR_SET_PDEATHSIG)")
+def test_an_episode_dies_with_its_driver(tmp_path: Path) -> None:
+    """A driver killed outright (SIGKILL) takes its running episode with it."""
+    marker = tmp_path / "pid"
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); "
+            "from executive.runner import LocalBackend, run_episodes; "
+            "from tests.runner_episodes import FakeSpec, fake_episode; "
+            "list(run_episodes([FakeSpec('h', 0, 'hang', 60.0, sys.argv[2])], fake_episode, "
+            "LocalBackend()))")
+    driver = subprocess.Popen([sys.executable, "-c", code, ROOT, str(marker)])
+    try:
+        deadline = time.monotonic() + 60.0
+        while not marker.exists() or not marker.read_text():
+            assert time.monotonic() < deadline and driver.poll() is None
+            time.sleep(0.1)
+        episode = int(marker.read_text())
+        assert _alive(episode)
+    finally:
+        driver.kill()
+        driver.wait()
+    deadline = time.monotonic() + 10.0
+    while _alive(episode) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _alive(episode)
 
 
 def test_local_backend_refuses_bad_options() -> None:

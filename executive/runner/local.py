@@ -7,8 +7,11 @@ stray ``os._exit`` in one is that episode's failed row while the rest go on.
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
+import os
 import signal
+import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -28,10 +31,27 @@ from executive.runner.core import (
 
 # Grace between terminate() and kill() for a child that will not stop, s
 _KILL_GRACE = 5.0
+_PR_SET_PDEATHSIG = 1  # prctl(2): the signal this process gets when its parent ends
 
 
-def _child(fn: Callable[[Any], Any], spec: Any, conn: Connection) -> None:
+def _die_with(parent: int) -> None:
+    """End this process when ``parent`` does (Linux): a driver or Ray worker killed outright
+    (SIGKILL, an OOM kill) would otherwise leave its episode running with nobody to report
+    to. Elsewhere nothing is done."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # it died before the request was made
+        os._exit(1)
+
+
+def _child(fn: Callable[[Any], Any], spec: Any, conn: Connection, parent: int) -> None:
     """Run one episode in the child and send its `Report`."""
+    _die_with(parent)
     report = execute(fn, spec)
     try:
         try:
@@ -170,7 +190,7 @@ class LocalBackend:
                     # typeshed types get_context(str) as BaseContext, which has no Process;
                     # at run time it is always a concrete context (spawn, fork, forkserver)
                     process = self._ctx.Process(  # type: ignore[attr-defined]
-                        target=_child, args=(fn, spec, sender),
+                        target=_child, args=(fn, spec, sender, os.getpid()),
                         name=f"episode-{index}", daemon=True)
                     process.start()
                     sender.close()  # else the parent's copy keeps the pipe open past its death
