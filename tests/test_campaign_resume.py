@@ -303,3 +303,90 @@ def test_episode_folders_are_named_after_the_spec(tmp_path: Path) -> None:
     a = episode_folder(tmp_path, EpisodeSpec("estop", 3, {"after": 1.0}))
     b = episode_folder(tmp_path, EpisodeSpec("estop", 3, {"after": 2.0}))
     assert a != b and a.name.startswith("estop-seed3-")
+
+
+class _InProcess:
+    """A back end that runs each episode here, in order: the ablation's bookkeeping without
+    processes (so its episode functions can be stand-ins)."""
+
+    name = "here"
+
+    def run(self, specs: Any, fn: Any) -> Any:
+        from executive.runner.core import execute, make_row
+
+        for index, spec in specs:
+            report = execute(fn, spec)
+            yield make_row(index, spec, report, None, report.wall_s, 1, self.name)
+
+
+def test_an_interrupted_ablation_resumed_summarises_as_one_run(tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch
+                                                              ) -> None:
+    from executive.bench import ablation
+    from executive.bench.ablation import (
+        METHODS,
+        AblationOptions,
+        PhysicalResult,
+        TrialResult,
+        config_json,
+        run_ablation,
+    )
+
+    def trial(spec: Any) -> TrialResult:
+        if spec.category == "knife" and spec.trial == 1:
+            raise RuntimeError("no knife today")  # a failed row: counts against every method
+        ok = spec.seed % 3 != 0
+        return TrialResult(spec.category, spec.instance, spec.trial, spec.seed,
+                           success=dict.fromkeys(METHODS, ok),
+                           success_surface=dict.fromkeys(METHODS, False),
+                           p=dict.fromkeys(METHODS, 0.5), n_candidates=3, wall_s=1.0)
+
+    def physical(spec: Any, record: Any = None) -> PhysicalResult:
+        return PhysicalResult(spec.category, spec.instance, spec.trial, spec.seed, True,
+                              "success", "handed over", False, 20.0, 2.0, "d")
+
+    monkeypatch.setattr(ablation, "run_trial", trial)
+    monkeypatch.setattr(ablation, "run_physical", physical)
+    monkeypatch.setattr(ablation, "_init_worker", lambda threads: None)
+    options = AblationOptions(trials=2, instances=1, categories=("mug", "knife"), physical=1)
+    with ResultsWriter(tmp_path / "full.jsonl", "ablation", config_json(options)) as writer:
+        full = run_ablation(options, backend=_InProcess(), results=writer)
+
+    class Stop(Exception):
+        pass
+
+    seen: list[str] = []
+
+    def stop_at_3(kind: str, result: Any) -> None:
+        seen.append(kind)
+        if len(seen) == 3:
+            raise Stop
+
+    part = tmp_path / "part.jsonl"
+    with ResultsWriter(part, "ablation", config_json(options)) as writer, \
+            pytest.raises(Stop):
+        run_ablation(options, stop_at_3, backend=_InProcess(), results=writer)
+    log = read_results(part, "ablation")
+    assert len(log.records) == 3
+    with ResultsWriter(part, "ablation", config_json(options), resume=True) as writer:
+        resumed = run_ablation(options, backend=_InProcess(), results=writer, resumed=log)
+    assert _no_walls(resumed) == _no_walls(full)
+    assert full["failed_trials"] == 1 and full["physical"]["n"] == 2
+    knife = next(t for t in full["trials"] if t["category"] == "knife" and t["trial"] == 1)
+    assert knife["error"] == "RuntimeError: no knife today"
+    code, output = _invoke("bench", "report", str(part), "--json", str(tmp_path / "p.json"))
+    assert code == 0, output
+    code, output = _invoke("bench", "report", str(tmp_path / "full.jsonl"), "--json",
+                           str(tmp_path / "f.json"))
+    assert code == 0, output
+    rebuilt, expected = (json.loads((tmp_path / n).read_text()) for n in ("p.json", "f.json"))
+    assert _no_walls(rebuilt) == _no_walls(expected)
+
+
+def _no_walls(report: dict[str, Any]) -> dict[str, Any]:
+    """The report without its wall times (the one thing two runs cannot share)."""
+    report = json.loads(json.dumps(report))
+    report.pop("wall_s", None)
+    for row in report["trials"] + report["physical"]["episodes"]:
+        row.pop("wall_s")
+    return report
