@@ -97,3 +97,20 @@ def test_without_ray_the_backend_says_how_to_install(monkeypatch: pytest.MonkeyP
     monkeypatch.setitem(sys.modules, "ray", None)  # makes `import ray` fail
     with pytest.raises(BackendUnavailableError, match=r"pip install -e '\.\[cluster\]'"):
         RayBackend().connect()
+
+
+def test_what_ray_raises_is_retried_only_when_a_worker_was_lost() -> None:
+    e = ray.exceptions
+    backend = RayBackend(episode_timeout=30.0)
+    for exc in (e.WorkerCrashedError(), e.OutOfMemoryError("killed by the memory monitor"),
+                e.NodeDiedError("node gone"), e.RayTaskError("f", "tb", MemoryError("oom"))):
+        retry, failure = backend._classify(ray, exc)
+        assert retry and not failure.raised, exc
+    assert backend._classify(ray, e.OutOfMemoryError("x"))[1].type == "OutOfMemoryError"
+    retry, failure = backend._classify(ray, e.RayTaskError(
+        "f", "tb", ModuleNotFoundError("No module named 'x'")))
+    assert not retry and failure.reason == "ModuleNotFoundError: No module named 'x'"
+    retry, failure = backend._classify(ray, e.TaskCancelledError())
+    assert not retry and failure.reason == "no end within 30 s (wall)"
+    retry, failure = backend._classify(ray, e.TaskUnschedulableError("too much memory asked"))
+    assert not retry and failure.type == "TaskUnschedulableError"
