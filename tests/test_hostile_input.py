@@ -96,18 +96,18 @@ def test_json_default_writes_paths_and_numpy_values() -> None:
         json.dumps(object(), default=json_default)
 
 
-@pytest.mark.integration
 def test_run_json_holds_the_objects_folder_as_text(tmp_path: Path,
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
     """The request's ``sim.objects_dir`` (a Path) was the TypeError after a whole session."""
-    import executive.session
+    import executive.cli
     from executive.session import SessionResult, StepRecord
 
-    def fake(cfg: Any, **kwargs: Any) -> SessionResult:
+    def fake(cfg: Any, *args: Any, **kwargs: Any) -> SessionResult:
         return SessionResult("success", "handed over", {"Deliver": StepRecord("SUCCESS")},
                              1.0, 1.0, facts={"urdf": Path("/x.urdf"), "q": np.zeros(2)})
 
-    monkeypatch.setattr(executive.session, "run_simulated", fake)
+    # the session itself is not the point: the JSON written after it is
+    monkeypatch.setattr(executive.cli, "_run_simulated", fake)
     out = tmp_path / "x.json"
     code, output = cli("run", "--objects", str(EXAMPLES), "--object", "spatula",
                        "--json", str(out))
