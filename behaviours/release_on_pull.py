@@ -166,7 +166,7 @@ class ReleaseOnPull(HandoverLeaf):
             self._person_came |= at_object
             # a pull that takes the object clean out may pass the threshold between readings:
             # half of it, the right way, with the hand at the object, is evidence enough here
-            pull_like = (sample.held and evidence.at_object
+            pull_like = (evidence.at_object
                          and evidence.along >= 0.5 * evidence.threshold
                          and evidence.alignment >= self._detector.options.min_alignment)
             # ... for a few readings in a row: an object shoved out of the fingers jolts the
@@ -243,9 +243,7 @@ class ReleaseOnPull(HandoverLeaf):
             handle=np.asarray(self.bb.target.hand_point, float),
             wrist=None if person is None else np.asarray(person.wrist, float),
             shoulder=None if person is None else np.asarray(person.shoulder, float),
-            arm_still=self.platform.arm_still(STILL_SPEED), object_bottom=bottom,
-            held=self._held_width is None
-            or self._held_width - self.platform.gripper_state().width <= SLIP_WIDTH)
+            arm_still=self.platform.arm_still(STILL_SPEED), object_bottom=bottom)
 
     def _wrist(self) -> np.ndarray | None:
         people = self.platform.people()

@@ -13,10 +13,8 @@ reference the force a moment ago). A pull counts only when every piece of eviden
   A push from a hand (towards the robot), a surface taking the weight (upwards) or a bias along
   anything else does not count;
 - **a hand at the object**: the person's wrist is within ``hand_distance`` of the handle;
-- **nothing else explains it**: the fingers still hold the object as they did (an object
-  sliding out of them changes the wrench by its own weight and the fingers' squeeze); where
-  ``require_still``, the arm is still (its own motion changes the estimate); and the held
-  object is clear of the table (a contact pushes back);
+- **nothing else explains it**: where ``require_still``, the arm is still (its own motion
+  changes the estimate), and the held object is clear of the table (a contact pushes back);
 - **sustained**: all of the above for ``hold_time`` without a break, so a spike does not count.
 
 Where the evidence is not clear the detector says which part is missing (`PullEvidence.reason`),
@@ -107,8 +105,6 @@ class PullSample:
         Every joint slower than the platform's stillness tolerance.
     object_bottom
         Height of the held object's lowest point above the table top, m; None when unknown.
-    held
-        The fingers hold the object as they did at the reference (their opening unchanged).
     """
 
     t: float
@@ -119,7 +115,6 @@ class PullSample:
     shoulder: FloatArray | None = None
     arm_still: bool = True
     object_bottom: float | None = None
-    held: bool = True
 
 
 @dataclass(frozen=True)
@@ -240,9 +235,6 @@ class PullDetector:
             what = "a push towards the arm" if along < 0.0 else "not along a pull"
             reason = (f"force change {change:.1f} N points {angle:.0f} deg from the person's "
                       f"pull ({what})")
-        elif not sample.held:
-            reason = (f"force change {change:.1f} N while the fingers close on a slipping "
-                      "object")
         elif o.require_still and not sample.arm_still:
             reason = f"force change {change:.1f} N while the arm moves"
         elif sample.object_bottom is not None and sample.object_bottom < o.surface_clearance:

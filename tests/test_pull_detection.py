@@ -412,15 +412,3 @@ def test_the_catalogue_has_the_pressing_kinds() -> None:
     assert len(CATALOGUE) == 26
     assert {"hand_push", "hand_lifts", "never_pulls", "weak_pull"} <= set(CATALOGUE)
 
-
-def test_a_pull_while_the_fingers_close_on_a_slipping_object_is_refused() -> None:
-    from dataclasses import replace
-
-    det = _detector(hold_time=0.0)
-    reading = _sample(0.0, 10.0 * PULL)
-    assert det.update(reading).pull  # the same change with the fingers holding as they did
-    det.reset()
-    evidence = det.update(replace(reading, held=False))
-    assert not evidence.pull and not evidence.candidate
-    assert "slipping" in evidence.reason
-
