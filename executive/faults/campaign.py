@@ -10,16 +10,14 @@ from __future__ import annotations
 
 import json
 import statistics
-import traceback
 from collections import Counter
 from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from functools import partial
-from multiprocessing.connection import Connection
 from typing import TYPE_CHECKING, Any
 
 from executive import runner
-from executive.runner.core import TRACEBACK_LINES, Backend, EpisodeRow
+from executive.runner.core import Backend, EpisodeRow
 from executive.runner.results import ResultsFileError, ResultsLog, episode_record
 
 if TYPE_CHECKING:
@@ -247,26 +245,6 @@ def run_campaign(
         if on_result is not None:
             on_result(result, done, total)
     return [r for r in results if r is not None]
-
-
-def _child_main(run: Callable[[EpisodeSpec], EpisodeResult], spec: EpisodeSpec,
-                conn: Connection) -> None:
-    """The child entry point of this module's earlier process pool.
-
-    Kept so that a campaign whose parent process started before the runner moved to
-    `executive.runner` can still spawn its children (they import it from the files on disk).
-    Sends ``("ok", dict)`` or ``("error", reason, traceback)``.
-    """
-    try:
-        message: tuple[Any, ...] = ("ok", checked_episode(run, spec).to_json())
-    except Exception as exc:  # any failure of the episode is its crash, not the campaign's
-        lines = "".join(traceback.format_exception(exc)).rstrip().splitlines()
-        message = ("error", f"{type(exc).__name__}: {exc}",
-                   "\n".join(lines[-TRACEBACK_LINES:]))
-    try:
-        conn.send(message)
-    finally:
-        conn.close()
 
 
 def _median(values: Sequence[float]) -> float:
