@@ -86,7 +86,6 @@ class ReleaseOnPull(HandoverLeaf):
             delivery.force_before_hold, delivery.q_before_hold)
         # the person's wrist was at the object while watching (or they held it already)
         self._person_came = self._early
-        self._threshold = self.config.release.threshold
         self._reach = self.config.release.hand_distance  # wrist to handle, m
         self._baseline_source = "still"
         self._wrist0: np.ndarray | None = None
@@ -152,7 +151,6 @@ class ReleaseOnPull(HandoverLeaf):
                     threshold=cfg.threshold, hold_time=hold, hand_distance=self._reach,
                     shift_per_rad=ESTIMATE_SHIFT, min_alignment=alignment),
                     self._baseline, q_ref)
-                self._threshold = cfg.threshold
                 self._phase = "watch"
             self.feedback_message = "taking the wrench baseline"
             return Status.RUNNING
@@ -161,7 +159,6 @@ class ReleaseOnPull(HandoverLeaf):
             sample = self._sample(now)
             evidence = self._detector.update(sample)
             self._peak = max(self._peak, evidence.change)
-            self._threshold = evidence.threshold
             at_object = evidence.at_object
             self._person_came |= at_object
             # a pull that takes the object clean out may pass the threshold between readings:
