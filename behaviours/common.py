@@ -9,9 +9,7 @@ with its message as the reason on the blackboard.
 
 from __future__ import annotations
 
-import asyncio
 import concurrent.futures as cf
-import threading
 import traceback
 from collections.abc import Callable, Coroutine
 from typing import Any
@@ -21,6 +19,7 @@ import py_trees
 from py_trees.common import Access, Status
 
 from behaviours.context import LeafContext
+from behaviours.workers import LeafWorkers
 from executive.backends import Backends
 from executive.config import SessionConfig
 from executive.platform import Platform, PlatformError
@@ -34,9 +33,7 @@ from perception.pointcloud import filled_object_cloud
 from perception.types import FloatArray, ObjectObservation
 from perception.vlm_client import VLMError
 
-NAMESPACE = "/handover"
-
-# Blackboard keys (under NAMESPACE) and what each holds.
+# Blackboard keys (under the session's namespace, below NAMESPACE) and what each holds.
 KEYS: dict[str, str] = {
     "object_name": "str: the requested object's class name",
     "frame": "RGBDFrame: the frame perceive used",
@@ -71,45 +68,6 @@ def held_points_tool(observation: ObjectObservation, plan: GraspPlan) -> FloatAr
     return filled_object_cloud(observation) @ T_grasp_world[:3, :3].T + T_grasp_world[:3, 3]
 
 
-_EXECUTOR = cf.ThreadPoolExecutor(max_workers=2, thread_name_prefix="handover-leaf")
-_IN_FLIGHT: set[cf.Future[Any]] = set()
-
-
-class _EventLoopThread:
-    """One asyncio loop on a daemon thread for I/O jobs (network requests): a coroutine run
-    there stops at once when its future is cancelled, which a blocking call in a worker
-    thread cannot do."""
-
-    def __init__(self) -> None:
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._lock = threading.Lock()
-
-    def submit(self, coro: Coroutine[Any, Any, Any]) -> cf.Future[Any]:
-        with self._lock:
-            if self._loop is None:
-                self._loop = asyncio.new_event_loop()
-                threading.Thread(target=self._loop.run_forever, name="handover-io",
-                                 daemon=True).start()
-        return asyncio.run_coroutine_threadsafe(coro, self._loop)
-
-
-_IO_LOOP = _EventLoopThread()
-
-
-def wait_for_jobs(timeout: float) -> bool:
-    """Block until every leaf job in flight is done (or ``timeout`` s pass).
-
-    A simulation calls this between ticks so simulated time stands still while the robot
-    thinks, which makes episodes repeatable whatever the machine's speed. Returns False on
-    timeout.
-    """
-    pending = [f for f in _IN_FLIGHT if not f.done()]
-    if not pending:
-        return True
-    _, not_done = cf.wait(pending, timeout=timeout)
-    return not not_done
-
-
 class HandoverLeaf(py_trees.behaviour.Behaviour):
     """Base leaf: blackboard client, platform handle and exception-safe update."""
 
@@ -118,11 +76,7 @@ class HandoverLeaf(py_trees.behaviour.Behaviour):
 
     def __init__(self, name: str) -> None:
         super().__init__(name)
-        self.bb = self.attach_blackboard_client(name=name, namespace=NAMESPACE)
-        for key in self.reads:
-            self.bb.register_key(key=key, access=Access.READ)
-        for key in (*self.writes, "failure", "leaf_errors"):
-            self.bb.register_key(key=key, access=Access.WRITE)
+        self._bb: py_trees.blackboard.Client | None = None
         self._platform: Platform | None = None
         self._config: SessionConfig | None = None
         self._context: LeafContext | None = None
@@ -137,11 +91,48 @@ class HandoverLeaf(py_trees.behaviour.Behaviour):
             raise TypeError(f"{self.name}: setup needs context=LeafContext(...), got "
                             f"{type(context).__name__}")
         self._context = context
+        self._attach_blackboard(context.namespace)
         self._platform = context.platform
         self._config = context.config
         self._scene = context.scene
         self._zone = context.zone
         self._backends = context.backends
+
+    def _attach_blackboard(self, namespace: str) -> None:
+        # the client is made at setup, under the session's namespace, never at construction:
+        # a tree drawn or checked without a session leaves nothing on the blackboard
+        self.detach_blackboard()
+        self._bb = self.attach_blackboard_client(name=self.name, namespace=namespace)
+        writes = {*self.writes, "failure", "leaf_errors"}
+        # write access reads too; a key held both ways would trip py_trees' unregister
+        for key in self.reads:
+            if key not in writes:
+                self._bb.register_key(key=key, access=Access.READ)
+        for key in sorted(writes):
+            self._bb.register_key(key=key, access=Access.WRITE)
+
+    def detach_blackboard(self) -> None:
+        """Unregister this leaf's blackboard client (its keys' values stay, for the session
+        to read and then remove)."""
+        if self._bb is None:
+            return
+        self._bb.unregister(clear=False)
+        self.blackboards.remove(self._bb)
+        self._bb = None
+
+    @property
+    def bb(self) -> py_trees.blackboard.Client:
+        """This leaf's blackboard client, under the session's namespace."""
+        if self._bb is None:
+            raise RuntimeError(f"{self.name} was ticked before setup()")
+        return self._bb
+
+    @property
+    def workers(self) -> LeafWorkers:
+        """The session's job threads."""
+        if self._context is None:
+            raise RuntimeError(f"{self.name} was ticked before setup()")
+        return self._context.workers
 
     @property
     def robot(self) -> RobotModel:
@@ -188,7 +179,8 @@ class HandoverLeaf(py_trees.behaviour.Behaviour):
 
     def fail(self, reason: str) -> Status:
         self.feedback_message = reason
-        self.bb.failure = f"{self.name}: {reason}"
+        if self._bb is not None:  # a leaf ticked without setup still fails with its reason
+            self._bb.failure = f"{self.name}: {reason}"
         self.logger.debug(f"{self.name} failed: {reason}")
         return Status.FAILURE
 
@@ -196,7 +188,7 @@ class HandoverLeaf(py_trees.behaviour.Behaviour):
         """Keep a caught exception of an unexpected type (not in EXPECTED_ERRORS) on the
         blackboard (``leaf_errors``): it is a bug the tree survived, and fault campaigns
         report it."""
-        if isinstance(exc, EXPECTED_ERRORS):
+        if isinstance(exc, EXPECTED_ERRORS) or self._bb is None:
             return
         errors = self.bb.leaf_errors if self.bb.exists("leaf_errors") else None
         if errors is None:
@@ -249,13 +241,7 @@ class AsyncLeaf(HandoverLeaf):
 
     def step(self) -> Status:
         if self._future is None:
-            work = self.job()
-            if asyncio.iscoroutine(work):
-                self._future = _IO_LOOP.submit(work)
-            else:
-                self._future = _EXECUTOR.submit(work)  # type: ignore[arg-type]
-            _IN_FLIGHT.add(self._future)
-            self._future.add_done_callback(_IN_FLIGHT.discard)
+            self._future = self.workers.submit(self.job())
             self.feedback_message = "working"
         if not self._future.done():
             return Status.RUNNING
@@ -271,6 +257,6 @@ class AsyncLeaf(HandoverLeaf):
     def terminate(self, new_status: Status) -> None:
         if self._future is not None:
             self._future.cancel()
-            _IN_FLIGHT.discard(self._future)
+            self.workers.forget(self._future)
             self._future = None
             self.halted()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from behaviours.workers import LeafWorkers
 from executive.backends import Backends
 from executive.config import SessionConfig
 from executive.platform import Platform
@@ -15,7 +16,11 @@ from motion.collision import CollisionScene
 from motion.robot import RobotModel
 from motion.speed_zone import SpeedZone
 
-__all__ = ["LeafContext"]
+__all__ = ["NAMESPACE", "LeafContext"]
+
+# The blackboard's root for handover keys; each session keeps its keys under its own namespace
+# below it (`LeafContext.namespace`), so sessions in one process never see each other's keys.
+NAMESPACE = "/handover"
 
 
 @dataclass(frozen=True)
@@ -38,6 +43,10 @@ class LeafContext:
         Height of the table top in the world frame, m.
     backends
         The detector, grasp proposer and VLM transport the leaves call.
+    namespace
+        The blackboard namespace the leaves read and write (one per session).
+    workers
+        The threads the leaves' jobs run on (one set per session, closed when it ends).
     """
 
     platform: Platform
@@ -47,3 +56,5 @@ class LeafContext:
     zone: SpeedZone | None = None
     table_top: float = 0.0
     backends: Backends = field(default_factory=Backends)
+    namespace: str = NAMESPACE
+    workers: LeafWorkers = field(default_factory=LeafWorkers)

@@ -74,7 +74,6 @@ from executive.run_summary import LeafClock, leaf_rows
 from executive.session import (
     Session,
     SessionResult,
-    _blackboard_value,
     new_session_id,
     simulated_session,
     write_session_folder,
@@ -242,7 +241,10 @@ def encode_frame(rgb: np.ndarray, regions: Any = None) -> bytes:
     return bytes(buf.tobytes())
 
 
-def _close_platform(session: Session) -> None:
+def _close_session(session: Session) -> None:
+    """Stop the session's threads, drop its blackboard keys, close its platform."""
+    with contextlib.suppress(Exception):
+        session.close()
     with contextlib.suppress(Exception):  # a platform that fails to close is still done with
         session.platform.close()
 
@@ -343,7 +345,7 @@ class SessionManager:
                 try:
                     self._refuse_if_busy()  # an e-stop may have come while it was built
                 except ServiceError:
-                    _close_platform(session)
+                    _close_session(session)
                     if recorder is not None:
                         with contextlib.suppress(Exception):
                             recorder.close()
@@ -571,12 +573,12 @@ class SessionManager:
         """New camera and scene JPEGs when they are due (None otherwise). A simulated platform
         renders them (reading the world, changing nothing); another shows the last frame the
         tree captured, with the region masks."""
-        frame_value, regions = _blackboard_value("frame"), _blackboard_value("regions")
+        frame_value, regions = session.value("frame"), session.value("regions")
         frame_jpeg = scene_jpeg = None
         platform = session.platform
         try:
             if LiveView.can_render(platform):
-                plan = _blackboard_value("grasp_plan")
+                plan = session.value("grasp_plan")
                 held = view.live.carry_state(platform, regions, plan)  # every tick: the grip
                 if self.camera_fps > 0 and now - view.last_frame >= 1.0 / self.camera_fps:
                     view.last_frame = now
@@ -672,7 +674,7 @@ class SessionManager:
                 run.leaves, run.safety = run_table
         with self._lock:
             run.platform_open = False
-        _close_platform(session)
+        _close_session(session)
         if recorder is not None:
             with contextlib.suppress(Exception):
                 recorder.close()

@@ -16,9 +16,10 @@ import numpy as np
 import py_trees
 from py_trees.common import Status
 
-from behaviours.common import NAMESPACE, wait_for_jobs
-from behaviours.context import LeafContext
+from behaviours.common import HandoverLeaf
+from behaviours.context import NAMESPACE, LeafContext
 from behaviours.records import Delivery, GraspAttempt, Release, RetreatOutcome
+from behaviours.workers import LeafWorkers
 from executive.backends import Backends
 from executive.config import SessionConfig
 from executive.guard import GuardOptions, SeparationGuard
@@ -129,15 +130,15 @@ def _hold_at(q: Any) -> Any:
     return JointTrajectory(np.zeros(1), qv, np.zeros_like(qv), np.zeros_like(qv))
 
 
-def _blackboard_value(key: str) -> Any:
-    try:
-        return py_trees.blackboard.Blackboard.get(f"{NAMESPACE}/{key}")
-    except KeyError:
-        return None
-
-
 class Session:
-    """Ticks the handover tree on a platform until it ends or ``max_duration`` passes."""
+    """Ticks the handover tree on a platform until it ends or ``max_duration`` passes.
+
+    A session owns its state: its blackboard keys live under a namespace of its own
+    (``namespace``) and its leaves' jobs run on threads of its own (``workers``), so sessions
+    can run one after another, or side by side, in one process. `close` (or leaving a
+    ``with`` block) stops those threads and removes those keys; the platform is its
+    builder's to close.
+    """
 
     def __init__(self, config: SessionConfig, platform: Platform, robot: RobotModel,
                  table_top: float = 0.0, lockstep: bool = True,
@@ -148,7 +149,9 @@ class Session:
         self.recorder = recorder
         self.lockstep = lockstep
         self.platform = platform
-        py_trees.blackboard.Blackboard.clear()
+        self.namespace = f"{NAMESPACE}/{self.session_id}"
+        self.workers = LeafWorkers()
+        self.closed = False
         self.root = create_tree(config)
         self.tree = py_trees.trees.BehaviourTree(self.root)
         self.scene = CollisionScene(robot, CollisionOptions(
@@ -159,10 +162,11 @@ class Session:
             robot, GuardOptions(min_separation=config.motion.min_separation))
         self.tree.setup(context=LeafContext(
             platform=platform, config=config, robot=robot, scene=self.scene, zone=self.zone,
-            table_top=table_top, backends=backends or Backends()))
-        writer = py_trees.blackboard.Client(name="session", namespace=NAMESPACE)
-        writer.register_key("object_name", access=py_trees.common.Access.WRITE)
-        writer.object_name = config.object
+            table_top=table_top, backends=backends or Backends(), namespace=self.namespace,
+            workers=self.workers))
+        self._writer = py_trees.blackboard.Client(name="session", namespace=self.namespace)
+        self._writer.register_key("object_name", access=py_trees.common.Access.WRITE)
+        self._writer.object_name = config.object
         self.records = {name: StepRecord() for name in STEPS}
         # a VLM request ends by its own deadline; computation gets a minute
         self._job_bound = max(60.0, config.vlm.timeout + 10.0)
@@ -178,6 +182,42 @@ class Session:
         self.recording_error: str | None = None
         self.injector: Any | None = None  # the fault injector, when faults are injected
         self.owned: list[Any] = []  # devices the builder opened (a camera): its runner stops them
+
+    def value(self, key: str) -> Any:
+        """The session's blackboard value under ``key`` (a name in `behaviours.common.KEYS`),
+        None when no leaf wrote it."""
+        try:
+            return py_trees.blackboard.Blackboard.get(f"{self.namespace}/{key}")
+        except KeyError:
+            return None
+
+    def close(self) -> None:
+        """Stop the leaves' threads (a job running is dropped) and remove the session's
+        blackboard clients and keys. Read what you need (`run`'s result) first; closing twice
+        is harmless."""
+        if self.closed:
+            return
+        self.closed = True
+        self.workers.close()
+        for node in self.root.iterate():
+            if isinstance(node, HandoverLeaf):
+                node.detach_blackboard()
+            else:
+                for client in list(node.blackboards):
+                    client.unregister(clear=False)
+                    node.blackboards.remove(client)
+        self._writer.unregister(clear=False)
+        prefix = self.namespace + "/"
+        board = py_trees.blackboard.Blackboard
+        for table in (board.storage, board.metadata):
+            for key in [k for k in list(table) if k.startswith(prefix)]:
+                table.pop(key, None)
+
+    def __enter__(self) -> Session:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def _record(self, t_before: float, t_after: float) -> None:
         for name, node in self._nodes.items():
@@ -205,7 +245,7 @@ class Session:
         w0 = time.perf_counter()
         self.guard.step(self.platform, self.scene.held_points)
         self.tree.tick()
-        if self.lockstep and not wait_for_jobs(timeout=self._job_bound):
+        if self.lockstep and not self.workers.wait(timeout=self._job_bound):
             # a computation past its bound ends the session as a safe abort, never as an
             # exception out of it: the arm stops where it is, the gripper stays as it is
             leaf = self.root.tip()
@@ -242,7 +282,7 @@ class Session:
         rec.log_person(people[0] if people else None)
         for key in ("frame", "observation", "prompt", "regions", "ranking", "grasp_plan",
                     "target", "carry"):
-            value = _blackboard_value(key)
+            value = self.value(key)
             if value is None or self._logged.get(key) == id(value):
                 continue
             self._logged[key] = id(value)
@@ -254,12 +294,12 @@ class Session:
 
         rec = self.recorder
         assert rec is not None
-        candidates = _blackboard_value("grasp_candidates")
+        candidates = self.value("grasp_candidates")
         if candidates is None:  # only the ranked ones are known
             candidates, human, robot = ranking.grasps, (), tuple(range(len(ranking.grasps)))
         else:
             human, robot = ranking.human_indices, ranking.robot_indices
-        attempts: tuple[GraspAttempt, ...] = _blackboard_value("grasp_attempts") or ()
+        attempts: tuple[GraspAttempt, ...] = self.value("grasp_attempts") or ()
         rejected = [ranking.grasps[a.rank] for a in attempts
                     if a.stage == "plan" and not a.planned and a.rank is not None
                     and 0 <= a.rank < len(ranking.grasps)]
@@ -280,7 +320,7 @@ class Session:
         elif key == "ranking":
             self._log_grasps(value, None)
         elif key == "grasp_plan":
-            ranking = _blackboard_value("ranking")
+            ranking = self.value("ranking")
             if ranking is not None:
                 self._log_grasps(ranking, value)
             for name in ("to_pre", "approach", "lift"):
@@ -354,7 +394,7 @@ class Session:
         facts = self.platform.facts()
         holds = facts.get("person_holds_object")
         handover = self.root.children[0]
-        failure = _blackboard_value("failure") or "unknown failure"
+        failure = self.value("failure") or "unknown failure"
         if self._stop_request == "estop":
             outcome, reason = "estopped", "emergency stop: the arm stopped where it was"
         elif self._stop_request == "abort":
@@ -372,10 +412,10 @@ class Session:
             outcome, reason = "safe_abort", failure
         else:
             outcome, reason = "failure", f"safe abort failed after: {failure}"
-        regions = _blackboard_value("regions")
-        prompt = _blackboard_value("prompt")
-        plan = _blackboard_value("grasp_plan")
-        target = _blackboard_value("target")
+        regions = self.value("regions")
+        prompt = self.value("prompt")
+        plan = self.value("grasp_plan")
+        target = self.value("target")
         pose = None
         if target is not None:
             pose = {
@@ -394,16 +434,16 @@ class Session:
             handover_pose=pose,
             person_holds_object=holds if isinstance(holds, bool) else None,
             facts=facts,
-            grasp_attempts=list(_blackboard_value("grasp_attempts") or []),
-            leaf_errors=list(_blackboard_value("leaf_errors") or []),
+            grasp_attempts=list(self.value("grasp_attempts") or []),
+            leaf_errors=list(self.value("leaf_errors") or []),
             grounder=None if regions is None else regions.cells.grounder,
-            grasp_source=_blackboard_value("grasp_source"),
-            grounding_attempts=list(_blackboard_value("grounding_attempts") or []),
+            grasp_source=self.value("grasp_source"),
+            grounding_attempts=list(self.value("grounding_attempts") or []),
             prompt_image=None if prompt is None else prompt.image,
-            delivery=_blackboard_value("delivery"),
+            delivery=self.value("delivery"),
             protective_stops=list(self.guard.events),
-            retreat=_blackboard_value("retreat"),
-            release=_blackboard_value("release"),
+            retreat=self.value("retreat"),
+            release=self.value("release"),
             recording_error=self.recording_error,
             session_id=self.session_id,
             transitions=list(self.transitions.transitions),
@@ -479,6 +519,7 @@ def run_recorded(config: SessionConfig, build: Callable[[Any | None], Session],
             if session.injector is not None:
                 result.faults = session.injector.report()
         finally:
+            session.close()
             session.platform.close()
             for device in session.owned:
                 device.stop()

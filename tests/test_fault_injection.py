@@ -592,17 +592,17 @@ def test_vlm_timeout_is_cut_by_the_clients_deadline() -> None:
 
 
 def test_vlm_out_of_range_names_cells_past_the_grid(monkeypatch: pytest.MonkeyPatch) -> None:
-    import py_trees
-
     from perception.grounding import OracleGrounder
 
     prompt = SimpleNamespace(n_cells=16)
-    values = {"/handover/prompt": prompt, "/handover/observation": object()}
-    monkeypatch.setattr(py_trees.blackboard.Blackboard, "get", staticmethod(values.__getitem__))
+    values = {"prompt": prompt, "observation": object()}
     monkeypatch.setattr(OracleGrounder, "ground", lambda self, p, o: SimpleNamespace(
         human=(1, 2), robot=(5, 6)))
     monkeypatch.delenv("HANDOVER_VLM_API_KEY", raising=False)
     inj, _ = _inject({"kind": "vlm_out_of_range", "params": {"count": 0}})
+    # the stand-in reads what the session's grounding drew from that session's blackboard
+    inj.attach(SimpleNamespace(root=SimpleNamespace(iterate=lambda: iter(())),
+                               value=values.__getitem__))
     text = asyncio.run(_client(inj).complete(MESSAGES)).text
     assert text == "human: [1, 2], robot: [5, 6, 19, 0]"  # 19 past the grid, and 0
     with pytest.raises(RegionReplyError, match="outside 1..16"):

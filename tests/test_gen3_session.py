@@ -23,7 +23,6 @@ import pytest
 from pydantic import ValidationError
 from typer.testing import CliRunner
 
-from behaviours.common import wait_for_jobs
 from executive.cli import app
 from executive.config import SessionConfig
 from executive.gen3.config import Gen3Config
@@ -489,6 +488,7 @@ def test_the_simulation_tree_file_runs_on_the_gen3_platform_to_its_first_motion(
         assert k.arm.play is not None, "the stand-in is not playing it"
     finally:
         if session is not None:
+            session.workers.wait(timeout=30.0)
+            session.close()
             session.platform.close()
-        wait_for_jobs(timeout=30.0)
         world.close()

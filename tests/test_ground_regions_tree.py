@@ -13,8 +13,8 @@ import py_trees
 import pytest
 from py_trees.common import Status
 
-from behaviours.common import NAMESPACE, wait_for_jobs
-from behaviours.context import LeafContext
+from behaviours.context import NAMESPACE, LeafContext
+from behaviours.workers import LeafWorkers
 from executive.config import SessionConfig, VLMConfig
 from perception.grounding import OracleGrounder
 from perception.pointcloud import observe_object
@@ -74,9 +74,12 @@ class _Harness:
         writer.observation = OBS
         writer.object_name = "knife"
         self.root = ground_regions(config)
+        self.workers = LeafWorkers()
+        # a stand-in platform: these leaves never touch it
+        context = LeafContext(platform=object(), config=config,  # type: ignore[arg-type]
+                              workers=self.workers)
         for node in self.root.iterate():
-            # a stand-in platform: these leaves never touch it
-            node.setup(context=LeafContext(platform=object(), config=config))  # type: ignore[arg-type]
+            node.setup(context=context)
 
     def run(self, lockstep: bool, bound: float, period: float = 0.01) -> Status:
         t0 = time.monotonic()
@@ -85,7 +88,7 @@ class _Harness:
             if self.root.status != Status.RUNNING:
                 return self.root.status
             if lockstep:
-                assert wait_for_jobs(timeout=30.0)
+                assert self.workers.wait(timeout=30.0)
             else:
                 time.sleep(period)
             assert time.monotonic() - t0 < bound, "grounding overran its time bound"
@@ -164,7 +167,7 @@ def test_a_reply_slower_than_the_timeout_is_cut_off_and_cancelled(secret_key: st
         for a in attempts[:2]:
             assert not a["ok"]
             assert "timeout" in a["reason"].lower() or "halted" in a["reason"]
-        assert wait_for_jobs(timeout=1.0), "a cancelled request is still in flight"
+        assert h.workers.wait(timeout=1.0), "a cancelled request is still in flight"
 
 
 def test_lockstep_slow_reply_ends_by_the_clients_deadline(secret_key: str) -> None:
@@ -187,7 +190,7 @@ def test_abort_cancels_the_request_in_flight(secret_key: str) -> None:
         assert srv.requests, "the request never reached the server"
         t0 = time.monotonic()
         h.root.stop(Status.INVALID)
-        assert wait_for_jobs(timeout=1.0)
+        assert h.workers.wait(timeout=1.0)
         assert time.monotonic() - t0 < 0.5
         attempts = h.value("grounding_attempts")
         assert attempts[-1]["grounder"] == "vlm" and "halted" in attempts[-1]["reason"]

@@ -9,8 +9,7 @@ import numpy as np
 import py_trees
 from py_trees.common import Status
 
-from behaviours.common import NAMESPACE
-from behaviours.context import LeafContext
+from behaviours.context import NAMESPACE, LeafContext
 from behaviours.release_on_pull import ReleaseOnPull
 from executive.config import SessionConfig
 from executive.platform import GripperState, Wrench

@@ -77,7 +77,8 @@ from typing import Any, get_args
 
 import py_trees
 
-from behaviours.common import KEYS, NAMESPACE
+from behaviours.common import KEYS
+from behaviours.context import NAMESPACE
 from executive.config import GrounderName, SessionConfig
 from trees.registry import (
     CONTROLS,

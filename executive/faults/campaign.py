@@ -1,9 +1,8 @@
 """Fault campaigns: many episodes, each in its own process, and what came of them.
 
-Episodes use pybullet and the global py_trees blackboard, so each runs in a fresh child
-process (the "spawn" start method): one episode's state cannot leak into the next, and a
-segfault, hang or stray ``os._exit`` in one is reported as that episode's crash while the
-rest of the campaign goes on.
+Each episode runs in a fresh child process (the "spawn" start method, through
+`executive.runner`): a segfault, hang or stray ``os._exit`` in one is reported as that
+episode's crash while the rest of the campaign goes on.
 """
 
 from __future__ import annotations

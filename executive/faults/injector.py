@@ -236,12 +236,12 @@ class FaultInjector:
         return _completion(self._truthful())
 
     def _truthful(self, out_of_range: bool = False) -> str:
-        import py_trees
-
         from perception.grounding import OracleGrounder
 
-        prompt = py_trees.blackboard.Blackboard.get("/handover/prompt")
-        observation = py_trees.blackboard.Blackboard.get("/handover/observation")
+        if self._session is None:
+            raise RuntimeError("the VLM stand-in answers only inside a session (attach it)")
+        prompt = self._session.value("prompt")
+        observation = self._session.value("observation")
         cells = OracleGrounder().ground(prompt, observation)
         robot = list(cells.robot)
         if out_of_range:

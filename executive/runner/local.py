@@ -1,8 +1,8 @@
 """The local back end: each episode in a fresh child process on this machine.
 
-Episodes use pybullet and the global py_trees blackboard, so each runs in a new process (the
-"spawn" start method): one episode's state cannot leak into the next, and a segfault, hang or
-stray ``os._exit`` in one is that episode's failed row while the rest go on.
+Each episode runs in a new process (the "spawn" start method): a segfault, hang or stray
+``os._exit`` in pybullet or a native library is that episode's failed row while the rest go on,
+and no native state (pybullet's, a leak) reaches the next episode.
 """
 
 from __future__ import annotations

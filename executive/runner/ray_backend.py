@@ -1,8 +1,9 @@
 """The Ray back end: each episode a Ray task, its episode in a process of its own, on any node.
 
 Each task asks for ``num_cpus`` (1) and ``memory_mib`` of the cluster and returns the small
-`Report` to the driver as data. Pybullet and the py_trees blackboard are per process, so an
-episode never shares its process with another: by default (``isolation="child"``) a Ray worker,
+`Report` to the driver as data. A session owns its blackboard keys and threads, but a crash or
+hang in pybullet takes its whole process down, so an episode never shares its process with
+another: by default (``isolation="child"``) a Ray worker,
 reused from task to task, runs each episode in a child process it spawns (as the local back
 end does, with the same wall-clock timeout, enforced on the node); ``"worker"`` gives every
 task a fresh Ray worker instead (``max_calls=1``), which costs a Ray worker start per episode.
