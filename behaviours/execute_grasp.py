@@ -35,7 +35,7 @@ class ExecuteGrasp(HandoverLeaf):
         if phase == "open":
             self.platform.gripper_open()
         elif phase == "close":
-            self.platform.gripper_close()
+            self.platform.gripper_close(plan.grip_force)
         elif phase == "lift":
             lift = plan.lift
             q = self.platform.joint_positions()

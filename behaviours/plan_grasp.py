@@ -54,7 +54,14 @@ class PlanGrasp(AsyncLeaf):
         opts = GraspPlanOptions(velocity_scale=self.config.tree.speed_scale)
         robot, q0, scene, zone = self.robot, self.platform.joint_positions(), self.scene, self.zone
         self.feedback_message = f"planning grasp {cursor}"
-        return lambda: plan_grasp(robot, q0, grasp.T_world_grasp, scene, opts, speed_limit=zone)
+        force = self.bb.ranking.grip_force(cursor)
+
+        def work() -> GraspPlan:
+            plan = plan_grasp(robot, q0, grasp.T_world_grasp, scene, opts, speed_limit=zone)
+            plan.grip_force = force
+            return plan
+
+        return work
 
     def done(self, result: Any) -> Status:
         self.bb.grasp_plan = result

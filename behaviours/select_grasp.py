@@ -9,6 +9,7 @@ from py_trees.common import Status
 
 from behaviours.common import AsyncLeaf
 from perception.grasp_choice import handover_ranking
+from perception.grasp_load import estimate_load
 from perception.grasp_proposals import GraspProposal
 from perception.types import Grasp, GraspRanking
 
@@ -28,8 +29,9 @@ class SelectGrasp(AsyncLeaf):
 
         def work() -> tuple[GraspProposal, GraspRanking, list[Grasp]]:
             proposal = propose_grasps(obs, backend, seed)
+            load = None if options.load is None else estimate_load(obs, options.load)
             ranking, ranked_from = handover_ranking(proposal.grasps, regions, seed, options,
-                                                    source_note=proposal.note)
+                                                    source_note=proposal.note, load=load)
             return proposal, ranking, ranked_from
 
         return work
@@ -45,6 +47,8 @@ class SelectGrasp(AsyncLeaf):
         self.bb.grasp_cursor = 0
         self.bb.grasp_attempts = ()
         note = f"; {ranking.fallback}" if ranking.fallback else ""
+        if ranking.load is not None:
+            note += f"; about {ranking.load.mass:.2f} kg"
         self.feedback_message = (
             f"{ranking.n_candidates} {proposal.backend} candidates, {ranking.n_human} human, "
             f"{ranking.n_robot} robot{note}"

@@ -8,10 +8,10 @@ The campaign is every fault kind (the whole catalogue plus the no-fault ``none``
 machine: the local pool with 1 worker, with 2, and Ray started here with 2 CPUs (its start
 timed apart, a few untimed episodes first to start its workers). It prints per configuration
 the campaign's wall time, its throughput in episodes per minute, the ratio to the 1-worker
-pool and the runner's cost per episode (the driver's view of an episode's time less the
-episode's own measure of it), and checks that every back end gave every episode the same
-outcome and `SessionResult.digest`. Timing on a shared 2-core machine is noisy: read the
-ratios, and the load average it prints.
+pool and the runner's cost per episode (wall time x parallel episodes, less the sessions' own
+wall times, per episode: process start, imports, results), and checks that every back end
+gave every episode the same outcome and `SessionResult.digest`. Timing on a shared 2-core
+machine is noisy: read the ratios, and the load average it prints.
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -35,21 +34,23 @@ from executive.runner import LocalBackend  # noqa: E402
 from executive.runner.core import Backend  # noqa: E402
 
 
-def measure(name: str, backend: Backend, episodes: list[EpisodeSpec]) -> dict[str, Any]:
+def measure(name: str, backend: Backend, episodes: list[EpisodeSpec],
+            parallel: int) -> dict[str, Any]:
     """Run the campaign on ``backend``: wall time, throughput, runner cost, each outcome."""
     t0 = time.perf_counter()
     outcomes: dict[str, tuple[str, str]] = {}
-    driver_minus_episode: list[float] = []
+    session_wall = 0.0
     for ended, result in campaign_rows(episodes, run_episode, backend):
         outcomes[f"{ended.spec.kind}/{ended.spec.seed}"] = (result.outcome, result.digest)
-        if result.wall_time > 0:
-            driver_minus_episode.append(ended.wall_s - result.wall_time)
+        session_wall += result.wall_time
     wall = time.perf_counter() - t0
-    cost = statistics.median(driver_minus_episode) if driver_minus_episode else None
+    # worker-seconds each episode cost beyond its session: process start, imports, results
+    cost = (wall * parallel - session_wall) / len(episodes)
     row: dict[str, Any] = {
         "configuration": name, "episodes": len(episodes), "wall_s": round(wall, 1),
         "episodes_per_min": round(60.0 * len(episodes) / wall, 2),
-        "runner_cost_per_episode_s": None if cost is None else round(cost, 3),
+        "session_wall_s": round(session_wall, 1),
+        "runner_cost_per_episode_s": round(cost, 3),
         "crashes": sum(1 for o, _ in outcomes.values() if o == "crash"),
         "outcomes": outcomes}
     print(f"{name:34s} {len(episodes):4d} episodes {wall:8.1f} s  "
@@ -71,8 +72,8 @@ def main() -> int:
     episodes = [EpisodeSpec(kind, seed, object=objects[seed % len(objects)])
                 for kind in kinds for seed in range(args.seeds)]
     load_before = os.getloadavg()
-    rows = [measure("local pool, 1 worker", LocalBackend(1, args.timeout), episodes),
-            measure("local pool, 2 workers", LocalBackend(2, args.timeout), episodes)]
+    rows = [measure("local pool, 1 worker", LocalBackend(1, args.timeout), episodes, 1),
+            measure("local pool, 2 workers", LocalBackend(2, args.timeout), episodes, 2)]
     ray_start = None
     if not args.no_ray:
         import ray
@@ -86,7 +87,7 @@ def main() -> int:
         try:
             list(campaign_rows(episodes[:2], run_episode, RayBackend()))  # start its workers
             rows.append(measure("Ray here, 2 CPUs (child per episode)",
-                                RayBackend(episode_timeout=args.timeout), episodes))
+                                RayBackend(episode_timeout=args.timeout), episodes, 2))
         finally:
             ray.shutdown()
     base = rows[0]["episodes_per_min"]

@@ -12,6 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 if TYPE_CHECKING:
     from perception.grasp_choice import HandoverChoiceOptions
+    from perception.grasp_load import LoadOptions
     from perception.vlm_client import VLMOptions
 
 # early_pull: reaches for the object while it is still moving and pulls at once
@@ -58,7 +59,13 @@ class SimConfig(_Model):
 
     time_step: float = Field(1.0 / 240.0, gt=0.0, le=0.01, description="s")
     solver_iterations: int = Field(50, ge=10, le=500)
-    grip_force: float = Field(30.0, gt=0.0, le=60.0, description="per finger, N")
+    grip_force: float = Field(30.0, gt=0.0, le=235.0,
+                              description="finger force when none is asked for (grip.enabled "
+                                          "off), N")
+    finger_control: Literal["position", "force"] = Field(
+        "position", description="position: a force-limited position motor (the pads settle "
+                                "at 20-55 N whatever the limit); force: close at a set speed, "
+                                "then press with the asked pad force (docs/calibration.md)")
     wrench_noise: float = Field(0.3, ge=0.0, description="std of each force axis, N")
     wrench_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gui: bool = False
@@ -191,6 +198,37 @@ class VLMConfig(_Model):
             retry_after_max=self.retry_after_max, max_tokens=self.max_tokens)
 
 
+class GripConfig(_Model):
+    """The grip force each grasp is closed with, from the object's estimated load
+    (`perception.grasp_load`; the constants in docs/calibration.md)."""
+
+    enabled: bool = Field(False, description="set the force from the load (off: the "
+                                             "platform's default force; see "
+                                             "docs/calibration.md before turning it on)")
+    density: float = Field(1500.0, gt=0.0, le=20000.0,
+                           description="nominal density of the object's columns, kg/m^3")
+    friction: float = Field(0.8, gt=0.0, le=3.0, description="pad friction coefficient")
+    torsion: float = Field(0.005, gt=0.0, le=0.05,
+                           description="pad torsional friction length, m")
+    safety: float = Field(2.0, ge=1.0, le=10.0, description="safety factor on the force")
+    min_force: float = Field(20.0, gt=0.0, description="gripper's least pad force, N")
+    max_force: float = Field(235.0, gt=0.0, description="gripper's most pad force, N")
+
+    @model_validator(mode="after")
+    def _range(self) -> GripConfig:
+        if self.min_force > self.max_force:
+            raise ValueError(f"min_force {self.min_force} N exceeds max_force "
+                             f"{self.max_force} N")
+        return self
+
+    def load_options(self) -> LoadOptions:
+        from perception.grasp_load import LoadOptions
+
+        return LoadOptions(density=self.density, friction=self.friction, torsion=self.torsion,
+                           safety=self.safety, min_force=self.min_force,
+                           max_force=self.max_force)
+
+
 class SessionConfig(_Model):
     object: str = "mug"
     instance: int = Field(0, ge=0)
@@ -203,6 +241,7 @@ class SessionConfig(_Model):
     release: ReleaseConfig = ReleaseConfig()
     tree: TreeConfig = TreeConfig()
     motion: MotionConfig = MotionConfig()
+    grip: GripConfig = GripConfig()
 
     @model_validator(mode="after")
     def _vlm_needs_url(self) -> SessionConfig:
@@ -227,7 +266,8 @@ class SessionConfig(_Model):
 
         return HandoverChoiceOptions(
             mode=self.selection, min_quality=self.tree.min_grasp_quality,
-            approach_side=self.tree.approach_side_first, releasable=self.tree.releasable_first)
+            approach_side=self.tree.approach_side_first, releasable=self.tree.releasable_first,
+            load=self.grip.load_options() if self.grip.enabled else None)
 
     @property
     def resolved_grounder(self) -> Literal["oracle", "vlm", "geometric"]:

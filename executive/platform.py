@@ -134,7 +134,9 @@ class Platform(ABC):
     def gripper_open(self) -> None: ...
 
     @abstractmethod
-    def gripper_close(self) -> None: ...
+    def gripper_close(self, force: float | None = None) -> None:
+        """Close the fingers, pressing with ``force`` per pad (N) where the gripper can set
+        it; None: the platform's default force."""
 
     @abstractmethod
     def gripper_state(self) -> GripperState: ...

@@ -72,6 +72,7 @@ class GraspPlan:
     to_pre: JointTrajectory
     approach: JointTrajectory
     lift: JointTrajectory
+    grip_force: float | None = None  # pad force to close with, N; None: the gripper's default
 
 
 def _pre_pose(T_world_grasp: FloatArray, distance: float) -> FloatArray:

@@ -8,6 +8,8 @@ worth trying, then the tree's preferences, each a stable reordering.
    (`perception.approach_side`).
 4. Optionally, grasps whose open fingers a person's pull would jam against are moved last
    (`perception.release_exit`).
+5. With the object's estimated load, every grasp gets the pad force it needs, and grasps that
+   need more than the gripper has are moved last (`perception.grasp_load`).
 """
 
 from __future__ import annotations
@@ -17,9 +19,10 @@ from dataclasses import dataclass
 
 from perception.approach_side import approach_side_first
 from perception.exceptions import NoGraspError
+from perception.grasp_load import LoadOptions, holdable_first
 from perception.grasp_selection import SelectionMode, rank_grasps
 from perception.release_exit import releasable_first
-from perception.types import Grasp, GraspRanking, Regions
+from perception.types import Grasp, GraspRanking, LoadEstimate, Regions
 
 
 @dataclass(frozen=True)
@@ -30,19 +33,23 @@ class HandoverChoiceOptions:
     min_quality : quality floor in [0, 1] of the candidates ranked first
     approach_side : move grasps approaching from the person's side behind the others
     releasable : move grasps a pull would jam in the open fingers last
+    load : the gripper and friction model for grip forces; None: no forces, no reordering
     """
 
     mode: SelectionMode = "A3"
     min_quality: float = 0.4
     approach_side: bool = False
     releasable: bool = True
+    load: LoadOptions | None = None
 
 
 def handover_ranking(grasps: Sequence[Grasp], regions: Regions, seed: int,
                      options: HandoverChoiceOptions | None = None,
-                     source_note: str | None = None) -> tuple[GraspRanking, list[Grasp]]:
+                     source_note: str | None = None,
+                     load: LoadEstimate | None = None) -> tuple[GraspRanking, list[Grasp]]:
     """Rank ``grasps`` (world frame) for the handover with ``regions``' clouds;
-    ``source_note`` (where the candidates came from) leads the ranking's notes.
+    ``source_note`` (where the candidates came from) leads the ranking's notes; with ``load``
+    (the object's estimated mass and centre of mass) and ``options.load``, grip forces too.
 
     Returns
     -------
@@ -79,6 +86,11 @@ def handover_ranking(grasps: Sequence[Grasp], regions: Regions, seed: int,
         if moved:
             notes.append(f"{moved} grasps a pull would jam against a finger or the palm ranked "
                          "last")
+    if load is not None and opts.load is not None:
+        ranking, moved = holdable_first(ranking, load, opts.load)
+        if moved:
+            notes.append(f"{moved} grasps that need more than {opts.load.max_force:.0f} N to "
+                         f"hold {load.mass:.2f} kg ranked last")
     for note in notes:
         ranking.fallback = f"{ranking.fallback}; {note}" if ranking.fallback else note
     return ranking, ranked_from

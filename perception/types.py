@@ -115,6 +115,32 @@ class Grasp:
     quality: float = 0.0
 
 
+GRAVITY = 9.81  # m/s^2
+
+
+@dataclass(frozen=True)
+class LoadEstimate:
+    """An object's estimated mass and centre of mass (`perception.grasp_load`).
+
+    Attributes
+    ----------
+    mass : kg
+    com_world : centre of mass, world frame, m, shape (3,)
+    volume : the bounding columns' volume, m^3
+    source : "cloud" (from the point cloud before the pick) or "wrench" (measured after it)
+    """
+
+    mass: float
+    com_world: FloatArray
+    volume: float
+    source: str = "cloud"
+
+    @property
+    def weight(self) -> float:
+        """m g, N."""
+        return self.mass * GRAVITY
+
+
 @dataclass
 class GraspRanking:
     """Grasps ranked for the handover, best first (the paper's score on G_robot by default).
@@ -137,6 +163,13 @@ class GraspRanking:
     mode: str = "A3"
     ranked_indices: tuple[int, ...] = ()  # indices of ``grasps`` in the candidate list
     pair: tuple[int, int] | None = None
+    # the pad force each grasp is closed with, N (`perception.grasp_load`); None: the default
+    grip_forces: FloatArray | None = None
+    load: LoadEstimate | None = None  # the object's estimated mass and centre of mass
+
+    def grip_force(self, i: int) -> float | None:
+        """The pad force to close grasp ``i`` with, N; None for the gripper's default."""
+        return None if self.grip_forces is None else float(self.grip_forces[i])
 
     def moved_behind(self, behind: NDArray[np.bool_]) -> GraspRanking:
         """A copy with the grasps flagged in ``behind`` (one flag per grasp) after the others,
@@ -147,6 +180,8 @@ class GraspRanking:
             self,
             grasps=[self.grasps[i] for i in order],
             scores=np.asarray(self.scores)[order],
+            grip_forces=None if self.grip_forces is None
+            else np.asarray(self.grip_forces)[order],
             ranked_indices=tuple(ranked[i] for i in order) if len(ranked) == len(order)
             else ranked,
         )

@@ -125,7 +125,7 @@ class FakePlatform(Platform):
     def gripper_open(self) -> None:
         pass
 
-    def gripper_close(self) -> None:
+    def gripper_close(self, force: float | None = None) -> None:
         pass
 
     def gripper_state(self) -> GripperState:

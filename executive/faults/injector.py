@@ -395,8 +395,8 @@ class FaultyPlatform(Platform):
     def gripper_open(self) -> None:
         self.inner.gripper_open()
 
-    def gripper_close(self) -> None:
-        self.inner.gripper_close()
+    def gripper_close(self, force: float | None = None) -> None:
+        self.inner.gripper_close(force)
 
     def gripper_state(self) -> GripperState:
         return self.inner.gripper_state()

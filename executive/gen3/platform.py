@@ -331,6 +331,7 @@ class Gen3Platform(Platform):
         self._history: collections.deque[tuple[float, FloatArray]] = collections.deque()
         self._gripper_history: collections.deque[tuple[float, float]] = collections.deque()
         self._gripper_closing = False
+        self.requested_grip_force: float | None = None  # N per pad; not sent (see gripper_close)
         self._gripper_command_at = -np.inf
         self._still_since: float | None = None
 
@@ -1143,7 +1144,11 @@ class Gen3Platform(Platform):
             self._gripper_command(0.0, "opening the gripper")
             self._gripper_closing = False
 
-    def gripper_close(self) -> None:
+    def gripper_close(self, force: float | None = None) -> None:
+        """Close to the fully closed position. ``force`` is not sent: the Kortex high-level
+        API has no force command for the Robotiq 2F-85 (it closes with the force set on the
+        gripper); the last one asked for is kept in ``requested_grip_force``."""
+        self.requested_grip_force = force
         with self._lock:
             self._gripper_command(1.0, "closing the gripper")
             self._gripper_closing = True

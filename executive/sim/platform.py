@@ -44,6 +44,11 @@ from perception.types import (
 TABLE_TOP = 0.0  # world z of the table surface, m (the arm is mounted on it)
 PAUSE_RAMP = 0.2  # s for the speed override to go from full speed to a standstill
 FINGER_OPEN = 0.0425  # m per finger
+MAX_GRIP_FORCE = 235.0  # N per pad: the Robotiq 2F-85's most
+FINGER_SPEED = 0.08  # m/s per finger, opening and closing
+FINGER_STALL_SPEED = 0.005  # m/s: a closing finger slower than this has met the object
+FINGER_START = 0.05  # s: a closing finger counts as stalled only after this long
+FINGER_CLOSED = 0.0015  # m per finger: below this the fingers met each other, not an object
 # D435i-like colour intrinsics at 640x480
 D435I = CameraIntrinsics(fx=615.0, fy=615.0, cx=320.0, cy=240.0, width=640, height=480)
 CAMERA_NEAR, CAMERA_FAR = 0.03, 3.0
@@ -143,6 +148,10 @@ class PyBulletPlatform(Platform):
         self._hold_q = np.asarray(q_start, dtype=float).copy()
         self._last_command = (self._hold_q.copy(), np.zeros(7), np.zeros(7))
         self._gripper_closing = False
+        self._grip_force = self.config.grip_force  # N per pad, the last close's
+        self._pressing = False  # the fingers are pushed closed with _finger_push, N
+        self._finger_push = 0.0
+        self._closing_since = 0.0
         self.peak_tool_speed = 0.0
         self.peak_wrench_change = 0.0
         self.monitor: SpeedSeparationMonitor = SpeedSeparationMonitor(
@@ -193,11 +202,14 @@ class PyBulletPlatform(Platform):
         gear = p.createConstraint(self.robot, self._fingers[0], self.robot, self._fingers[1],
                                   p.JOINT_GEAR, [1, 0, 0], [0, 0, 0], [0, 0, 0],
                                   physicsClientId=c)
-        p.changeConstraint(gear, gearRatio=-1, maxForce=200, erp=0.2, physicsClientId=c)
+        # pressing with a set force, the follower holds against the whole pad force
+        gear_force = 200.0 if self.config.finger_control == "position" else 2.0 * MAX_GRIP_FORCE
+        p.changeConstraint(gear, gearRatio=-1, maxForce=gear_force, erp=0.2,
+                           physicsClientId=c)
         p.setJointMotorControl2(self.robot, self._fingers[1], p.VELOCITY_CONTROL, force=0,
                                 physicsClientId=c)
         p.enableJointForceTorqueSensor(self.robot, self._mount, True, physicsClientId=c)
-        self._command_fingers(FINGER_OPEN)
+        self._open_fingers()
         self._command_arm(np.asarray(q_start, float), np.zeros(7))
 
     # --- ground truth probes for the simulated person --------------------------------------------
@@ -220,6 +232,7 @@ class PyBulletPlatform(Platform):
         n = max(1, int(round(dt / self.config.time_step)))
         for _ in range(n):
             self._control()
+            self._press_fingers()
             self.person.update(self._t, self.config.time_step)
             self._apply_pushes()
             p.stepSimulation(physicsClientId=self.client)
@@ -241,6 +254,13 @@ class PyBulletPlatform(Platform):
         for li in (-1, *range(p.getNumJoints(self.object.body_id, physicsClientId=self.client))):
             p.changeDynamics(self.object.body_id, li, lateralFriction=lateral,
                              physicsClientId=self.client)
+
+    def object_mass(self) -> float:
+        """The object's true mass, kg (the sum over its links)."""
+        body = self.object.body_id
+        links = (-1, *range(p.getNumJoints(body, physicsClientId=self.client)))
+        return float(sum(p.getDynamicsInfo(body, li, physicsClientId=self.client)[0]
+                         for li in links))
 
     def object_friction(self) -> float:
         """The object's lateral friction coefficient (of its base link)."""
@@ -444,21 +464,64 @@ class PyBulletPlatform(Platform):
         self._command_arm(self._hold_q, np.zeros(7))
 
     # --- gripper -------------------------------------------------------------------------------
-    def _command_fingers(self, target: float) -> None:
+    def _open_fingers(self) -> None:
+        self._pressing = False
+        self._finger_push = 0.0
         p.setJointMotorControl2(self.robot, self._fingers[0], p.POSITION_CONTROL,
-                                targetPosition=target, force=self.config.grip_force,
-                                maxVelocity=0.08, physicsClientId=self.client)
+                                targetPosition=FINGER_OPEN, force=self.config.grip_force,
+                                maxVelocity=FINGER_SPEED, physicsClientId=self.client)
+
+    def _close_fingers(self, pad_force: float) -> None:
+        if self.config.finger_control == "position":
+            # a position motor's force limit: the pads settle at 20-55 N whatever it is
+            # (docs/calibration.md, "The simulated gripper's force")
+            p.setJointMotorControl2(self.robot, self._fingers[0], p.POSITION_CONTROL,
+                                    targetPosition=0.0, force=pad_force,
+                                    maxVelocity=FINGER_SPEED, physicsClientId=self.client)
+            return
+        # The 2F-85 closes at a set speed, then presses with a set force. A stalled pybullet
+        # motor does not push with its force limit (velocity or position control settle at
+        # whatever the contact solver leaves: 20-55 N pads whatever the limit), so the
+        # fingers close under a velocity motor and, once they stall on the object, are
+        # pushed with an explicit joint force every physics step. The mirrored finger takes
+        # half of it through the gear: the actuated finger is pushed with twice the pad force.
+        self._pressing = False
+        self._finger_push = 2.0 * pad_force
+        self._closing_since = self._t
+        p.setJointMotorControl2(self.robot, self._fingers[0], p.VELOCITY_CONTROL,
+                                targetVelocity=-FINGER_SPEED, force=self._finger_push,
+                                physicsClientId=self.client)
+
+    def _press_fingers(self) -> None:
+        if self._finger_push <= 0.0:
+            return
+        if not self._pressing:
+            q, qd = p.getJointState(self.robot, self._fingers[0],
+                                    physicsClientId=self.client)[:2]
+            if self._t - self._closing_since < FINGER_START or abs(qd) > FINGER_STALL_SPEED \
+                    or q < FINGER_CLOSED:
+                return  # still closing (or closed on nothing): the motor closes them
+            self._pressing = True
+            p.setJointMotorControl2(self.robot, self._fingers[0], p.VELOCITY_CONTROL,
+                                    force=0.0, physicsClientId=self.client)
+        # a joint force lasts one physics step
+        p.setJointMotorControl2(self.robot, self._fingers[0], p.TORQUE_CONTROL,
+                                force=-self._finger_push, physicsClientId=self.client)
 
     @_locked
     def gripper_open(self) -> None:
         self._refuse_if_estopped("opening the gripper")
         self._gripper_closing = False
-        self._command_fingers(FINGER_OPEN)
+        self._open_fingers()
 
     @_locked
-    def gripper_close(self) -> None:
+    def gripper_close(self, force: float | None = None) -> None:
+        if force is not None and not (math.isfinite(force) and 0.0 < force <= MAX_GRIP_FORCE):
+            raise PlatformError(f"grip force must be in (0, {MAX_GRIP_FORCE:.0f}] N, got "
+                                f"{force}")
         self._gripper_closing = True
-        self._command_fingers(0.0)
+        self._grip_force = self.config.grip_force if force is None else float(force)
+        self._close_fingers(self._grip_force)
 
     def gripper_state(self) -> GripperState:
         st = p.getJointStates(self.robot, self._fingers, physicsClientId=self.client)
@@ -555,6 +618,8 @@ class PyBulletPlatform(Platform):
             "person_state": self.person.state.value,
             "person_pulled": self.person.pulled,
             "peak_tool_speed": self.peak_tool_speed,
+            "grip_force_n": self._grip_force,
+            "object_mass_kg": self.object_mass(),
             "object_position": list(p.getBasePositionAndOrientation(
                 self.object.body_id, physicsClientId=self.client)[0]),
         }

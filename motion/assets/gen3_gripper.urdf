@@ -348,7 +348,7 @@
     <parent link="gripper_base_link"/>
     <child link="finger_left_link"/>
     <axis xyz="1 0 0"/>
-    <limit lower="0" upper="0.0425" effort="40" velocity="0.1"/>
+    <limit lower="0" upper="0.0425" effort="235" velocity="0.1"/>
   </joint>
 
   <link name="finger_right_link">
@@ -377,7 +377,7 @@
     <parent link="gripper_base_link"/>
     <child link="finger_right_link"/>
     <axis xyz="-1 0 0"/>
-    <limit lower="0" upper="0.0425" effort="40" velocity="0.1"/>
+    <limit lower="0" upper="0.0425" effort="235" velocity="0.1"/>
   </joint>
 
   <!-- Tool point between the finger pads: z = approach, x = closing axis. -->
