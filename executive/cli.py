@@ -355,7 +355,7 @@ def run(
 
 
 def _plural(n: int, word: str) -> str:
-    from executive.run_summary import plural
+    from executive.wording import plural
 
     return plural(n, word)
 

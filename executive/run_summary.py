@@ -19,11 +19,7 @@ import py_trees
 
 from executive.transitions import node_path
 from executive.tree_view import NodeActivity, node_activity
-
-
-def plural(n: int, word: str, many: str | None = None) -> str:
-    """``"1 violation"``, ``"2 violations"``."""
-    return f"{n} {word if n == 1 else (many or word + 's')}"
+from executive.wording import plural
 
 
 class LeafClock(py_trees.visitors.VisitorBase):

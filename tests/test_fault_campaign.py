@@ -138,10 +138,23 @@ def test_rich_table_renders() -> None:
     console = Console(record=True, width=200)
     console.print(rich_table(summarise(_hand_made())))
     text = console.export_text(clear=False)
-    assert "fault kind" in text and "median wall s" in text
+    assert "fault kind" in text and "wall s" in text and "abort safe abort" in text
     assert "camera_dropout" in text and "person_lunge" in text and "all" in text
     # Only the non-zero unsafe and crash counts are red: person_lunge's and the all row's
     assert console.export_html(inline_styles=True).count('<span style="color: #800000;') == 4
+
+
+def test_the_terminal_table_fits_80_columns_with_every_kind_whole() -> None:
+    from executive.faults.catalogue import CATALOGUE
+
+    results = [EpisodeResult(kind, 0, "success", "ok", wall_time=12.5, sim_time=118.25)
+               for kind in CATALOGUE]
+    console = Console(record=True, width=80)
+    console.print(rich_table(summarise(results)))
+    lines = console.export_text().splitlines()
+    assert max(len(line) for line in lines) <= 80
+    for kind in CATALOGUE:
+        assert any(line.split() and line.split()[0] == kind for line in lines), kind
 
 
 def test_the_report_names_recoverable_kinds_that_never_succeeded() -> None:

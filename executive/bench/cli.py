@@ -20,16 +20,12 @@ from executive.runner.options import (
     RetriesOption,
     SharedDirOption,
 )
+from executive.wording import plural
 
 bench_app = typer.Typer(add_completion=False, no_args_is_help=True,
                         help="Benchmarks: the paper's ablation tables and timing figures.")
 err = Console(stderr=True)
 out = Console()
-
-
-def plural(n: int, word: str) -> str:
-    """``"1 worker"``, ``"2 workers"``."""
-    return f"{n} {word if n == 1 else word + 's'}"
 
 
 def _pct(rate: float | None) -> str:

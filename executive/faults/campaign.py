@@ -294,6 +294,10 @@ def summarise(results: Sequence[EpisodeResult]) -> dict[str, Any]:
 _HEADERS = ("fault kind", "episodes", "success", "recovered", "safe abort", "unsafe", "crash",
             "violations", "median sim s", "median wall s")
 _COUNT_KEYS = ("episodes", "success", "recovered", "safe_abort", "unsafe", "crash", "violations")
+# the terminal's table fits 80 columns with the longest kind's name: short headers, explained
+# in its caption
+_SHORT_HEADERS = ("fault kind", "n", "ok", "recov", "abort", "unsafe", "crash", "viol",
+                  "sim s", "wall s")
 
 
 def _row(counts: dict[str, Any]) -> list[str]:
@@ -380,12 +384,19 @@ def rich_table(summary: dict[str, Any]) -> Table:
         The table, with a final "all" row.
     """
     # Imported here so episode children, which import this module, do not pay for rich
+    from rich import box
     from rich.table import Table
     from rich.text import Text
 
-    table = Table(title="Fault campaign")
-    for i, header in enumerate(_HEADERS):
-        table.add_column(header, justify="left" if i == 0 else "right")
+    table = Table(title="Fault campaign", box=box.SIMPLE_HEAD, pad_edge=False,
+                  caption="n episodes, ok success, recov recovered, abort safe abort, viol "
+                          "violations; medians of simulated and wall time")
+    longest = max((len(k) for k in summary["kinds"]), default=4)
+    for i, header in enumerate(_SHORT_HEADERS):
+        if i == 0:
+            table.add_column(header, justify="left", no_wrap=True, min_width=longest)
+        else:
+            table.add_column(header, justify="right", no_wrap=True)
 
     def cells(name: str, counts: dict[str, Any]) -> list[Text]:
         row = [Text(name)]

@@ -21,6 +21,7 @@ from executive.runner.options import (
     RetriesOption,
     SharedDirOption,
 )
+from executive.wording import plural
 
 faults_app = typer.Typer(add_completion=False, invoke_without_command=True)
 err = Console(stderr=True)
@@ -180,7 +181,7 @@ def _run(episodes: list[Any], skip: set[int], workers: int | None, timeout: floa
     run = partial(run_episode, record_dir=str(shared_dir.resolve())) if shared_dir else \
         run_episode
     where = getattr(backend, "workers", None)
-    description = (f"{len(episodes)} episodes, {where} workers" if where else
+    description = (f"{len(episodes)} episodes, {plural(where, 'worker')}" if where else
                    f"{len(episodes)} episodes on Ray")
     try:
         with ResultsWriter(path, "faults", config, resume=log is not None) as writer, \
