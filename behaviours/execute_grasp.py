@@ -6,7 +6,7 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
-from behaviours.records import GraspAttempt
+from behaviours.records import GraspAttempt, MissedGrasp
 from motion.exceptions import TrackingError
 from motion.grasp_plan import GraspPlanOptions, plan_lift
 from motion.planning_scene import TARGET
@@ -88,11 +88,12 @@ class VerifyHeld(HandoverLeaf):
 
     Fingers that closed on nothing mean the object is not where it was seen (it slipped out,
     fell, or was moved): the rest of the ranking is as stale as that grasp, so none of it is
-    tried and the pick starts again from a fresh look.
+    tried and the pick starts again from a fresh look, which skips that grasp's near twins
+    (``missed_grasps``, relative to the object's centroid).
     """
 
-    reads = ("grasp_attempts", "grasp_plan", "ranking")
-    writes = ("grasp_attempts", "grasp_cursor")
+    reads = ("grasp_attempts", "grasp_plan", "ranking", "observation", "missed_grasps")
+    writes = ("grasp_attempts", "grasp_cursor", "missed_grasps")
 
     min_width = 0.003  # m: below this the fingers closed on nothing
 
@@ -103,6 +104,10 @@ class VerifyHeld(HandoverLeaf):
             self.bb.grasp_attempts = (*self.bb.grasp_attempts,
                                       GraspAttempt("verify", "closed on nothing"))
             self.bb.grasp_cursor = len(self.bb.ranking.grasps)
+            T = np.array(self.bb.grasp_plan.T_world_grasp, float)
+            T[:3, 3] -= self.bb.observation.cloud_world.mean(axis=0)
+            missed = self.bb.missed_grasps if self.bb.exists("missed_grasps") else ()
+            self.bb.missed_grasps = (*missed, MissedGrasp(T))
             return self.fail(f"the fingers closed to {state.width * 1000:.1f} mm: nothing held")
         plan = self.bb.grasp_plan
         if TARGET in self.scene.obstacles:

@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-__all__ = ["Delivery", "GraspAttempt", "Release", "RetreatOutcome"]
+__all__ = ["Delivery", "GraspAttempt", "MissedGrasp", "Release", "RetreatOutcome"]
 
 AttemptStage = Literal["plan", "execute", "verify"]
 
@@ -53,6 +53,27 @@ class GraspAttempt:
         out["stage"] = f"execute ({self.phase})" if self.stage == "execute" else self.stage
         out["reason"] = self.reason
         return out
+
+
+@dataclass(frozen=True)
+class MissedGrasp:
+    """A grasp whose fingers closed on nothing, kept so that later looks skip it and its near
+    twins (the same view of the object tends to give the same candidates).
+
+    Parameters
+    ----------
+    T_centroid_grasp
+        The grasp pose relative to the centroid of the object's cloud as it was then seen: a
+        4x4 whose rotation is the world-frame grasp rotation and whose translation is the
+        grasp point less that centroid, m. An object that was pushed aside keeps its grasp.
+    """
+
+    T_centroid_grasp: Any  # FloatArray, shape (4, 4)
+
+    def to_json(self) -> dict[str, Any]:
+        import numpy as np
+
+        return {"T_centroid_grasp": np.round(np.asarray(self.T_centroid_grasp), 6).tolist()}
 
 
 @dataclass(frozen=True)

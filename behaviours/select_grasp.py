@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import AsyncLeaf
@@ -17,7 +18,7 @@ from perception.types import Grasp, GraspRanking
 class SelectGrasp(AsyncLeaf):
     """Proposes grasp candidates and ranks those of the robot region by the handover rule."""
 
-    reads = ("observation", "regions")
+    reads = ("observation", "regions", "missed_grasps")
     writes = ("ranking", "grasp_cursor", "grasp_attempts", "grasp_source", "grasp_candidates")
 
     def job(self) -> Callable[[], Any]:
@@ -26,12 +27,20 @@ class SelectGrasp(AsyncLeaf):
         backend, seed = self.config.grasps, self.config.seed
         options = self.config.choice_options()
         propose_grasps = self.backends.propose
+        # grasps that closed on nothing, placed on the object as it is seen now
+        centroid = obs.cloud_world.mean(axis=0)
+        missed = []
+        for m in (self.bb.missed_grasps if self.bb.exists("missed_grasps") else ()):
+            T = np.array(m.T_centroid_grasp, float)
+            T[:3, 3] += centroid
+            missed.append(T)
 
         def work() -> tuple[GraspProposal, GraspRanking, list[Grasp]]:
             proposal = propose_grasps(obs, backend, seed)
             load = None if options.load is None else estimate_load(obs, options.load)
             ranking, ranked_from = handover_ranking(proposal.grasps, regions, seed, options,
-                                                    source_note=proposal.note, load=load)
+                                                    source_note=proposal.note, load=load,
+                                                    missed=missed)
             return proposal, ranking, ranked_from
 
         return work

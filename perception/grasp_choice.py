@@ -10,19 +10,23 @@ worth trying, then the tree's preferences, each a stable reordering.
    (`perception.release_exit`).
 5. With the object's estimated load, every grasp gets the pad force it needs, and grasps that
    need more than the gripper has are moved last (`perception.grasp_load`).
+6. Grasps near a grasp that closed on nothing on an earlier look are dropped (`near_twins`).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+
+import numpy as np
 
 from perception.approach_side import approach_side_first
 from perception.exceptions import NoGraspError
 from perception.grasp_load import LoadOptions, holdable_first
 from perception.grasp_selection import SelectionMode, rank_grasps
 from perception.release_exit import releasable_first
-from perception.types import Grasp, GraspRanking, LoadEstimate, Regions
+from perception.types import FloatArray, Grasp, GraspRanking, LoadEstimate, Regions
 
 
 @dataclass(frozen=True)
@@ -34,6 +38,9 @@ class HandoverChoiceOptions:
     approach_side : move grasps approaching from the person's side behind the others
     releasable : move grasps a pull would jam in the open fingers last
     load : the gripper and friction model for grip forces; None: no forces, no reordering
+    twin_distance : a grasp whose point is this close to a missed one's, m, ...
+    twin_angle_deg : ... with approach and closing axes this close (the closing axis either
+        way), deg, is its near twin
     """
 
     mode: SelectionMode = "A3"
@@ -41,15 +48,19 @@ class HandoverChoiceOptions:
     approach_side: bool = False
     releasable: bool = True
     load: LoadOptions | None = None
+    twin_distance: float = 0.02
+    twin_angle_deg: float = 30.0
 
 
 def handover_ranking(grasps: Sequence[Grasp], regions: Regions, seed: int,
                      options: HandoverChoiceOptions | None = None,
                      source_note: str | None = None,
-                     load: LoadEstimate | None = None) -> tuple[GraspRanking, list[Grasp]]:
+                     load: LoadEstimate | None = None,
+                     missed: Sequence[FloatArray] = ()) -> tuple[GraspRanking, list[Grasp]]:
     """Rank ``grasps`` (world frame) for the handover with ``regions``' clouds;
     ``source_note`` (where the candidates came from) leads the ranking's notes; with ``load``
-    (the object's estimated mass and centre of mass) and ``options.load``, grip forces too.
+    (the object's estimated mass and centre of mass) and ``options.load``, grip forces too;
+    the near twins of the ``missed`` grasp poses (world frame) are left out.
 
     Returns
     -------
@@ -59,7 +70,8 @@ def handover_ranking(grasps: Sequence[Grasp], regions: Regions, seed: int,
     Raises
     ------
     NoGraspError
-        When no candidate lies in the robot's region (in the modes that need it).
+        When no candidate lies in the robot's region (in the modes that need it), or every
+        one that does is a near twin of a missed grasp.
     """
     opts = options or HandoverChoiceOptions()
     good = [g for g in grasps if g.quality >= opts.min_quality]
@@ -91,6 +103,34 @@ def handover_ranking(grasps: Sequence[Grasp], regions: Regions, seed: int,
         if moved:
             notes.append(f"{moved} grasps that need more than {opts.load.max_force:.0f} N to "
                          f"hold {load.mass:.2f} kg ranked last")
+    if missed:
+        twins = near_twins(ranking.grasps, missed, opts.twin_distance, opts.twin_angle_deg)
+        if twins.all():
+            raise NoGraspError(f"all {len(twins)} ranked grasps are near twins of "
+                               f"{len(missed)} that closed on nothing")
+        if twins.any():
+            ranking = ranking.kept(~twins)
+            notes.append(f"{int(twins.sum())} near twins of grasps that closed on nothing "
+                         "left out")
     for note in notes:
         ranking.fallback = f"{ranking.fallback}; {note}" if ranking.fallback else note
     return ranking, ranked_from
+
+
+def near_twins(grasps: Sequence[Grasp], missed: Sequence[FloatArray], distance: float = 0.02,
+               angle_deg: float = 30.0) -> np.ndarray:
+    """Which of ``grasps`` are near twins of a ``missed`` pose (4x4, world frame): grasp
+    points within ``distance`` m, approach axes within ``angle_deg`` and closing axes within
+    ``angle_deg`` either way (a grasp turned half a turn about its approach is the same one).
+    Returns one flag per grasp."""
+    if not grasps or not missed:
+        return np.zeros(len(grasps), dtype=bool)
+    T = np.stack([np.asarray(g.T_world_grasp, float) for g in grasps])
+    M = np.stack([np.asarray(m, float) for m in missed])
+    if M.shape[1:] != (4, 4) or not np.isfinite(M).all():
+        raise ValueError("missed grasps must be finite 4x4 poses")
+    cos = math.cos(math.radians(angle_deg))
+    close = np.linalg.norm(T[:, None, :3, 3] - M[None, :, :3, 3], axis=2) <= distance
+    approach = np.einsum("gi,mi->gm", T[:, :3, 2], M[:, :3, 2]) >= cos
+    closing = np.abs(np.einsum("gi,mi->gm", T[:, :3, 0], M[:, :3, 0])) >= cos
+    return np.asarray((close & approach & closing).any(axis=1))

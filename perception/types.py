@@ -171,6 +171,27 @@ class GraspRanking:
         """The pad force to close grasp ``i`` with, N; None for the gripper's default."""
         return None if self.grip_forces is None else float(self.grip_forces[i])
 
+    def kept(self, keep: NDArray[np.bool_]) -> GraspRanking:
+        """A copy with only the grasps flagged in ``keep`` (one flag per grasp), in order;
+        scores, indices and grip forces follow their grasps."""
+        order = np.flatnonzero(keep)
+        ranked = self.ranked_indices
+        if len(ranked) != len(keep):  # no candidate indices to follow
+            return replace(self, grasps=[self.grasps[i] for i in order],
+                           scores=np.asarray(self.scores)[order],
+                           grip_forces=None if self.grip_forces is None
+                           else np.asarray(self.grip_forces)[order])
+        dropped = {ranked[i] for i in np.flatnonzero(~np.asarray(keep))}
+        return replace(
+            self,
+            grasps=[self.grasps[i] for i in order],
+            scores=np.asarray(self.scores)[order],
+            grip_forces=None if self.grip_forces is None
+            else np.asarray(self.grip_forces)[order],
+            ranked_indices=tuple(ranked[i] for i in order),
+            robot_indices=tuple(i for i in self.robot_indices if i not in dropped),
+        )
+
     def moved_behind(self, behind: NDArray[np.bool_]) -> GraspRanking:
         """A copy with the grasps flagged in ``behind`` (one flag per grasp) after the others,
         each group in its present order; scores and indices follow their grasps."""

@@ -180,3 +180,58 @@ def test_under_position_control_the_pads_do_not_follow_the_force_limit() -> None
     # why `sim.finger_control` exists: the motor's limit is not the pads' force
     low, high = sum(_pad_forces(40.0, "position")), sum(_pad_forces(120.0, "position"))
     assert high < 0.8 * 2 * 120.0 and abs(high - low) < 0.5 * low
+
+
+def test_near_twins_are_the_same_grasp_within_the_tolerances_either_way_round() -> None:
+    from perception.grasp_choice import near_twins
+    from perception.types import Grasp
+
+    missed = _grasp_at((0.5, 0.0, 0.1))
+    flipped = missed.copy()
+    flipped[:3, 0] *= -1.0  # the same grasp turned half a turn about its approach
+    flipped[:3, 1] *= -1.0
+    shifted = missed.copy()
+    shifted[:3, 3] += [0.015, 0.0, 0.0]
+    far = missed.copy()
+    far[:3, 3] += [0.03, 0.0, 0.0]
+    side = _grasp_at((0.5, 0.0, 0.1), closing=(1, 0, 0))  # closing axis turned 90 deg
+    tilted = _grasp_at((0.5, 0.0, 0.1), approach=(0, math.sin(0.7), -math.cos(0.7)))  # 40 deg
+    grasps = [Grasp(T, 0.03) for T in (missed, flipped, shifted, far, side, tilted)]
+    assert near_twins(grasps, [missed]).tolist() == [True, True, True, False, False, False]
+    assert not near_twins(grasps, []).any()
+    with pytest.raises(ValueError, match="4x4"):
+        near_twins(grasps, [np.eye(3)])
+
+
+def test_a_ranking_keeps_only_the_flagged_grasps_with_their_indices() -> None:
+    grasps = [Grasp(_grasp_at((0.5, 0.0, 0.01 * i)), 0.03) for i in range(4)]
+    ranking = GraspRanking(grasps=grasps, scores=np.array([4.0, 3.0, 2.0, 1.0]), n_candidates=9,
+                           n_human=5, n_robot=4, ranked_indices=(5, 6, 7, 8),
+                           robot_indices=(5, 6, 7, 8), grip_forces=np.array([20, 30, 40, 50.]))
+    kept = ranking.kept(np.array([True, False, True, False]))
+    assert kept.ranked_indices == (5, 7) and kept.robot_indices == (5, 7)
+    assert list(kept.scores) == [4.0, 2.0] and kept.grip_force(1) == 40.0
+    assert [g.T_world_grasp[2, 3] for g in kept.grasps] == [0.0, 0.02]
+
+
+def test_the_ranking_leaves_out_near_twins_and_refuses_when_only_twins_are_left() -> None:
+    from perception.exceptions import NoGraspError
+    from perception.grasp_choice import HandoverChoiceOptions, handover_ranking
+    from perception.types import RegionCells, Regions
+
+    # the robot's region around x = 0.5, the person's 20 cm away
+    robot_pts = np.array([[0.5, 0.0, 0.1], [0.52, 0.0, 0.1], [0.48, 0.0, 0.1]])
+    human_pts = np.array([[0.7, 0.0, 0.1], [0.72, 0.0, 0.1]])
+    regions = Regions(RegionCells((1,), (2,), "test"), np.zeros((2, 2), bool),
+                      np.zeros((2, 2), bool), human_pts, robot_pts)
+    grasps = [Grasp(_grasp_at((0.5 + dx, 0.0, 0.1)), 0.03, quality=0.9)
+              for dx in (0.0, 0.005, -0.02)]
+    options = HandoverChoiceOptions(releasable=False)
+    ranking, _ = handover_ranking(grasps, regions, 0, options)
+    assert len(ranking.grasps) == 3
+    missed = [_grasp_at((0.5, 0.0, 0.1))]
+    ranking, _ = handover_ranking(grasps, regions, 0, options, missed=missed)
+    assert [g.T_world_grasp[0, 3] for g in ranking.grasps] == [pytest.approx(0.48)]
+    assert "2 near twins" in (ranking.fallback or "")
+    with pytest.raises(NoGraspError, match="near twins"):
+        handover_ranking(grasps[:2], regions, 0, options, missed=missed)

@@ -278,7 +278,7 @@ def test_the_checker_names_each_problem_with_its_line(case: str) -> None:
 def test_an_attribute_on_a_continuation_line_is_reported_there() -> None:
     text = TEXT.replace('grasp_source="{grasp_source}"', 'grasp_source="{grasp_sorce}"')
     (issue,) = check_tree_text(text)
-    assert issue.line == _line_of(text, "{grasp_sorce}") == _line_of(text, "<SelectGrasp") + 3
+    assert issue.line == _line_of(text, "{grasp_sorce}") == _line_of(text, "<SelectGrasp") + 4
 
 
 def test_every_problem_is_reported_in_line_order(tmp_path: Path) -> None:

@@ -44,7 +44,8 @@
             </RetryUntilSuccessful>
             <SubTree ID="GroundRegions" _autoremap="true"/>
             <SelectGrasp name="Select grasp"
-                         observation="{observation}" regions="{regions}" ranking="{ranking}"
+                         observation="{observation}" regions="{regions}"
+                         missed_grasps="{missed_grasps}" ranking="{ranking}"
                          grasp_cursor="{grasp_cursor}" grasp_attempts="{grasp_attempts}"
                          grasp_source="{grasp_source}" grasp_candidates="{grasp_candidates}"/>
             <RetryUntilSuccessful name="Grasp and lift" num_attempts="$(tree.grasp_attempts)">
@@ -56,7 +57,8 @@
                               grasp_plan="{grasp_plan}" grasp_attempts="{grasp_attempts}"/>
                 <VerifyHeld name="Verify held"
                             grasp_attempts="{grasp_attempts}" grasp_plan="{grasp_plan}"
-                            ranking="{ranking}" grasp_cursor="{grasp_cursor}"/>
+                            ranking="{ranking}" observation="{observation}"
+                            missed_grasps="{missed_grasps}" grasp_cursor="{grasp_cursor}"/>
               </Sequence>
             </RetryUntilSuccessful>
           </Sequence>
@@ -154,6 +156,7 @@
     <Action ID="SelectGrasp">
       <input_port name="observation" type="ObjectObservation">mask, box and world-frame cloud of the object</input_port>
       <input_port name="regions" type="Regions">cells, masks and world-frame clouds of both regions</input_port>
+      <input_port name="missed_grasps" type="tuple[MissedGrasp, ...]">grasps that closed on nothing, skipped (with their near twins) by every later look</input_port>
       <output_port name="ranking" type="GraspRanking">robot-region grasps, best first</output_port>
       <output_port name="grasp_cursor" type="int">next index into the ranking for plan-grasp</output_port>
       <output_port name="grasp_attempts" type="tuple[GraspAttempt, ...]">every grasp tried, with why it failed</output_port>
@@ -174,6 +177,8 @@
       <inout_port name="grasp_attempts" type="tuple[GraspAttempt, ...]">every grasp tried, with why it failed</inout_port>
       <input_port name="grasp_plan" type="GraspPlan">the chosen grasp and its three trajectories</input_port>
       <input_port name="ranking" type="GraspRanking">robot-region grasps, best first</input_port>
+      <input_port name="observation" type="ObjectObservation">mask, box and world-frame cloud of the object</input_port>
+      <inout_port name="missed_grasps" type="tuple[MissedGrasp, ...]">grasps that closed on nothing, skipped (with their near twins) by every later look</inout_port>
       <output_port name="grasp_cursor" type="int">next index into the ranking for plan-grasp</output_port>
     </Action>
     <Action ID="TrackHuman">
