@@ -18,7 +18,7 @@ from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
 from behaviours.context import NAMESPACE, LeafContext
-from behaviours.records import Delivery, GraspAttempt, Release, RetreatOutcome
+from behaviours.records import Delivery, GraspAttempt, MissedGrasp, Release, RetreatOutcome
 from behaviours.workers import LeafWorkers
 from executive.backends import Backends
 from executive.config import SessionConfig
@@ -57,7 +57,9 @@ class SessionResult:
     handover_pose: dict[str, Any] | None = None
     person_holds_object: bool | None = None
     facts: dict[str, Any] = field(default_factory=dict)
-    grasp_attempts: list[GraspAttempt] = field(default_factory=list)
+    grasp_attempts: list[GraspAttempt] = field(default_factory=list)  # the last look's
+    # grasps whose fingers closed on nothing, over every look (skipped by the later ones)
+    missed_grasps: list[MissedGrasp] = field(default_factory=list)
     grounder: str | None = None  # the grounder whose regions were used
     grasp_source: dict[str, Any] | None = None  # the grasp back end used, and why
     grounding_attempts: list[dict[str, Any]] = field(default_factory=list)
@@ -97,6 +99,7 @@ class SessionResult:
         out["digest"] = self.digest
         # records keep their own JSON shape
         out["grasp_attempts"] = [a.to_json() for a in self.grasp_attempts]
+        out["missed_grasps"] = [m.to_json() for m in self.missed_grasps]
         for name in ("delivery", "retreat", "release"):
             record = getattr(self, name)
             out[name] = None if record is None else record.to_json()
@@ -435,6 +438,7 @@ class Session:
             person_holds_object=holds if isinstance(holds, bool) else None,
             facts=facts,
             grasp_attempts=list(self.value("grasp_attempts") or []),
+            missed_grasps=list(self.value("missed_grasps") or []),
             leaf_errors=list(self.value("leaf_errors") or []),
             grounder=None if regions is None else regions.cells.grounder,
             grasp_source=self.value("grasp_source"),
