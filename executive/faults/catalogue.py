@@ -172,11 +172,14 @@ _KINDS = (
               {"friction": 0.03}, when=Trigger(step="Execute grasp")),
     FaultKind("knocked_over", "the object is knocked over just before the grasp", True,
               "see the grasp miss, look again and re-grasp",
-              {"force": 3.0, "duration": 0.1, "direction": [1.0, 0.0, 0.0]},
+              # force 0: accel (m/s^2) times the object's mass, so that a light object is
+              # pushed as hard as a heavy one is; a force given (N) is used as it is
+              {"accel": 9.0, "force": 0.0, "duration": 0.1, "direction": [1.0, 0.0, 0.0]},
               when=Trigger(step="Execute grasp", after=0.2),
               # enough to tip or slide the object, not to push it off the table
               # (docs/calibration.md)
-              draw=lambda r: {"force": float(r.uniform(2.5, 3.5)), "direction": _horizontal(r)}),
+              draw=lambda r: {"accel": float(r.uniform(7.5, 10.5)),
+                              "direction": _horizontal(r)}),
     FaultKind("no_person", "nobody comes to take the object", False,
               "wait for a person (bounded), abort holding the object",
               configure=_person("absent")),

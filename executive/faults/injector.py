@@ -52,6 +52,8 @@ class SimulationHooks(Protocol):
 
     def push_object(self, force: FloatArray, duration: float) -> None: ...
 
+    def object_mass(self) -> float: ...
+
     def add_step_hook(self, hook: Callable[[], None]) -> None: ...
 
 
@@ -183,7 +185,9 @@ class FaultInjector:
         elif a.name == "knocked_over":
             d = np.asarray(p["direction"], float)
             d = d / max(float(np.linalg.norm(d)), 1e-9)
-            self._sim("push_object")(float(p["force"]) * d, float(p["duration"]))
+            force = float(p["force"]) or float(p["accel"]) * self._sim("object_mass")()
+            a.state["force"] = force
+            self._sim("push_object")(force * d, float(p["duration"]))
             a.occurrences += 1
         elif a.name in ("estop", "operator_abort"):
             if self._session is None:
