@@ -402,7 +402,7 @@ def test_the_simulation_tree_file_runs_on_the_gen3_platform_to_its_first_motion(
     import perception.real_detection as real_detection
     import trees.handover as handover
     from executive.gen3.platform import Gen3Platform
-    from executive.session import _blackboard_value, simulated_session
+    from executive.session import simulated_session
 
     loaded: list[Path] = []
     load_tree = handover.load_tree
@@ -450,16 +450,16 @@ def test_the_simulation_tree_file_runs_on_the_gen3_platform_to_its_first_motion(
         # Perceive: the depth-only tabletop detector on a frame with no labels
         assert session.records["Perceive"].status == "SUCCESS", records
         assert detections and detections[0][0] == "mug"
-        frame = _blackboard_value("frame")
+        frame = session.value("frame")
         assert frame.segmentation is None and frame.part_labels is None
         assert np.allclose(frame.T_world_camera, camera.poses[-1], atol=1e-9)
         truth = world.render(frame.T_world_camera)
         on_mug = truth.segmentation == world.object.body_id
-        mask = _blackboard_value("observation").mask
+        mask = session.value("observation").mask
         assert (mask & on_mug).sum() / (mask | on_mug).sum() > 0.8
         assert people.frames, "the people source was never asked"
 
-        regions, ranking = _blackboard_value("regions"), _blackboard_value("ranking")
+        regions, ranking = session.value("regions"), session.value("ranking")
         assert regions.cells.grounder == "geometric"
         assert len(regions.pc_human) and len(regions.pc_robot)
         assert ranking.grasps
@@ -474,7 +474,7 @@ def test_the_simulation_tree_file_runs_on_the_gen3_platform_to_its_first_motion(
         assert times[0] == 0.0 and np.allclose(np.diff(times), 0.001)
         measured = ROBOT.wrap(ROBOT.observe)
         assert np.allclose(angles[0], np.degrees(measured), atol=1e-6)
-        plan = _blackboard_value("grasp_plan").to_pre
+        plan = session.value("grasp_plan").to_pre
         assert np.allclose(plan.positions[0], measured, atol=1e-9)
         scale = hw.robot.speed_scale
         assert abs(times[-1] - plan.duration / scale) < 0.0011
@@ -491,4 +491,5 @@ def test_the_simulation_tree_file_runs_on_the_gen3_platform_to_its_first_motion(
             session.workers.wait(timeout=30.0)
             session.close()
             session.platform.close()
+        simulated.close()
         world.close()
