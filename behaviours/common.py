@@ -43,7 +43,7 @@ KEYS: dict[str, str] = {
     "grounding_attempts": "list[dict]: every grounder asked, in order, with why it failed",
     "grasp_candidates": "list[Grasp]: the candidates ranked (the ranking's indices refer to it)",
     "ranking": "GraspRanking: robot-region grasps, best first",
-    "grasp_source": "dict: the grasp back end asked for, the one used, why, and its wall s",
+    "grasp_source": "GraspSource: the grasp back end asked for, the one used, why, and its wall s",
     "grasp_cursor": "int: next index into the ranking for plan-grasp",
     "grasp_plan": "GraspPlan: the chosen grasp and its three trajectories",
     "grasp_attempts": "tuple[GraspAttempt, ...]: every grasp tried, with why it failed",

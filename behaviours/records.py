@@ -12,7 +12,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-__all__ = ["Delivery", "GraspAttempt", "MissedGrasp", "Release", "RetreatOutcome"]
+__all__ = ["Delivery", "GraspAttempt", "GraspSource", "MissedGrasp", "Release",
+           "RetreatOutcome"]
 
 AttemptStage = Literal["plan", "execute", "verify"]
 
@@ -53,6 +54,32 @@ class GraspAttempt:
         out["stage"] = f"execute ({self.phase})" if self.stage == "execute" else self.stage
         out["reason"] = self.reason
         return out
+
+
+@dataclass(frozen=True)
+class GraspSource:
+    """Where Select grasp's candidates came from.
+
+    Parameters
+    ----------
+    backend
+        The grasp back end that proposed them (``sampler``, ``cgn``).
+    asked
+        The back end the configuration asked for (another one answers when it cannot).
+    wall_s
+        Wall-clock time the proposal took, s.
+    note
+        Why the back end used is not the one asked for, or what it noted; None when nothing.
+    """
+
+    backend: str
+    asked: str
+    wall_s: float
+    note: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {"backend": self.backend, "asked": self.asked, "wall_s": self.wall_s,
+                "note": self.note}
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import AsyncLeaf
+from behaviours.records import GraspSource
 from perception.grasp_choice import handover_ranking
 from perception.grasp_load import estimate_load
 from perception.grasp_proposals import GraspProposal
@@ -49,8 +50,8 @@ class SelectGrasp(AsyncLeaf):
         proposal: GraspProposal
         ranking: GraspRanking
         proposal, ranking, ranked_from = result
-        self.bb.grasp_source = {"backend": proposal.backend, "asked": self.config.grasps,
-                                "wall_s": proposal.wall_s, "note": proposal.note}
+        self.bb.grasp_source = GraspSource(proposal.backend, self.config.grasps, proposal.wall_s,
+                                           proposal.note)
         self.bb.grasp_candidates = list(ranked_from)  # what the ranking's indices refer to
         self.bb.ranking = ranking
         self.bb.grasp_cursor = 0

@@ -18,7 +18,14 @@ from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
 from behaviours.context import NAMESPACE, LeafContext
-from behaviours.records import Delivery, GraspAttempt, MissedGrasp, Release, RetreatOutcome
+from behaviours.records import (
+    Delivery,
+    GraspAttempt,
+    GraspSource,
+    MissedGrasp,
+    Release,
+    RetreatOutcome,
+)
 from behaviours.workers import LeafWorkers
 from executive.backends import Backends
 from executive.config import SessionConfig
@@ -61,7 +68,7 @@ class SessionResult:
     # grasps whose fingers closed on nothing, over every look (skipped by the later ones)
     missed_grasps: list[MissedGrasp] = field(default_factory=list)
     grounder: str | None = None  # the grounder whose regions were used
-    grasp_source: dict[str, Any] | None = None  # the grasp back end used, and why
+    grasp_source: GraspSource | None = None  # the grasp back end used, and why
     grounding_attempts: list[dict[str, Any]] = field(default_factory=list)
     delivery: Delivery | None = None  # re-targets during deliver, a hold on the way
     # the separation guard's stops and resumptions
@@ -100,7 +107,7 @@ class SessionResult:
         # records keep their own JSON shape
         out["grasp_attempts"] = [a.to_json() for a in self.grasp_attempts]
         out["missed_grasps"] = [m.to_json() for m in self.missed_grasps]
-        for name in ("delivery", "retreat", "release"):
+        for name in ("delivery", "retreat", "release", "grasp_source"):
             record = getattr(self, name)
             out[name] = None if record is None else record.to_json()
         out.pop("prompt_image")

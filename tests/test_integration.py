@@ -71,4 +71,4 @@ def test_cli_run_writes_json(tmp_path) -> None:
 def test_contact_graspnet_handover_succeeds() -> None:
     result = run_simulated(SessionConfig(object="mug", seed=0, grasps="cgn"))
     assert result.outcome == "success", result.reason
-    assert result.grasp_source is not None and result.grasp_source["backend"] == "cgn"
+    assert result.grasp_source is not None and result.grasp_source.backend == "cgn"

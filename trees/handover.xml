@@ -160,7 +160,7 @@
       <output_port name="ranking" type="GraspRanking">robot-region grasps, best first</output_port>
       <output_port name="grasp_cursor" type="int">next index into the ranking for plan-grasp</output_port>
       <output_port name="grasp_attempts" type="tuple[GraspAttempt, ...]">every grasp tried, with why it failed</output_port>
-      <output_port name="grasp_source" type="dict">the grasp back end asked for, the one used, why, and its wall s</output_port>
+      <output_port name="grasp_source" type="GraspSource">the grasp back end asked for, the one used, why, and its wall s</output_port>
       <output_port name="grasp_candidates" type="list[Grasp]">the candidates ranked (the ranking's indices refer to it)</output_port>
     </Action>
     <Action ID="PlanGrasp">
