@@ -40,7 +40,8 @@ KEYS: dict[str, str] = {
     "observation": "ObjectObservation: mask, box and world-frame cloud of the object",
     "prompt": "VisualPrompt: the numbered grid image shown to the grounder",
     "regions": "Regions: cells, masks and world-frame clouds of both regions",
-    "grounding_attempts": "list[dict]: every grounder asked, in order, with why it failed",
+    "grounding_attempts": "tuple[GroundingAttempt, ...]: every grounder asked, in order, with "
+                          "why it failed",
     "grasp_candidates": "list[Grasp]: the candidates ranked (the ranking's indices refer to it)",
     "ranking": "GraspRanking: robot-region grasps, best first",
     "grasp_source": "GraspSource: the grasp back end asked for, the one used, why, and its wall s",

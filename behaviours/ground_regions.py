@@ -10,8 +10,9 @@ Three leaves, wired in ``trees/handover.py``::
         |       `- Query VLM
         `- Geometric grounder       (or Oracle grounder: simulation ground truth)
 
-Every grounder asked appends one record to ``grounding_attempts``: which grounder, whether it
-answered usable regions, why not, and how long it took (wall s).
+Every grounder asked adds one `GroundingAttempt` to ``grounding_attempts`` (a new tuple each
+time): which grounder, whether it answered usable regions, why not, and how long it took
+(wall s).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from typing import Any
 from py_trees.common import Status
 
 from behaviours.common import AsyncLeaf, HandoverLeaf
+from behaviours.records import GroundingAttempt, HttpAttempt
 from perception.grounding import Grounder, OracleGrounder, region_masks
 from perception.types import RegionCells, Regions
 from perception.visual_prompt import draw_visual_prompt
@@ -59,7 +61,7 @@ class MakePrompt(HandoverLeaf):
 
     def step(self) -> Status:
         obs = self.bb.observation
-        self.bb.grounding_attempts = []
+        self.bb.grounding_attempts = ()
         self.bb.prompt = draw_visual_prompt(obs.frame.rgb, obs.bbox, self.config.tree.grid)
         self.feedback_message = f"{self.config.tree.grid}x{self.config.tree.grid} grid over " \
             f"box {self.bb.prompt.bbox}"
@@ -88,18 +90,17 @@ class GroundWith(HandoverLeaf):
         if self._grounder is None:
             raise RuntimeError(f"{self.name} was ticked before setup()")
         t0 = time.perf_counter()
-        record: dict[str, Any] = {"grounder": self.grounder_name, "attempt": 1}
         try:
             cells = self._grounder.ground(self.bb.prompt, self.bb.observation)
             regions = region_masks(self.bb.prompt, self.bb.observation, cells)
         except Exception as exc:
-            record.update(ok=False, reason=f"{type(exc).__name__}: {exc}",
-                          wall_s=time.perf_counter() - t0)
-            self.bb.grounding_attempts.append(record)
-            return self.fail(record["reason"])
-        record.update(ok=True, reason="", wall_s=time.perf_counter() - t0,
-                      human=list(cells.human), robot=list(cells.robot))
-        self.bb.grounding_attempts.append(record)
+            reason = f"{type(exc).__name__}: {exc}"
+            self.bb.grounding_attempts = (*self.bb.grounding_attempts, GroundingAttempt(
+                self.grounder_name, 1, False, reason, time.perf_counter() - t0))
+            return self.fail(reason)
+        self.bb.grounding_attempts = (*self.bb.grounding_attempts, GroundingAttempt(
+            self.grounder_name, 1, True, "", time.perf_counter() - t0,
+            human=tuple(cells.human), robot=tuple(cells.robot)))
         self.bb.regions = regions
         self.feedback_message = _describe(regions)
         return Status.SUCCESS
@@ -139,26 +140,24 @@ class QueryVLM(AsyncLeaf):
     def job(self) -> Coroutine[Any, Any, Any]:
         from perception.vlm_grounding import ask_regions
 
-        self._attempt = sum(1 for a in self.bb.grounding_attempts if a["grounder"] == "vlm") + 1
+        self._attempt = sum(1 for a in self.bb.grounding_attempts if a.grounder == "vlm") + 1
         prompt = self.bb.prompt
         deadline = self._t0 + self.config.vlm.timeout
         return ask_regions(self._client, prompt.image, self.bb.object_name, prompt.n,
                            deadline=deadline)
 
-    def _record(self, ok: bool, reason: str, reply: Any = None, **extra: Any) -> None:
-        record: dict[str, Any] = {"grounder": "vlm", "attempt": self._attempt, "ok": ok,
-                                  "reason": reason, "wall_s": time.monotonic() - self._t0}
+    def _record(self, ok: bool, reason: str, reply: Any = None,
+                cells: RegionCells | None = None) -> None:
         attempts = getattr(reply, "attempts", None)
-        if attempts is not None:
-            record["http"] = [
-                {"status": a.status, "error": a.error, "wait_before_s": a.wait_before,
-                 "duration_s": a.duration} for a in attempts
-            ]
         text = getattr(reply, "text", None)
-        if text is not None:
-            record["reply"] = text[:_REPLY_CHARS]
-        record.update(extra)
-        self.bb.grounding_attempts.append(record)
+        record = GroundingAttempt(
+            "vlm", self._attempt, ok, reason, time.monotonic() - self._t0,
+            human=None if cells is None else tuple(cells.human),
+            robot=None if cells is None else tuple(cells.robot),
+            reply=None if text is None else text[:_REPLY_CHARS],
+            http=None if attempts is None else tuple(
+                HttpAttempt(a.status, a.error, a.wait_before, a.duration) for a in attempts))
+        self.bb.grounding_attempts = (*self.bb.grounding_attempts, record)
 
     def failed(self, exc: BaseException) -> Status:
         reason = f"{type(exc).__name__}: {exc}"
@@ -175,9 +174,9 @@ class QueryVLM(AsyncLeaf):
             regions = region_masks(self.bb.prompt, self.bb.observation, cells)
         except Exception as exc:
             reason = f"{type(exc).__name__}: {exc}"
-            self._record(False, reason, reply, human=list(cells.human), robot=list(cells.robot))
+            self._record(False, reason, reply, cells)
             return self.fail(reason)
-        self._record(True, "", reply, human=list(cells.human), robot=list(cells.robot))
+        self._record(True, "", reply, cells)
         self.bb.regions = regions
         self.feedback_message = _describe(regions)
         return Status.SUCCESS

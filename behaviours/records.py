@@ -12,8 +12,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-__all__ = ["Delivery", "GraspAttempt", "GraspSource", "MissedGrasp", "Release",
-           "RetreatOutcome"]
+__all__ = ["Delivery", "GraspAttempt", "GraspSource", "GroundingAttempt", "HttpAttempt",
+           "MissedGrasp", "Release", "RetreatOutcome"]
 
 AttemptStage = Literal["plan", "execute", "verify"]
 
@@ -53,6 +53,80 @@ class GraspAttempt:
         out: dict[str, Any] = {} if self.rank is None else {"rank": self.rank}
         out["stage"] = f"execute ({self.phase})" if self.stage == "execute" else self.stage
         out["reason"] = self.reason
+        return out
+
+
+@dataclass(frozen=True)
+class HttpAttempt:
+    """One HTTP request of a VLM question.
+
+    Parameters
+    ----------
+    status
+        The HTTP status; None when no reply came (a dropped connection, a timeout).
+    error
+        What went wrong, None when the reply was used.
+    wait_before_s
+        The back-off waited before it, s.
+    duration_s
+        How long it took, s.
+    """
+
+    status: int | None
+    error: str | None
+    wait_before_s: float
+    duration_s: float
+
+    def to_json(self) -> dict[str, Any]:
+        return {"status": self.status, "error": self.error,
+                "wait_before_s": self.wait_before_s, "duration_s": self.duration_s}
+
+
+@dataclass(frozen=True)
+class GroundingAttempt:
+    """One grounder asked for the regions (Ground regions), and what came of it.
+
+    Parameters
+    ----------
+    grounder
+        ``vlm``, ``geometric`` or ``oracle``.
+    attempt
+        Which question to that grounder this was, from 1.
+    ok
+        It answered usable regions.
+    reason
+        Why not ("" when it did).
+    wall_s
+        Wall-clock time it took, s.
+    human, robot
+        The cells it named (1-based), None when it named none.
+    reply
+        The VLM's raw reply, cut to its first 500 characters; None for the others.
+    http
+        The VLM's HTTP requests, in order; None for the others.
+    """
+
+    grounder: str
+    attempt: int
+    ok: bool
+    reason: str
+    wall_s: float
+    human: tuple[int, ...] | None = None
+    robot: tuple[int, ...] | None = None
+    reply: str | None = None
+    http: tuple[HttpAttempt, ...] | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"grounder": self.grounder, "attempt": self.attempt,
+                               "ok": self.ok, "reason": self.reason, "wall_s": self.wall_s}
+        if self.http is not None:
+            out["http"] = [h.to_json() for h in self.http]
+        if self.reply is not None:
+            out["reply"] = self.reply
+        if self.human is not None:
+            out["human"] = list(self.human)
+        if self.robot is not None:
+            out["robot"] = list(self.robot)
         return out
 
 

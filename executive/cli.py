@@ -403,9 +403,9 @@ def _print_summary(result: Any, title: str, leaf_clock: Any) -> int:
     err.print("  start, sim: simulated s (its first start, its time running); wall: real s",
               highlight=False, markup=False)
     for attempt in result.grounding_attempts:
-        verdict = "ok" if attempt["ok"] else attempt["reason"]
-        err.print(f"  grounder {attempt['grounder']} #{attempt['attempt']} "
-                  f"({attempt['wall_s']:.2f} s): {verdict}", highlight=False, markup=False)
+        verdict = "ok" if attempt.ok else attempt.reason
+        err.print(f"  grounder {attempt.grounder} #{attempt.attempt} "
+                  f"({attempt.wall_s:.2f} s): {verdict}", highlight=False, markup=False)
     lines, findings = safety_report(result)
     for text in lines:
         err.print(text, highlight=False, markup=False)

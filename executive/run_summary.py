@@ -10,13 +10,14 @@ leaf's ticks on the wall clock while the session runs.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import py_trees
 
+from behaviours.records import GroundingAttempt
 from executive.transitions import node_path
 from executive.tree_view import NodeActivity, node_activity
 from executive.wording import plural
@@ -116,13 +117,13 @@ def leaf_rows(structure: list[dict[str, Any]], transitions: list[Any],
     return rows
 
 
-def region_cells(grounding_attempts: list[dict[str, Any]]) -> str:
+def region_cells(grounding_attempts: Sequence[GroundingAttempt]) -> str:
     """The cells of the grounder whose answer was used: ``"oracle: person 18, 19; robot 7"``."""
     for attempt in reversed(grounding_attempts):
-        if attempt.get("ok"):
-            human = ", ".join(str(c) for c in attempt.get("human", [])) or "none"
-            robot = ", ".join(str(c) for c in attempt.get("robot", [])) or "none"
-            return f"{attempt.get('grounder', '?')}: person's cells {human}; robot's {robot}"
+        if attempt.ok:
+            human = ", ".join(str(c) for c in attempt.human or ()) or "none"
+            robot = ", ".join(str(c) for c in attempt.robot or ()) or "none"
+            return f"{attempt.grounder}: person's cells {human}; robot's {robot}"
     return ""
 
 

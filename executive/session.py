@@ -22,6 +22,7 @@ from behaviours.records import (
     Delivery,
     GraspAttempt,
     GraspSource,
+    GroundingAttempt,
     MissedGrasp,
     Release,
     RetreatOutcome,
@@ -69,7 +70,7 @@ class SessionResult:
     missed_grasps: list[MissedGrasp] = field(default_factory=list)
     grounder: str | None = None  # the grounder whose regions were used
     grasp_source: GraspSource | None = None  # the grasp back end used, and why
-    grounding_attempts: list[dict[str, Any]] = field(default_factory=list)
+    grounding_attempts: list[GroundingAttempt] = field(default_factory=list)
     delivery: Delivery | None = None  # re-targets during deliver, a hold on the way
     # the separation guard's stops and resumptions
     protective_stops: list[dict[str, Any]] = field(default_factory=list)
@@ -107,6 +108,7 @@ class SessionResult:
         # records keep their own JSON shape
         out["grasp_attempts"] = [a.to_json() for a in self.grasp_attempts]
         out["missed_grasps"] = [m.to_json() for m in self.missed_grasps]
+        out["grounding_attempts"] = [a.to_json() for a in self.grounding_attempts]
         for name in ("delivery", "retreat", "release", "grasp_source"):
             record = getattr(self, name)
             out[name] = None if record is None else record.to_json()

@@ -114,11 +114,11 @@ def test_two_garbage_replies_then_a_good_one_uses_the_vlm(secret_key: str,
         assert regions.cells.grounder == "vlm"
         assert (regions.cells.human, regions.cells.robot) == (TRUE.human, TRUE.robot)
         attempts = h.value("grounding_attempts")
-        assert [a["grounder"] for a in attempts] == ["vlm"] * 3
-        assert [a["ok"] for a in attempts] == [False, False, True]
-        assert "RegionReplyError" in attempts[0]["reason"]
-        assert attempts[0]["reply"] == GARBAGE
-        assert "RegionReplyError" in attempts[1]["reason"]
+        assert [a.grounder for a in attempts] == ["vlm"] * 3
+        assert [a.ok for a in attempts] == [False, False, True]
+        assert "RegionReplyError" in attempts[0].reason
+        assert attempts[0].reply == GARBAGE
+        assert "RegionReplyError" in attempts[1].reason
         assert len(srv.requests) == 3
         body = srv.requests[0].body
         assert body["model"] == "test-vlm"
@@ -135,8 +135,8 @@ def test_only_garbage_ends_on_the_geometric_grounder(secret_key: str, lockstep: 
         assert time.monotonic() - t0 < cfg.vlm.attempts * cfg.vlm.timeout + 2.0
         assert h.value("regions").cells.grounder == "geometric"
         attempts = h.value("grounding_attempts")
-        assert [a["grounder"] for a in attempts] == ["vlm", "vlm", "vlm", "geometric"]
-        assert [a["ok"] for a in attempts] == [False, False, False, True]
+        assert [a.grounder for a in attempts] == ["vlm", "vlm", "vlm", "geometric"]
+        assert [a.ok for a in attempts] == [False, False, False, True]
         assert len(srv.requests) == 3
 
 
@@ -148,8 +148,8 @@ def test_cells_off_the_object_are_rejected_and_retried(secret_key: str) -> None:
         h = _Harness(_config(srv))
         assert h.run(True, bound=10.0) == Status.SUCCESS
         first = h.value("grounding_attempts")[0]
-        assert not first["ok"] and "EmptyRegionError" in first["reason"]
-        assert first["human"] == [EMPTY[0]]
+        assert not first.ok and "EmptyRegionError" in first.reason
+        assert first.human == (EMPTY[0],)
         assert h.value("regions").cells.human == TRUE.human
 
 
@@ -163,10 +163,10 @@ def test_a_reply_slower_than_the_timeout_is_cut_off_and_cancelled(secret_key: st
         elapsed = time.monotonic() - t0
         assert 0.8 <= elapsed < 2.0
         attempts = h.value("grounding_attempts")
-        assert [a["grounder"] for a in attempts] == ["vlm", "vlm", "geometric"]
+        assert [a.grounder for a in attempts] == ["vlm", "vlm", "geometric"]
         for a in attempts[:2]:
-            assert not a["ok"]
-            assert "timeout" in a["reason"].lower() or "halted" in a["reason"]
+            assert not a.ok
+            assert "timeout" in a.reason.lower() or "halted" in a.reason
         assert h.workers.wait(timeout=1.0), "a cancelled request is still in flight"
 
 
@@ -193,7 +193,7 @@ def test_abort_cancels_the_request_in_flight(secret_key: str) -> None:
         assert h.workers.wait(timeout=1.0)
         assert time.monotonic() - t0 < 0.5
         attempts = h.value("grounding_attempts")
-        assert attempts[-1]["grounder"] == "vlm" and "halted" in attempts[-1]["reason"]
+        assert attempts[-1].grounder == "vlm" and "halted" in attempts[-1].reason
 
 
 def test_http_failures_are_retried_with_backoff_and_recorded(secret_key: str) -> None:
@@ -202,10 +202,10 @@ def test_http_failures_are_retried_with_backoff_and_recorded(secret_key: str) ->
         h = _Harness(_config(srv, http_retries=1, timeout=5.0))
         assert h.run(True, bound=15.0) == Status.SUCCESS
         attempts = h.value("grounding_attempts")
-        assert [a["ok"] for a in attempts] == [False, True]
-        assert [x["status"] for x in attempts[0]["http"]] == [500, 429]
-        assert attempts[1]["http"][0]["status"] is None  # the drop, then the reply
-        assert attempts[1]["http"][-1]["status"] == 200
+        assert [a.ok for a in attempts] == [False, True]
+        assert [x.status for x in attempts[0].http] == [500, 429]
+        assert attempts[1].http[0].status is None  # the drop, then the reply
+        assert attempts[1].http[-1].status == 200
         gaps = np.diff([r.time for r in srv.requests])
         assert 0.02 * 0.5 <= gaps[0] <= 0.2  # backoff_base with jitter (plus latency)
         assert len(srv.requests) == 4
@@ -219,7 +219,7 @@ def test_the_key_is_sent_but_never_logged_recorded_or_shown(
         assert h.run(True, bound=15.0) == Status.SUCCESS
         assert srv.requests[0].headers.get("Authorization") == f"Bearer {SECRET}"
         attempts = h.value("grounding_attempts")
-    dumped = json.dumps(attempts, default=str)
+    dumped = json.dumps([a.to_json() for a in attempts], default=str)
     assert SECRET not in dumped
     assert SECRET not in caplog.text
     assert "HANDOVER_VLM_API_KEY" not in dumped or SECRET not in dumped

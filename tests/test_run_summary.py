@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from behaviours.records import GroundingAttempt
 from executive.run_summary import LeafClock, leaf_rows, plural, region_cells, safety_report
 from executive.transitions import Transition
 from executive.tree_outline import outline_structure
@@ -105,8 +106,8 @@ def test_leaf_clock_charges_ticks_and_waits() -> None:
 
 
 def test_region_cells_and_plurals() -> None:
-    attempts = [{"grounder": "vlm", "ok": False, "reason": "timeout"},
-                {"grounder": "geometric", "ok": True, "human": [3, 4], "robot": [9]}]
+    attempts = [GroundingAttempt("vlm", 1, False, "timeout", 0.5),
+                GroundingAttempt("geometric", 1, True, "", 0.01, human=(3, 4), robot=(9,))]
     assert region_cells(attempts) == "geometric: person's cells 3, 4; robot's 9"
     assert region_cells([]) == ""
     assert plural(1, "violation") == "1 violation"

@@ -44,8 +44,8 @@ def test_two_garbage_replies_then_a_good_one(mug_reply: str, tmp_path,
         assert srv.requests[0].headers.get("Authorization") == f"Bearer {SECRET}"
     assert result.outcome == "success", result.reason
     assert result.grounder == "vlm"
-    assert [a["ok"] for a in result.grounding_attempts] == [False, False, True]
-    assert "outside 1..25" in result.grounding_attempts[1]["reason"]
+    assert [a.ok for a in result.grounding_attempts] == [False, False, True]
+    assert "outside 1..25" in result.grounding_attempts[1].reason
     bound = cfg.vlm.attempts * cfg.vlm.timeout
     assert result.steps["Ground regions"].wall < bound
     # the session folder keeps the prompt and the attempts, never the key
@@ -63,7 +63,7 @@ def test_only_garbage_ends_on_the_geometric_grounder(monkeypatch: pytest.MonkeyP
         result = run_simulated(cfg)
         assert len(srv.requests) == cfg.vlm.attempts
     assert result.grounder == "geometric"
-    assert [a["grounder"] for a in result.grounding_attempts] == ["vlm"] * 3 + ["geometric"]
+    assert [a.grounder for a in result.grounding_attempts] == ["vlm"] * 3 + ["geometric"]
     assert result.steps["Ground regions"].wall < cfg.vlm.attempts * cfg.vlm.timeout
     assert result.outcome == "success", result.reason
 

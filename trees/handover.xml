@@ -137,19 +137,19 @@
     <Action ID="MakePrompt">
       <input_port name="observation" type="ObjectObservation">mask, box and world-frame cloud of the object</input_port>
       <output_port name="prompt" type="VisualPrompt">the numbered grid image shown to the grounder</output_port>
-      <output_port name="grounding_attempts" type="list[dict]">every grounder asked, in order, with why it failed</output_port>
+      <output_port name="grounding_attempts" type="tuple[GroundingAttempt, ...]">every grounder asked, in order, with why it failed</output_port>
     </Action>
     <Action ID="QueryVLM">
       <input_port name="observation" type="ObjectObservation">mask, box and world-frame cloud of the object</input_port>
       <input_port name="prompt" type="VisualPrompt">the numbered grid image shown to the grounder</input_port>
       <input_port name="object_name" type="str">the requested object's class name</input_port>
-      <inout_port name="grounding_attempts" type="list[dict]">every grounder asked, in order, with why it failed</inout_port>
+      <inout_port name="grounding_attempts" type="tuple[GroundingAttempt, ...]">every grounder asked, in order, with why it failed</inout_port>
       <output_port name="regions" type="Regions">cells, masks and world-frame clouds of both regions</output_port>
     </Action>
     <Action ID="GroundWith">
       <input_port name="observation" type="ObjectObservation">mask, box and world-frame cloud of the object</input_port>
       <input_port name="prompt" type="VisualPrompt">the numbered grid image shown to the grounder</input_port>
-      <inout_port name="grounding_attempts" type="list[dict]">every grounder asked, in order, with why it failed</inout_port>
+      <inout_port name="grounding_attempts" type="tuple[GroundingAttempt, ...]">every grounder asked, in order, with why it failed</inout_port>
       <output_port name="regions" type="Regions">cells, masks and world-frame clouds of both regions</output_port>
       <input_port name="grounder" type="std::string">the offline grounder: oracle, geometric</input_port>
     </Action>
