@@ -109,9 +109,10 @@ def test_a_leaf_job_past_its_bound_ends_in_a_safe_abort_naming_the_leaf() -> Non
     sim = PyBulletPlatform(config.sim, config.object, config.instance, config.seed,
                            q_start=robot.observe)
     try:
-        session = Session(config, sim, robot, TABLE_TOP, backends=Backends(propose=slow_propose))
-        session._job_bound = 0.5  # s: a computation this slow stands for a hung one
-        result = session.run()
+        with Session(config, sim, robot, TABLE_TOP,
+                     backends=Backends(propose=slow_propose)) as session:
+            session._job_bound = 0.5  # s: a computation this slow stands for a hung one
+            result = session.run()
     finally:
         sim.close()
     assert result.outcome == "safe_abort"

@@ -701,7 +701,8 @@ def test_servo_streams_joint_speeds_at_the_control_period_and_stops_cleanly() ->
 
 
 def test_speed_scale_slows_the_stream_and_pause_ramps_it_to_zero() -> None:
-    p, k = _wall_platform(speed_scale=0.5)
+    # the watchdog is another test's: a loaded CI machine once stalled this process 0.6 s
+    p, k = _wall_platform(speed_scale=0.5, servo_watchdog=2.0)
     q = p.joint_positions()
     goal = q + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     p.servo(_retargeter(p, goal))

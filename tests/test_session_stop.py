@@ -35,6 +35,7 @@ def _session(stop_at: str, request: str) -> tuple[Session, object]:
             ticks_after.append(s._ticks)
 
     result = session.run(on_tick)
+    session.close()
     platform.close()
     return session, (result, ticks_after)
 
