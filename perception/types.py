@@ -171,41 +171,32 @@ class GraspRanking:
         """The pad force to close grasp ``i`` with, N; None for the gripper's default."""
         return None if self.grip_forces is None else float(self.grip_forces[i])
 
-    def kept(self, keep: NDArray[np.bool_]) -> GraspRanking:
-        """A copy with only the grasps flagged in ``keep`` (one flag per grasp), in order;
-        scores, indices and grip forces follow their grasps."""
-        order = np.flatnonzero(keep)
+    def _taken(self, order: NDArray[np.intp]) -> GraspRanking:
+        """A copy holding the grasps at ``order`` (positions in this ranking), in that order;
+        scores, candidate indices and grip forces follow their grasps."""
         ranked = self.ranked_indices
-        if len(ranked) != len(keep):  # no candidate indices to follow
-            return replace(self, grasps=[self.grasps[i] for i in order],
-                           scores=np.asarray(self.scores)[order],
-                           grip_forces=None if self.grip_forces is None
-                           else np.asarray(self.grip_forces)[order])
-        dropped = {ranked[i] for i in np.flatnonzero(~np.asarray(keep))}
+        follow = len(ranked) == len(self.grasps)  # else there are no indices to follow
+        kept = {ranked[i] for i in order} if follow else set()
         return replace(
             self,
             grasps=[self.grasps[i] for i in order],
             scores=np.asarray(self.scores)[order],
             grip_forces=None if self.grip_forces is None
             else np.asarray(self.grip_forces)[order],
-            ranked_indices=tuple(ranked[i] for i in order),
-            robot_indices=tuple(i for i in self.robot_indices if i not in dropped),
+            ranked_indices=tuple(ranked[i] for i in order) if follow else ranked,
+            robot_indices=tuple(i for i in self.robot_indices if i in kept or i not in ranked)
+            if follow else self.robot_indices,
         )
+
+    def kept(self, keep: NDArray[np.bool_]) -> GraspRanking:
+        """A copy with only the grasps flagged in ``keep`` (one flag per grasp), in order;
+        scores, indices and grip forces follow their grasps."""
+        return self._taken(np.flatnonzero(keep))
 
     def moved_behind(self, behind: NDArray[np.bool_]) -> GraspRanking:
         """A copy with the grasps flagged in ``behind`` (one flag per grasp) after the others,
         each group in its present order; scores and indices follow their grasps."""
-        order = np.concatenate([np.flatnonzero(~behind), np.flatnonzero(behind)])
-        ranked = self.ranked_indices
-        return replace(
-            self,
-            grasps=[self.grasps[i] for i in order],
-            scores=np.asarray(self.scores)[order],
-            grip_forces=None if self.grip_forces is None
-            else np.asarray(self.grip_forces)[order],
-            ranked_indices=tuple(ranked[i] for i in order) if len(ranked) == len(order)
-            else ranked,
-        )
+        return self._taken(np.concatenate([np.flatnonzero(~behind), np.flatnonzero(behind)]))
 
 
 @dataclass(frozen=True)
