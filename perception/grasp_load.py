@@ -29,7 +29,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from perception.pointcloud import filled_object_cloud
+from perception.pointcloud import column_tops
 from perception.types import GRAVITY, FloatArray, GraspRanking, LoadEstimate, ObjectObservation
 from perception.validation import as_points
 
@@ -84,14 +84,12 @@ def estimate_load(observation: ObjectObservation,
     A cloud with no height above its support gives a mass of zero.
     """
     opts = options or LoadOptions()
-    points = as_points(filled_object_cloud(observation), "the object's cloud")
+    points = as_points(observation.cloud_world, "the object's cloud")
     if len(points) == 0:
         raise ValueError("the object's cloud is empty: no load to estimate")
     support = float(observation.support_height)
-    keys = np.floor(points[:, :2] / opts.voxel).astype(np.int64)
-    cells, inverse = np.unique(keys, axis=0, return_inverse=True)
-    top = np.full(len(cells), -np.inf)
-    np.maximum.at(top, inverse.ravel(), points[:, 2])
+    # each column stands on the support, so the unseen underside needs no filling
+    cells, top = column_tops(points, opts.voxel)
     heights = np.maximum(top - support, 0.0)
     area = opts.voxel * opts.voxel
     volume = float(heights.sum() * area)

@@ -166,6 +166,17 @@ def obstacle_cloud(
     return voxel_thin(pts, voxel)
 
 
+def column_tops(points: FloatArray, voxel: float) -> tuple[NDArray[np.int64], FloatArray]:
+    """The ``voxel`` squares of the xy plane that ``points`` (N, 3) fall in, as integer cell
+    indices (K, 2) (a cell's centre is ``(index + 0.5) * voxel``, m), and the highest z seen
+    in each (K,), m."""
+    keys = np.floor(points[:, :2] / voxel).astype(np.int64)
+    cells, inverse = np.unique(keys, axis=0, return_inverse=True)
+    top = np.full(len(cells), -np.inf)
+    np.maximum.at(top, inverse.ravel(), points[:, 2])
+    return cells, top
+
+
 def solid_columns(points: FloatArray, support_height: float, voxel: float = 0.01) -> FloatArray:
     """Fill what a single view cannot see under a surface: for each ``voxel`` square of the
     support, points every ``voxel`` from the support up to the highest point seen there
@@ -175,10 +186,7 @@ def solid_columns(points: FloatArray, support_height: float, voxel: float = 0.01
         return np.zeros((0, 3))
     if voxel <= 0:
         raise ValueError(f"voxel must be > 0 m, got {voxel}")
-    keys = np.floor(pts[:, :2] / voxel).astype(np.int64)
-    uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
-    top = np.full(len(uniq), -np.inf)
-    np.maximum.at(top, inverse.ravel(), pts[:, 2])
+    uniq, top = column_tops(pts, voxel)
     heights = np.maximum(top - support_height, 0.0)
     counts = np.floor(heights / voxel).astype(np.int64) + 2
     col = np.repeat(np.arange(len(uniq)), counts)
