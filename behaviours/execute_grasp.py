@@ -104,10 +104,9 @@ class VerifyHeld(HandoverLeaf):
             self.bb.grasp_attempts = (*self.bb.grasp_attempts,
                                       GraspAttempt("verify", "closed on nothing"))
             self.bb.grasp_cursor = len(self.bb.ranking.grasps)
-            T = np.array(self.bb.grasp_plan.T_world_grasp, float)
-            T[:3, 3] -= self.bb.observation.cloud_world.mean(axis=0)
             missed = self.bb.missed_grasps if self.bb.exists("missed_grasps") else ()
-            self.bb.missed_grasps = (*missed, MissedGrasp(T))
+            self.bb.missed_grasps = (*missed, MissedGrasp.seen(
+                self.bb.grasp_plan.T_world_grasp, self.bb.observation.cloud_world))
             return self.fail(f"the fingers closed to {state.width * 1000:.1f} mm: nothing held")
         plan = self.bb.grasp_plan
         if TARGET in self.scene.obstacles:

@@ -171,6 +171,24 @@ class MissedGrasp:
 
     T_centroid_grasp: Any  # FloatArray, shape (4, 4)
 
+    @classmethod
+    def seen(cls, T_world_grasp: Any, cloud_world: Any) -> MissedGrasp:
+        """The missed grasp ``T_world_grasp`` on the object whose cloud (world frame, m) was
+        ``cloud_world``."""
+        import numpy as np
+
+        T = np.array(T_world_grasp, float)
+        T[:3, 3] -= np.asarray(cloud_world, float).mean(axis=0)
+        return cls(T)
+
+    def placed(self, cloud_world: Any) -> Any:
+        """The grasp's world-frame pose on the object as ``cloud_world`` shows it now."""
+        import numpy as np
+
+        T = np.array(self.T_centroid_grasp, float)
+        T[:3, 3] += np.asarray(cloud_world, float).mean(axis=0)
+        return T
+
     def to_json(self) -> dict[str, Any]:
         import numpy as np
 

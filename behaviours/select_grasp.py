@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import AsyncLeaf
@@ -29,12 +28,8 @@ class SelectGrasp(AsyncLeaf):
         options = self.config.choice_options()
         propose_grasps = self.backends.propose
         # grasps that closed on nothing, placed on the object as it is seen now
-        centroid = obs.cloud_world.mean(axis=0)
-        missed = []
-        for m in (self.bb.missed_grasps if self.bb.exists("missed_grasps") else ()):
-            T = np.array(m.T_centroid_grasp, float)
-            T[:3, 3] += centroid
-            missed.append(T)
+        missed = [m.placed(obs.cloud_world)
+                  for m in (self.bb.missed_grasps if self.bb.exists("missed_grasps") else ())]
 
         def work() -> tuple[GraspProposal, GraspRanking, list[Grasp]]:
             proposal = propose_grasps(obs, backend, seed)
