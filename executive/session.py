@@ -212,12 +212,8 @@ class Session:
         self.closed = True
         self.workers.close()
         for node in self.root.iterate():
-            if isinstance(node, HandoverLeaf):
+            if isinstance(node, HandoverLeaf):  # the only nodes with blackboard clients
                 node.detach_blackboard()
-            else:
-                for client in list(node.blackboards):
-                    client.unregister(clear=False)
-                    node.blackboards.remove(client)
         self._writer.unregister(clear=False)
         prefix = self.namespace + "/"
         board = py_trees.blackboard.Blackboard
