@@ -64,7 +64,7 @@ class SimConfig(_Model):
                                           "off), N")
     finger_control: Literal["position", "force"] = Field(
         "position", description="position: a force-limited position motor (the pads settle "
-                                "at 20-55 N whatever the limit); force: close at a set speed, "
+                                "at 10-30 N whatever the limit); force: close at a set speed, "
                                 "then press with the asked pad force (docs/calibration.md)")
     wrench_noise: float = Field(0.3, ge=0.0, description="std of each force axis, N")
     wrench_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)

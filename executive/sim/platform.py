@@ -473,7 +473,7 @@ class PyBulletPlatform(Platform):
 
     def _close_fingers(self, pad_force: float) -> None:
         if self.config.finger_control == "position":
-            # a position motor's force limit: the pads settle at 20-55 N whatever it is
+            # a position motor's force limit: the pads settle at 10-30 N whatever it is
             # (docs/calibration.md, "The simulated gripper's force")
             p.setJointMotorControl2(self.robot, self._fingers[0], p.POSITION_CONTROL,
                                     targetPosition=0.0, force=pad_force,
@@ -481,7 +481,7 @@ class PyBulletPlatform(Platform):
             return
         # The 2F-85 closes at a set speed, then presses with a set force. A stalled pybullet
         # motor does not push with its force limit (velocity or position control settle at
-        # whatever the contact solver leaves: 20-55 N pads whatever the limit), so the
+        # whatever the contact solver leaves: 10-30 N pads whatever the limit), so the
         # fingers close under a velocity motor and, once they stall on the object, are
         # pushed with an explicit joint force every physics step. The mirrored finger takes
         # half of it through the gear: the actuated finger is pushed with twice the pad force.
