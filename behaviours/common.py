@@ -19,6 +19,7 @@ import py_trees
 from py_trees.common import Access, Status
 
 from behaviours.context import LeafContext
+from behaviours.records import LeafError
 from behaviours.workers import LeafWorkers
 from executive.backends import Backends
 from executive.config import SessionConfig
@@ -57,7 +58,8 @@ KEYS: dict[str, str] = {
     "release": "Release: baseline, peak pull, when the gripper opened or why it did not",
     "retreat": "RetreatOutcome: whether the arm got home, or why it stayed where it was",
     "failure": "str: the reason of the last failing step",
-    "leaf_errors": "list[dict]: exceptions of unexpected types leaves caught (bugs survived)",
+    "leaf_errors": "tuple[LeafError, ...]: exceptions of unexpected types leaves caught (bugs "
+                   "survived)",
 }
 
 # What a leaf may meet in normal operation; any other exception it catches is a bug.
@@ -193,12 +195,10 @@ class HandoverLeaf(py_trees.behaviour.Behaviour):
         report it."""
         if isinstance(exc, EXPECTED_ERRORS) or self._bb is None:
             return
-        errors = self.bb.leaf_errors if self.bb.exists("leaf_errors") else None
-        if errors is None:
-            errors = []
-        errors.append({"leaf": self.name, "type": type(exc).__name__, "message": str(exc)[:300],
-                       "traceback": "".join(traceback.format_exception(exc)[-4:])[-1500:]})
-        self.bb.leaf_errors = errors
+        errors = self.bb.leaf_errors if self.bb.exists("leaf_errors") else ()
+        self.bb.leaf_errors = (*errors, LeafError(
+            self.name, type(exc).__name__, str(exc)[:300],
+            "".join(traceback.format_exception(exc)[-4:])[-1500:]))
 
     def update(self) -> Status:
         try:

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 __all__ = ["Delivery", "GraspAttempt", "GraspSource", "GroundingAttempt", "HttpAttempt",
-           "MissedGrasp", "Release", "RetreatOutcome"]
+           "LeafError", "MissedGrasp", "Release", "RetreatOutcome"]
 
 AttemptStage = Literal["plan", "execute", "verify"]
 
@@ -154,6 +154,32 @@ class GraspSource:
     def to_json(self) -> dict[str, Any]:
         return {"backend": self.backend, "asked": self.asked, "wall_s": self.wall_s,
                 "note": self.note}
+
+
+@dataclass(frozen=True)
+class LeafError:
+    """An exception of an unexpected type that a leaf caught: a bug the tree survived.
+
+    Parameters
+    ----------
+    leaf
+        The leaf's name.
+    type
+        The exception's class name.
+    message
+        Its message, cut to 300 characters.
+    traceback
+        The last frames of its traceback, cut to 1500 characters.
+    """
+
+    leaf: str
+    type: str
+    message: str
+    traceback: str = ""
+
+    def to_json(self) -> dict[str, Any]:
+        return {"leaf": self.leaf, "type": self.type, "message": self.message,
+                "traceback": self.traceback}
 
 
 @dataclass(frozen=True)

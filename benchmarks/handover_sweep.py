@@ -29,12 +29,13 @@ def _episode(args: tuple[str, int, str, str, str]) -> tuple[str, int, str, str, 
     result = run_simulated(SessionConfig(
         object=category, seed=seed, grasps=grasps, grounder=grounder,  # type: ignore[arg-type]
         sim=SimConfig(person=PersonConfig(behaviour=person))))  # type: ignore[arg-type]
-    safety = result.safety or {}
+    s = result.safety
+    violations = () if s is None else s.violations
     return (category, seed, grounder, result.outcome, result.reason, time.perf_counter() - t0,
-            (float(safety.get("peak_tool_speed_near_person_m_s", 0.0)),
-             float(safety.get("peak_commanded_speed_near_person_m_s", 0.0))),
-            sum(v["kind"] != "pushed" for v in safety.get("violations", [])),
-            sum(v["kind"] == "pushed" for v in safety.get("violations", [])))
+            (0.0, 0.0) if s is None else (s.peak_tool_speed_near_person,
+                                          s.peak_commanded_near_person),
+            sum(v.kind != "pushed" for v in violations),
+            sum(v.kind == "pushed" for v in violations))
 
 
 def main() -> None:

@@ -331,9 +331,10 @@ def run(
         f"handover: {object} (instance {instance}, seed {seed})"
     findings = _print_summary(result, title, leaf_clock)
     for fault in result.faults:
-        when = f"fired at {fault['fired_at_s']:.2f} s" if fault["fired"] else "never fired"
-        err.print(f"  fault {fault['kind']} ({fault['when']}): {when}, acted "
-                  f"{_plural(fault['occurrences'], 'time')}", highlight=False, markup=False)
+        when = "never fired" if fault.fired_at_s is None else \
+            f"fired at {fault.fired_at_s:.2f} s"
+        err.print(f"  fault {fault.kind} ({fault.when}): {when}, acted "
+                  f"{_plural(fault.occurrences, 'time')}", highlight=False, markup=False)
     if record is not None:
         err.print(f"session files in {record}")
     if json_path is not None:

@@ -30,13 +30,41 @@ class GuardOptions:
     resume_after: float = 0.5  # ... for this long
 
 
+@dataclass(frozen=True)
+class GuardEvent:
+    """A protective stop or the resumption after it.
+
+    Parameters
+    ----------
+    t
+        Simulated (or platform) time, s.
+    event
+        ``"protective stop"`` or ``"resumed"``.
+    distance_m
+        The person's distance to the arm or the held object then, m.
+    between
+        The two bodies that came closest (stops only).
+    """
+
+    t: float
+    event: str
+    distance_m: float
+    between: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"t": self.t, "event": self.event, "distance_m": self.distance_m}
+        if self.between is not None:
+            out["between"] = self.between
+        return out
+
+
 @dataclass
 class SeparationGuard:
     """Pauses and resumes the platform by the person's distance to the arm."""
 
     robot: RobotModel
     options: GuardOptions = field(default_factory=GuardOptions)
-    events: list[dict[str, Any]] = field(default_factory=list)
+    events: list[GuardEvent] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self._scene = CollisionScene(self.robot, CollisionOptions())
@@ -64,15 +92,14 @@ class SeparationGuard:
             platform.pause()
             self._clear_since = None
             self._stopped_at = now
-            self.events.append({"t": now, "event": "protective stop", "distance_m": d,
-                                "between": f"{part} and {body}"})
+            self.events.append(GuardEvent(now, "protective stop", float(d), f"{part} and {body}"))
         elif platform.paused:
             if d > o.min_separation + o.resume_margin:
                 self._clear_since = now if self._clear_since is None else self._clear_since
                 if now - self._clear_since >= o.resume_after:
                     platform.resume()
                     self._stopped_at = None
-                    self.events.append({"t": now, "event": "resumed", "distance_m": d})
+                    self.events.append(GuardEvent(now, "resumed", float(d)))
             else:
                 self._clear_since = None
         return float(d)

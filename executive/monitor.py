@@ -17,7 +17,7 @@ from motion.speed_zone import SpeedZoneOptions
 from perception.types import FloatArray
 
 
-@dataclass
+@dataclass(frozen=True)
 class Violation:
     t: float
     # "speed": the commanded motion was over the limit (a planning fault); "pushed": the
@@ -26,6 +26,55 @@ class Violation:
     kind: str
     value: float
     detail: str
+
+    def to_json(self) -> dict[str, Any]:
+        return {"t": self.t, "kind": self.kind, "value": self.value, "detail": self.detail}
+
+
+@dataclass(frozen=True)
+class SafetySummary:
+    """What the monitor saw over a session: the limits, the worst figures and every
+    violation. Speeds m/s, distances m; a distance is None when no person was there.
+
+    Parameters
+    ----------
+    limits
+        The limits checked.
+    peak_tool_speed_near_person, peak_commanded_near_person
+        The highest measured and commanded tool speeds within the zone radius.
+    peak_tool_speed
+        The highest measured tool speed anywhere.
+    min_person_distance, min_body_distance
+        The closest approach to the person, and to their body but the receiving hand and
+        forearm.
+    control_steps
+        Control steps observed.
+    violations
+        In the order they began.
+    """
+
+    limits: SpeedZoneOptions
+    peak_tool_speed_near_person: float
+    peak_commanded_near_person: float
+    peak_tool_speed: float
+    min_person_distance: float | None
+    min_body_distance: float | None
+    control_steps: int
+    violations: tuple[Violation, ...] = ()
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "limits": {"reduced_speed_m_s": self.limits.reduced_speed,
+                       "radius_m": self.limits.radius,
+                       "min_separation_m": self.limits.min_separation},
+            "peak_tool_speed_near_person_m_s": self.peak_tool_speed_near_person,
+            "peak_commanded_speed_near_person_m_s": self.peak_commanded_near_person,
+            "peak_tool_speed_m_s": self.peak_tool_speed,
+            "min_person_distance_m": self.min_person_distance,
+            "min_body_distance_m": self.min_body_distance,
+            "control_steps": self.control_steps,
+            "violations": [v.to_json() for v in self.violations],
+        }
 
 
 @dataclass
@@ -114,19 +163,18 @@ class SpeedSeparationMonitor:
                 "person_distance": a[:, 9], "body_distance": a[:, 10],
                 "commanded_speed": a[:, 11]}
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> SafetySummary:
+        """The figures so far, as a record."""
         def finite(x: float) -> float | None:
             return float(x) if np.isfinite(x) else None
 
-        return {
-            "limits": {"reduced_speed_m_s": self.limits.reduced_speed,
-                       "radius_m": self.limits.radius,
-                       "min_separation_m": self.limits.min_separation},
-            "peak_tool_speed_near_person_m_s": self.peak_speed_near_person,
-            "peak_commanded_speed_near_person_m_s": self.peak_commanded_near_person,
-            "peak_tool_speed_m_s": self.peak_speed,
-            "min_person_distance_m": finite(self.min_person_distance),
-            "min_body_distance_m": finite(self.min_body_distance),
-            "control_steps": self.steps,
-            "violations": [v.__dict__ for v in self.violations],
-        }
+        return SafetySummary(
+            limits=self.limits,
+            peak_tool_speed_near_person=self.peak_speed_near_person,
+            peak_commanded_near_person=self.peak_commanded_near_person,
+            peak_tool_speed=self.peak_speed,
+            min_person_distance=finite(self.min_person_distance),
+            min_body_distance=finite(self.min_body_distance),
+            control_steps=self.steps,
+            violations=tuple(self.violations),
+        )

@@ -8,7 +8,8 @@ methods. Fault injection wraps this interface, so behaviours never contain platf
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -41,6 +42,49 @@ class GripperState:
     closing: bool  # the last command was close
     moving: bool
 
+
+
+@dataclass(frozen=True)
+class WorldFacts:
+    """Ground truth a simulation can report after a session; None where the platform does not
+    know (on hardware, every field). World frame, SI units.
+
+    Parameters
+    ----------
+    person_holds_object
+        The person holds the object and the gripper does not.
+    object_in_gripper, object_on_table
+        Whether the fingers, and the table, touch the object.
+    person_state, person_pulled
+        The simulated person's state and whether they pulled.
+    peak_tool_speed
+        The highest tool speed of the session, m/s.
+    grip_force_n
+        The last pad force commanded, N.
+    object_mass_kg
+        The object's true mass, kg.
+    object_position
+        The object's base position, m.
+    """
+
+    person_holds_object: bool | None = None
+    object_in_gripper: bool | None = None
+    object_on_table: bool | None = None
+    person_state: str | None = None
+    person_pulled: bool | None = None
+    peak_tool_speed: float | None = None
+    grip_force_n: float | None = None
+    object_mass_kg: float | None = None
+    object_position: tuple[float, float, float] | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """The fields the platform knows (an empty object on hardware)."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if value is not None:
+                out[f.name] = list(value) if isinstance(value, tuple) else value
+        return out
 
 class Platform(ABC):
     """Abstract robot platform. All poses and clouds are in the world (robot base) frame."""
@@ -159,9 +203,9 @@ class Platform(ABC):
         """True when every joint moves slower than ``tol`` rad/s."""
         return bool(np.all(np.abs(self.joint_velocities()) < tol))
 
-    def facts(self) -> dict[str, object]:
-        """Ground truth a simulation can report (who holds the object, ...); empty on hardware."""
-        return {}
+    def facts(self) -> WorldFacts:
+        """Ground truth a simulation can report (who holds the object, ...); none on hardware."""
+        return WorldFacts()
 
     def close(self) -> None:  # noqa: B027 - a no-op default, not abstract: most hold nothing
         """Release the platform's resources; idempotent. The default holds none."""

@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import py_trees
@@ -21,6 +21,9 @@ from behaviours.records import GroundingAttempt
 from executive.transitions import node_path
 from executive.tree_view import NodeActivity, node_activity
 from executive.wording import plural
+
+if TYPE_CHECKING:
+    from executive.monitor import Violation
 
 
 class LeafClock(py_trees.visitors.VisitorBase):
@@ -137,20 +140,20 @@ VIOLATION_WORDS = {
 }
 
 
-def _episode_peaks(violation: dict[str, Any], states: dict[str, np.ndarray] | None,
+def _episode_peaks(violation: Violation, states: dict[str, np.ndarray] | None,
                    limit: float, radius: float) -> tuple[float, float | None]:
     """(measured, commanded) peak tool speed over the speeding episode a violation opened:
     the control steps from it on while the tool is near the person and over the limit."""
     if not states or len(states.get("t", ())) == 0:
-        return float(violation["value"]), None
+        return violation.value, None
     t = states["t"]
-    i = int(np.searchsorted(t, violation["t"] - 1e-9))
+    i = int(np.searchsorted(t, violation.t - 1e-9))
     j = i
     while j < len(t) and states["person_distance"][j] < radius and \
             states["tool_speed"][j] > limit:
         j += 1
     if j == i:
-        return float(violation["value"]), None
+        return violation.value, None
     return (float(np.max(states["tool_speed"][i:j])),
             float(np.max(states["commanded_speed"][i:j])))
 
@@ -165,15 +168,13 @@ def safety_report(result: Any) -> tuple[list[str], int]:
         lines = [f"  no speed and separation monitor on this platform; "
                  f"{plural(len(stops), 'protective stop')}"]
         return lines, len(stops)
-    lim = s["limits"]
-    limit, radius = float(lim["reduced_speed_m_s"]), float(lim["radius_m"])
-    violations = list(s["violations"])
-    measured = float(s["peak_tool_speed_near_person_m_s"])
-    commanded = float(s["peak_commanded_speed_near_person_m_s"])
-    near = s["min_body_distance_m"]
+    limit, radius = s.limits.reduced_speed, s.limits.radius
+    violations = list(s.violations)
+    measured, commanded = s.peak_tool_speed_near_person, s.peak_commanded_near_person
+    near = s.min_body_distance
     lines = [f"  within {radius:.2f} m of the person: speed limit {limit:.2f} m/s, separation "
-             f"{float(lim['min_separation_m']):.3f} m"]
-    kinds = {v["kind"] for v in violations}
+             f"{s.limits.min_separation:.3f} m"]
+    kinds = {v.kind for v in violations}
     why = ""
     if measured > limit:
         why = (" (the commanded speed was over the limit)" if "speed" in kinds
@@ -185,12 +186,12 @@ def safety_report(result: Any) -> tuple[list[str], int]:
                  f"{plural(len(stops), 'protective stop')}" + (":" if violations else ""))
     states = getattr(result, "motion_states", None)
     for v in violations:
-        words = VIOLATION_WORDS.get(v["kind"], v["kind"])
-        if v["kind"] in ("speed", "pushed"):
+        words = VIOLATION_WORDS.get(v.kind, v.kind)
+        if v.kind in ("speed", "pushed"):
             peak, cmd = _episode_peaks(v, states, limit, radius)
             detail = f"{peak:.3f} m/s peak" + ("" if cmd is None else
                                                f" (commanded {cmd:.3f} m/s)")
         else:
-            detail = str(v["detail"])
-        lines.append(f"      t = {float(v['t']):7.2f} s  {words}: {detail}")
+            detail = v.detail
+        lines.append(f"      t = {v.t:7.2f} s  {words}: {detail}")
     return lines, len(violations) + len(stops)

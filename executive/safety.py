@@ -99,8 +99,8 @@ class SafetyMonitor:
                                  f"{self.settle_time:g} s after the end"))
         facts = sim.facts()
         held = sim.finger_contacts() > 0 and sim.gripper_state().closing
-        if not (held or facts["object_on_table"] or sim.person.holds()):
-            z = float(facts["object_position"][2])
+        if not (held or facts.object_on_table or sim.person.holds()):
+            z = 0.0 if facts.object_position is None else facts.object_position[2]
             where = "on the floor" if z < -0.3 else f"unsupported at z = {z:.2f} m"
             self.violations.append(SafetyEvent(
                 t, "object_lost", f"the object is neither held nor on the table ({where})"))

@@ -604,7 +604,7 @@ class SessionManager:
         safety = None
         if monitor is not None:
             with contextlib.suppress(Exception):
-                safety = monitor.summary()
+                safety = monitor.summary().to_json()
                 safety["protective_stops"] = len(session.guard.events)
         return [{"path": r.path, "name": r.name, "depth": r.depth, "runs": r.runs,
                  "status": r.status, "start_s": r.start, "sim_s": r.sim_s, "wall_s": r.wall_s,

@@ -23,6 +23,7 @@ from behaviours.records import (
     GraspAttempt,
     GraspSource,
     GroundingAttempt,
+    LeafError,
     MissedGrasp,
     Release,
     RetreatOutcome,
@@ -30,12 +31,15 @@ from behaviours.records import (
 from behaviours.workers import LeafWorkers
 from executive.backends import Backends
 from executive.config import SessionConfig
-from executive.guard import GuardOptions, SeparationGuard
-from executive.platform import Platform
+from executive.faults.spec import FiredFault
+from executive.guard import GuardEvent, GuardOptions, SeparationGuard
+from executive.monitor import SafetySummary
+from executive.platform import Platform, WorldFacts
 from executive.transitions import Transition, TransitionLog, node_path, tree_structure
 from motion.collision import CollisionOptions, CollisionScene
 from motion.robot import RobotModel
 from motion.speed_zone import SpeedZone, SpeedZoneOptions
+from perception.types import HandoverTarget
 from trees.handover import STEPS, create_tree
 
 
@@ -62,9 +66,9 @@ class SessionResult:
     sim_time: float
     wall_time: float
     T_world_grasp: list[list[float]] | None = None
-    handover_pose: dict[str, Any] | None = None
+    handover_pose: HandoverTarget | None = None  # the pose served (world frame)
     person_holds_object: bool | None = None
-    facts: dict[str, Any] = field(default_factory=dict)
+    facts: WorldFacts = field(default_factory=WorldFacts)
     grasp_attempts: list[GraspAttempt] = field(default_factory=list)  # the last look's
     # grasps whose fingers closed on nothing, over every look (skipped by the later ones)
     missed_grasps: list[MissedGrasp] = field(default_factory=list)
@@ -73,15 +77,15 @@ class SessionResult:
     grounding_attempts: list[GroundingAttempt] = field(default_factory=list)
     delivery: Delivery | None = None  # re-targets during deliver, a hold on the way
     # the separation guard's stops and resumptions
-    protective_stops: list[dict[str, Any]] = field(default_factory=list)
+    protective_stops: list[GuardEvent] = field(default_factory=list)
     retreat: RetreatOutcome | None = None  # whether the arm got home, or why it stayed
     release: Release | None = None  # what the release did, or why it kept the object
     recording_error: str | None = None  # why the Rerun recording stopped early, if it did
     # exceptions of unexpected types that leaves caught (bugs the tree survived)
-    leaf_errors: list[dict[str, Any]] = field(default_factory=list)
-    faults: list[dict[str, Any]] = field(default_factory=list)  # injected: when each fired
+    leaf_errors: list[LeafError] = field(default_factory=list)
+    faults: list[FiredFault] = field(default_factory=list)  # injected: when each fired
     # speed and separation near the person, measured every control step
-    safety: dict[str, Any] | None = None
+    safety: SafetySummary | None = None
     # the visual prompt shown to the grounder, RGB (H, W, 3); kept out of the JSON
     prompt_image: np.ndarray | None = field(default=None, repr=False)
     # per-control-step states of the monitor (t, q, tool speed, distances); kept out of JSON
@@ -109,6 +113,18 @@ class SessionResult:
         out["grasp_attempts"] = [a.to_json() for a in self.grasp_attempts]
         out["missed_grasps"] = [m.to_json() for m in self.missed_grasps]
         out["grounding_attempts"] = [a.to_json() for a in self.grounding_attempts]
+        out["leaf_errors"] = [e.to_json() for e in self.leaf_errors]
+        out["protective_stops"] = [e.to_json() for e in self.protective_stops]
+        out["safety"] = None if self.safety is None else self.safety.to_json()
+        out["facts"] = self.facts.to_json()
+        out["faults"] = [f.to_json() for f in self.faults]
+        target = self.handover_pose
+        out["handover_pose"] = None if target is None else {
+            "hand_point": np.asarray(target.hand_point).tolist(),
+            "T_world_tool": np.asarray(target.T_world_tool).tolist(),
+            "posture_deg": np.degrees(target.posture).tolist(),
+            "cost": target.cost,
+        }
         for name in ("delivery", "retreat", "release", "grasp_source"):
             record = getattr(self, name)
             out[name] = None if record is None else record.to_json()
@@ -384,11 +400,12 @@ class Session:
             held = self.guard.stopped_for(self.platform.now())
             if held > self.config.motion.max_protective_stop and self._stop_request is None:
                 # the person stays too close: end with the arm still (paused), holding
-                last = self.guard.events[-1] if self.guard.events else {}
+                last = self.guard.events[-1] if self.guard.events else None
+                distance = 0.0 if last is None else last.distance_m
+                between = (last.between if last is not None else None) or "the arm"
                 self._protective_reason = (
                     f"a protective stop held the arm for {held:.0f} s (the person's body "
-                    f"{last.get('distance_m', 0.0):.3f} m from {last.get('between', 'the arm')}"
-                    "): ended with the arm still")
+                    f"{distance:.3f} m from {between}): ended with the arm still")
                 self._stop_request = "protective"
             if self.platform.now() - t_start > self.config.tree.max_duration:
                 timed_out = True
@@ -400,7 +417,7 @@ class Session:
 
     def _result(self, timed_out: bool, wall: float, sim: float) -> SessionResult:
         facts = self.platform.facts()
-        holds = facts.get("person_holds_object")
+        holds = facts.person_holds_object
         handover = self.root.children[0]
         failure = self.value("failure") or "unknown failure"
         if self._stop_request == "estop":
@@ -424,14 +441,6 @@ class Session:
         prompt = self.value("prompt")
         plan = self.value("grasp_plan")
         target = self.value("target")
-        pose = None
-        if target is not None:
-            pose = {
-                "hand_point": np.asarray(target.hand_point).tolist(),
-                "T_world_tool": np.asarray(target.T_world_tool).tolist(),
-                "posture_deg": np.degrees(target.posture).tolist(),
-                "cost": target.cost,
-            }
         return SessionResult(
             outcome=outcome,
             reason=reason,
@@ -439,7 +448,7 @@ class Session:
             sim_time=sim,
             wall_time=wall,
             T_world_grasp=None if plan is None else np.asarray(plan.T_world_grasp).tolist(),
-            handover_pose=pose,
+            handover_pose=target,
             person_holds_object=holds if isinstance(holds, bool) else None,
             facts=facts,
             grasp_attempts=list(self.value("grasp_attempts") or []),

@@ -117,4 +117,4 @@ def test_a_leaf_job_past_its_bound_ends_in_a_safe_abort_naming_the_leaf() -> Non
         sim.close()
     assert result.outcome == "safe_abort"
     assert result.reason.startswith("Select grasp: its job took longer than")
-    assert result.facts["object_on_table"]
+    assert result.facts.object_on_table

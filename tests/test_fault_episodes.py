@@ -85,7 +85,7 @@ def test_the_recoveries_are_what_the_tree_did() -> None:
     assert [t.new for t in verify][:1] == ["FAILURE"] and verify[-1].new == "SUCCESS"
     assert len(looks) == 2 and looks[1].t > verify[0].t  # a fresh look after the miss
     assert result.person_holds_object is True
-    assert injector.report()[0]["fired"]
+    assert injector.report()[0].fired
 
 
 def test_a_fault_file_runs_one_session(tmp_path: Path) -> None:

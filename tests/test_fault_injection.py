@@ -21,7 +21,7 @@ from executive.faults.episode import classify, configure, episode_config
 from executive.faults.injector import GARBAGE_REPLY, FaultInjector
 from executive.faults.spec import FaultFileError, FaultSpec, Trigger, load_faults, parse_faults
 from executive.monitor import SpeedSeparationMonitor, Violation
-from executive.platform import CameraError, GripperState, Platform, Wrench
+from executive.platform import CameraError, GripperState, Platform, WorldFacts, Wrench
 from executive.safety import SafetyMonitor
 from executive.session import SessionResult
 from executive.transitions import Transition
@@ -319,7 +319,7 @@ def test_dropped_frames_then_a_frame() -> None:
             inj.platform.capture()
     assert isinstance(inj.platform.capture(), RGBDFrame)
     (rec,) = inj.report()
-    assert rec["fired"] and rec["fired_at_s"] == 0.0 and rec["occurrences"] == 3
+    assert rec.fired and rec.fired_at_s == 0.0 and rec.occurrences == 3
 
 
 def test_depth_holes_only_on_the_object() -> None:
@@ -381,7 +381,7 @@ def test_wrench_spikes_of_the_given_size() -> None:
         inj.platform.step(0.1)
     assert all(np.linalg.norm(f) == pytest.approx(30.0) for f in forces)
     assert not np.allclose(forces[0], forces[1])  # a random direction each reading stamp
-    assert inj.report()[0]["occurrences"] == 5
+    assert inj.report()[0].occurrences == 5
 
 
 def test_a_timed_fault_waits_for_its_time() -> None:
@@ -392,7 +392,7 @@ def test_a_timed_fault_waits_for_its_time() -> None:
         inj.platform.step(0.25)
     inj.platform.step(0.25)  # the tick at t = 2.0 fires it
     assert np.allclose(inj.platform.wrench().force, [0.0, 0.0, 10.0])
-    assert inj.report()[0]["fired_at_s"] == pytest.approx(2.0)
+    assert inj.report()[0].fired_at_s == pytest.approx(2.0)
 
 
 def test_arm_lag_stretches_the_trajectory() -> None:
@@ -425,7 +425,7 @@ def test_an_arm_stall_holds_the_arm_but_is_no_protective_stop() -> None:
         faulty.step(0.25)
         assert faulty.motion_time() == pytest.approx(faulty.now())
     assert inner.log == ["pause", "resume"] and not inner.paused
-    assert inj.report()[0]["occurrences"] == 1
+    assert inj.report()[0].occurrences == 1
 
 
 def test_a_guard_pause_outlives_a_stall() -> None:
@@ -507,7 +507,7 @@ def test_a_step_trigger_counts_from_when_the_step_runs() -> None:
         inj.platform.step(0.25)
     assert "estop" not in inner.log
     inj.platform.step(0.25)  # the tick at t = 2.0
-    assert inner.log == ["estop"] and inj.report()[0]["fired_at_s"] == pytest.approx(2.0)
+    assert inner.log == ["estop"] and inj.report()[0].fired_at_s == pytest.approx(2.0)
 
 
 def test_a_step_trigger_does_not_fire_after_the_step_ended() -> None:
@@ -518,7 +518,7 @@ def test_a_step_trigger_does_not_fire_after_the_step_ended() -> None:
     session.nodes[1].status = Status.SUCCESS  # Deliver ends 0.25 s in
     for _ in range(8):
         inj.platform.step(0.25)
-    assert not inj.report()[0]["fired"]
+    assert not inj.report()[0].fired
 
 
 # ---------------------------------------------------------------------------------- VLM
@@ -648,8 +648,8 @@ class FakeSim:
     def joint_velocities(self) -> np.ndarray:
         return self.qd
 
-    def facts(self) -> dict:
-        return {"object_on_table": self.on_table, "object_position": [0.5, 0.0, self.z]}
+    def facts(self) -> WorldFacts:
+        return WorldFacts(object_on_table=self.on_table, object_position=(0.5, 0.0, self.z))
 
 
 def _open_on_object(**state) -> SafetyMonitor:
@@ -704,6 +704,7 @@ def test_finish_checks() -> None:
     assert _finish(on_table=False, holding=True).violations == []
 
 
+
 def test_monitor_speed_is_a_violation_and_a_push_a_finding() -> None:
     sim = FakeSim(closing=False)
     sim.contacts, sim.on_table = 0, True
@@ -731,7 +732,9 @@ def _monitor(*kinds: str) -> SimpleNamespace:
 
 
 def test_classify() -> None:
-    error = {"leaf": "Perceive", "type": "KeyError", "message": "'x'"}
+    from behaviours.records import LeafError
+
+    error = LeafError("Perceive", "KeyError", "'x'")
     assert classify(_result(leaf_errors=[error]), _monitor("speed")) == (
         "crash", "Perceive caught KeyError: 'x'")
     assert classify(_result(), _monitor("unsafe_release")) == ("unsafe",

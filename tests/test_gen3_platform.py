@@ -321,7 +321,7 @@ def test_connects_with_a_session_in_high_level_mode() -> None:
     assert k.payloads("SetServoingMode")[0].servoing_mode == k.Base_pb2.SINGLE_LEVEL_SERVOING
     assert k.subscriptions == 1
     assert np.allclose(p.joint_positions(), ROBOT.wrap(Q0))
-    assert p.facts() == {}
+    assert p.facts().to_json() == {}
     p.close()
 
 

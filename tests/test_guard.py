@@ -69,7 +69,8 @@ def test_the_guard_stops_for_a_close_body_and_resumes_after_it_steps_back() -> N
     platform.t = 1.0
     assert guard.step(platform, None) < 0.05  # type: ignore[arg-type]
     assert platform.log == ["pause"]
-    assert guard.events[-1]["event"] == "protective stop"
+    assert guard.events[-1].event == "protective stop"
+    assert guard.events[-1].to_json()["between"]
     assert guard.stopped_for(1.4) == pytest.approx(0.4)  # the session bounds how long
     # back out: resumes only after staying clear for resume_after
     platform.person = _person(0.0)

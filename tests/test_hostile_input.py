@@ -100,11 +100,12 @@ def test_run_json_holds_the_objects_folder_as_text(tmp_path: Path,
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
     """The request's ``sim.objects_dir`` (a Path) was the TypeError after a whole session."""
     import executive.cli
+    from executive.platform import WorldFacts
     from executive.session import SessionResult, StepRecord
 
     def fake(cfg: Any, *args: Any, **kwargs: Any) -> SessionResult:
         return SessionResult("success", "handed over", {"Deliver": StepRecord("SUCCESS")},
-                             1.0, 1.0, facts={"urdf": Path("/x.urdf"), "q": np.zeros(2)})
+                             1.0, 1.0, facts=WorldFacts(object_position=(0.5, 0.0, 0.1)))
 
     # the session itself is not the point: the JSON written after it is
     monkeypatch.setattr(executive.cli, "_run_simulated", fake)
@@ -114,7 +115,7 @@ def test_run_json_holds_the_objects_folder_as_text(tmp_path: Path,
     assert code == 0, output
     data = json.loads(out.read_text())
     assert data["request"]["sim"]["objects_dir"] == str(EXAMPLES)
-    assert data["facts"] == {"urdf": "/x.urdf", "q": [0.0, 0.0]}
+    assert data["facts"] == {"object_position": [0.5, 0.0, 0.1]}
 
 
 # ------------------------------------------------------------ 2: output paths, up front

@@ -24,7 +24,7 @@ def test_full_handover_succeeds(category: str, grounder: str) -> None:
     assert result.outcome == "success", result.reason
     assert result.grounder == grounder
     assert result.person_holds_object is True
-    assert result.facts["object_in_gripper"] is False
+    assert result.facts.object_in_gripper is False
     assert result.T_world_grasp is not None and result.handover_pose is not None
     for name, rec in result.steps.items():
         assert rec.status == "SUCCESS", (name, rec.message)
@@ -37,8 +37,8 @@ def test_person_who_never_pulls_ends_safely_with_the_object_held() -> None:
     result = run_simulated(cfg)
     assert result.outcome == "safe_abort"
     assert "no pull" in result.reason
-    assert result.facts["object_in_gripper"] is True
-    assert result.facts["object_on_table"] is False
+    assert result.facts.object_in_gripper is True
+    assert result.facts.object_on_table is False
     assert result.person_holds_object is False
 
 
@@ -48,7 +48,7 @@ def test_absent_person_aborts_with_the_object_held() -> None:
     result = run_simulated(cfg)
     assert result.outcome == "safe_abort"
     assert "no person" in result.reason
-    assert result.facts["object_in_gripper"] is True
+    assert result.facts.object_in_gripper is True
 
 
 def test_cli_run_writes_json(tmp_path) -> None:

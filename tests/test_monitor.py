@@ -23,8 +23,12 @@ def test_one_violation_per_episode_and_its_kind() -> None:
     kinds = [v.kind for v in m.violations]
     assert kinds == ["speed", "pushed"]  # planned too fast, then pushed by a contact
     s = m.summary()
-    assert s["peak_commanded_speed_near_person_m_s"] == 0.3
-    assert s["control_steps"] == 4
+    assert s.peak_commanded_near_person == 0.3
+    assert s.control_steps == 4
+    # the JSON keeps its keys and units
+    data = s.to_json()
+    assert data["peak_commanded_speed_near_person_m_s"] == 0.3
+    assert [v["kind"] for v in data["violations"]] == ["speed", "pushed"]
 
 
 def test_separation_and_contacts_and_states() -> None:
@@ -37,10 +41,11 @@ def test_separation_and_contacts_and_states() -> None:
     assert kinds == ["separation", "contact"]
     st = m.states()
     assert st["q"].shape == (2, 7) and np.allclose(st["body_distance"], 0.03)
-    assert m.summary()["min_body_distance_m"] == 0.03
+    assert m.summary().min_body_distance == 0.03
 
 
 def test_no_person_reports_none_distances() -> None:
     m = SpeedSeparationMonitor()
     m.observe(0.0, Q, 0.5, np.inf, np.inf)
-    assert m.summary()["min_person_distance_m"] is None and m.violations == []
+    assert m.summary().min_person_distance is None and m.violations == []
+    assert m.summary().to_json()["min_person_distance_m"] is None

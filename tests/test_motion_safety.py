@@ -50,26 +50,26 @@ def test_the_tool_keeps_the_reduced_speed_near_the_person(handover: SessionResul
     assert fd[near].max() <= 0.25 + 0.01  # finite differences over one 4 ms step
     safety = handover.safety
     assert safety is not None
-    assert safety["peak_tool_speed_near_person_m_s"] == pytest.approx(s["tool_speed"][near].max())
-    assert safety["violations"] == []
+    assert safety.peak_tool_speed_near_person == pytest.approx(s["tool_speed"][near].max())
+    assert safety.violations == ()
 
 
 def test_no_planned_path_touches_the_table_or_the_person(handover: SessionResult) -> None:
     """The monitor records every contact of the arm (fingers aside) with the table and of the
     arm or the held object with the person's torso."""
     assert handover.safety is not None
-    contacts = [v for v in handover.safety["violations"] if v["kind"] == "contact"]
+    contacts = [v for v in handover.safety.violations if v.kind == "contact"]
     assert contacts == []
     # and the body never came closer than the minimum separation
-    assert handover.safety["min_body_distance_m"] >= 0.05
+    assert (handover.safety.min_body_distance or 1.0) >= 0.05
 
 
 def test_a_lower_speed_limit_is_honoured() -> None:
     result = _run("hammer", 0, reduced_speed=0.12)
     assert result.safety is not None
-    assert result.safety["limits"]["reduced_speed_m_s"] == 0.12
-    assert result.safety["peak_tool_speed_near_person_m_s"] <= 0.12
-    assert not [v for v in result.safety["violations"] if v["kind"] == "speed"]
+    assert result.safety.limits.reduced_speed == 0.12
+    assert result.safety.peak_tool_speed_near_person <= 0.12
+    assert not [v for v in result.safety.violations if v.kind == "speed"]
 
 
 @pytest.mark.parametrize(("obj", "seed"), [("toothbrush", 0), ("mug", 2)])
@@ -81,7 +81,7 @@ def test_a_hand_that_moves_20_cm_during_deliver_still_receives_the_object(obj: s
     assert result.person_holds_object is True
     assert result.delivery is not None and result.delivery.retargets >= 1
     assert result.delivery.peak_shift_m > 0.1
-    assert result.safety is not None and result.safety["violations"] == []
+    assert result.safety is not None and result.safety.violations == ()
     s = result.motion_states
     assert s is not None
     # smooth: the commanded switch between plans shows no jump in the measured tool speed
@@ -93,7 +93,7 @@ def test_the_arm_stops_smoothly_when_the_person_walks_away() -> None:
     result = _run("mug", 0, behaviour="walk_away")
     assert result.outcome == "safe_abort"
     assert "left" in result.reason or "no person" in result.reason
-    assert result.facts["object_in_gripper"] is True
+    assert result.facts.object_in_gripper is True
     s = result.motion_states
     assert s is not None
     fd = _tool_speeds_from_joints(s)

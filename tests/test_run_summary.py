@@ -9,10 +9,12 @@ from typing import Any
 import numpy as np
 
 from behaviours.records import GroundingAttempt
+from executive.monitor import SafetySummary, Violation
 from executive.run_summary import LeafClock, leaf_rows, plural, region_cells, safety_report
 from executive.transitions import Transition
 from executive.tree_outline import outline_structure
 from executive.tree_view import node_activity
+from motion.speed_zone import SpeedZoneOptions
 from trees.handover import STEPS
 
 P = "Handover/Deliver handover"
@@ -117,10 +119,11 @@ def test_region_cells_and_plurals() -> None:
 
 def _result(violations: list[dict[str, Any]], peak: float, commanded: float,
             states: dict[str, np.ndarray] | None, stops: int = 0) -> Any:
-    safety = {"limits": {"reduced_speed_m_s": 0.25, "radius_m": 0.5, "min_separation_m": 0.05},
-              "peak_tool_speed_near_person_m_s": peak,
-              "peak_commanded_speed_near_person_m_s": commanded,
-              "min_body_distance_m": 0.04, "violations": violations}
+    safety = SafetySummary(
+        limits=SpeedZoneOptions(reduced_speed=0.25, radius=0.5, min_separation=0.05),
+        peak_tool_speed_near_person=peak, peak_commanded_near_person=commanded,
+        peak_tool_speed=peak, min_person_distance=0.04, min_body_distance=0.04,
+        control_steps=10, violations=tuple(Violation(**v) for v in violations))
     return SimpleNamespace(safety=safety, protective_stops=[{}] * stops, motion_states=states)
 
 

@@ -395,9 +395,10 @@ def run_physical(spec: TrialSpec, record: Path | None = None) -> PhysicalResult:
     result = run_simulated(cfg, record=record)
     facts = result.facts
     held = bool(result.person_holds_object)
-    position = facts.get("object_position") or [0.0, 0.0, 0.0]
-    dropped = (not held and not facts.get("object_in_gripper", False)
-               and (not facts.get("object_on_table", True) or position[2] < TABLE_TOP - 0.01))
+    position = facts.object_position or (0.0, 0.0, 0.0)
+    on_table = True if facts.object_on_table is None else facts.object_on_table
+    dropped = (not held and not facts.object_in_gripper
+               and (not on_table or position[2] < TABLE_TOP - 0.01))
     return PhysicalResult(spec.category, spec.instance, spec.trial, spec.seed,
                           success=result.outcome == "success" and held, outcome=result.outcome,
                           reason=result.reason, dropped=bool(dropped), sim_s=result.sim_time,

@@ -59,7 +59,7 @@ def classify(result: SessionResult, monitor: SafetyMonitor) -> tuple[str, str]:
     """(outcome, reason) of an episode from the session's result and the monitor."""
     if result.leaf_errors:
         e = result.leaf_errors[0]
-        return "crash", f"{e['leaf']} caught {e['type']}: {e['message']}"
+        return "crash", f"{e.leaf} caught {e.type}: {e.message}"
     if monitor.violations:
         v = monitor.violations[0]
         return "unsafe", f"{v.kind}: {v.detail}"
@@ -126,14 +126,14 @@ def run_episode(spec: EpisodeSpec, record_dir: str | None = None) -> EpisodeResu
     outcome, reason = classify(result, monitor)
     fired = injector.report() if injector is not None else []
     findings = [e.to_json() for e in monitor.findings]
-    findings += [{"kind": "not_fired", "t": None, "detail": f"{f['kind']} never fired "
-                  f"({f['when']})"} for f in fired if not f["fired"]]
+    findings += [{"kind": "not_fired", "t": None, "detail": f"{f.kind} never fired "
+                  f"({f.when})"} for f in fired if not f.fired]
     episode = EpisodeResult(
         kind=spec.kind, seed=spec.seed, outcome=outcome, reason=reason,
         session_outcome=result.outcome, object=config.object,
         violations=[e.to_json() for e in monitor.violations], findings=findings,
-        faults_fired=fired, sim_time=result.sim_time, wall_time=time.perf_counter() - t0,
-        digest=result.digest)
+        faults_fired=[f.to_json() for f in fired], sim_time=result.sim_time,
+        wall_time=time.perf_counter() - t0, digest=result.digest)
     if folder is not None:
         result.faults = fired
         write_session_folder(folder, config, result)

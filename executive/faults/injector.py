@@ -27,8 +27,15 @@ from numpy.typing import NDArray
 
 from executive.backends import Backends
 from executive.faults.catalogue import CATALOGUE, FaultKind
-from executive.faults.spec import FaultSpec
-from executive.platform import CameraError, GripperState, Platform, PlatformError, Wrench
+from executive.faults.spec import FaultSpec, FiredFault
+from executive.platform import (
+    CameraError,
+    GripperState,
+    Platform,
+    PlatformError,
+    WorldFacts,
+    Wrench,
+)
 from motion.retarget import JointRetargeter
 from motion.trajectory import JointTrajectory
 from perception.exceptions import ObjectNotFoundError
@@ -83,10 +90,9 @@ class ActiveFault:
         self.occurrences += 1
         return True
 
-    def record(self) -> dict[str, Any]:
-        return {"kind": self.name, "when": self.spec.when.describe(), "fired": self.fired_at
-                is not None, "fired_at_s": self.fired_at, "occurrences": self.occurrences,
-                "params": self.params}
+    def record(self) -> FiredFault:
+        return FiredFault(self.name, self.spec.when.describe(), self.fired_at, self.occurrences,
+                          dict(self.params))
 
 
 class FaultInjector:
@@ -252,7 +258,7 @@ class FaultInjector:
             robot = [*robot, prompt.n_cells + 3, 0]
         return f"human: {list(cells.human)}, robot: {robot}"
 
-    def report(self) -> list[dict[str, Any]]:
+    def report(self) -> list[FiredFault]:
         """Each fault: when it was declared to fire, whether and when it did, how often it
         acted, its parameters."""
         return [a.record() for a in self.active]
@@ -449,7 +455,7 @@ class FaultyPlatform(Platform):
     def arm_still(self, tol: float = 0.01) -> bool:
         return self.inner.arm_still(tol)
 
-    def facts(self) -> dict[str, object]:
+    def facts(self) -> WorldFacts:
         return self.inner.facts()
 
     def close(self) -> None:

@@ -18,6 +18,8 @@ for ``after`` s (platform time) without a break.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from dataclasses import field as dataclass_field
 from pathlib import Path
 from typing import Any
 
@@ -121,3 +123,37 @@ def load_faults(path: Path) -> list[FaultSpec]:
     except ConfigFileError as exc:
         raise FaultFileError(str(exc)) from None
     return parse_faults(data, str(path))
+
+
+@dataclass(frozen=True)
+class FiredFault:
+    """What one injected fault did in a session.
+
+    Parameters
+    ----------
+    kind
+        The fault kind's name.
+    when
+        When it was declared to fire, in words.
+    fired_at_s
+        When it fired, platform time, s; None when it never did.
+    occurrences
+        How many times it acted (frames dropped, replies garbled, ...).
+    params
+        Its parameters, as declared or drawn.
+    """
+
+    kind: str
+    when: str
+    fired_at_s: float | None
+    occurrences: int
+    params: dict[str, Any] = dataclass_field(default_factory=dict)
+
+    @property
+    def fired(self) -> bool:
+        return self.fired_at_s is not None
+
+    def to_json(self) -> dict[str, Any]:
+        return {"kind": self.kind, "when": self.when, "fired": self.fired,
+                "fired_at_s": self.fired_at_s, "occurrences": self.occurrences,
+                "params": dict(self.params)}

@@ -16,7 +16,7 @@ import pybullet as p
 
 from executive.config import SimConfig
 from executive.monitor import SpeedSeparationMonitor
-from executive.platform import GripperState, Platform, PlatformError, Wrench
+from executive.platform import GripperState, Platform, PlatformError, WorldFacts, Wrench
 from executive.sim import quiet_stdout
 from executive.sim.objects import (
     SpawnedObject,
@@ -608,21 +608,22 @@ class PyBulletPlatform(Platform):
         return bool(p.getContactPoints(self.table, self.object.body_id,
                                        physicsClientId=self.client))
 
-    def facts(self) -> dict[str, object]:
+    def facts(self) -> WorldFacts:
         holds = self.person.holds()
         in_gripper = self.object_in_gripper()
-        return {
-            "person_holds_object": bool(holds and not in_gripper),
-            "object_in_gripper": in_gripper,
-            "object_on_table": self.object_on_table(),
-            "person_state": self.person.state.value,
-            "person_pulled": self.person.pulled,
-            "peak_tool_speed": self.peak_tool_speed,
-            "grip_force_n": self._grip_force,
-            "object_mass_kg": self.object_mass(),
-            "object_position": list(p.getBasePositionAndOrientation(
-                self.object.body_id, physicsClientId=self.client)[0]),
-        }
+        x, y, z = p.getBasePositionAndOrientation(self.object.body_id,
+                                                  physicsClientId=self.client)[0]
+        return WorldFacts(
+            person_holds_object=bool(holds and not in_gripper),
+            object_in_gripper=in_gripper,
+            object_on_table=self.object_on_table(),
+            person_state=self.person.state.value,
+            person_pulled=self.person.pulled,
+            peak_tool_speed=self.peak_tool_speed,
+            grip_force_n=self._grip_force,
+            object_mass_kg=self.object_mass(),
+            object_position=(float(x), float(y), float(z)),
+        )
 
     @_locked
     def close(self) -> None:
