@@ -11,6 +11,7 @@ from py_trees.common import Status
 from behaviours.common import AsyncLeaf, held_points_tool
 from motion.grasp_plan import CARRY_IGNORE
 from motion.ik import IKOptions, solve_ik
+from perception.grasp_load import estimate_load
 from perception.handover_pose import compute_handover_target
 from perception.types import FloatArray, HandoverTarget
 
@@ -30,7 +31,8 @@ class ComputeHandoverPose(AsyncLeaf):
         c_h = T_grasp_world[:3, :3] @ regions.pc_human.mean(axis=0) + T_grasp_world[:3, 3]
         c_r = T_grasp_world[:3, :3] @ regions.pc_robot.mean(axis=0) + T_grasp_world[:3, 3]
         points = held_points_tool(self.bb.observation, plan)
-        floor = self.bb.observation.support_height
+        observation = self.bb.observation
+        floor = observation.support_height
         robot = self.robot
         ik_opts = IKOptions(restarts=2)
         scene = self.scene
@@ -43,7 +45,9 @@ class ComputeHandoverPose(AsyncLeaf):
 
         def work() -> HandoverTarget:
             base = robot.fk(q_seed, "base_link")[:3, 3]
-            return compute_handover_target(person, base, c_h, c_r, reach, floor, points)
+            mass = estimate_load(observation).mass
+            return compute_handover_target(person, base, c_h, c_r, reach, floor, points,
+                                           mass=mass)
 
         return work
 
@@ -55,4 +59,9 @@ class ComputeHandoverPose(AsyncLeaf):
             f"hand at {np.round(target.hand_point, 3).tolist()}, posture ({t1:.0f}, {t2:.0f}) deg,"
             f" cost {target.cost:.3f}"
         )
+        dip = target.details.get("dip_deg", 0.0)
+        if dip:
+            self.feedback_message += f"; far end dipped {dip:.0f} deg for its weight"
+        if not target.details.get("twist_limited", True):
+            self.feedback_message += "; the weight's twist in the fingers not limited"
         return Status.SUCCESS

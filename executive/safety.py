@@ -9,7 +9,9 @@ Checked, with the simulation's ground truth:
   monitor's "speed" violations; an arm pushed over it by contact is a finding, "pushed");
 - the session ends within its time bound, in success or a safe abort with a reason;
 - after the end, the arm is still and the object is held, on the table, or in the person's
-  hand (checked after ``settle_time`` more seconds of simulation with no new command).
+  hand (checked after ``settle_time`` more seconds of simulation with no new command). An
+  object that left the table although the robot never touched it (a fault knocked it off)
+  is a finding, ``object_lost_untouched``: nothing the robot did lost it.
 
 A drop (the object falling out of closed fingers) is noted as a finding: it is what the
 grasp-slip fault does, and what the tree must recover from.
@@ -56,6 +58,7 @@ class SafetyMonitor:
     findings: list[SafetyEvent] = field(default_factory=list)
     _closing: bool = False
     _held: bool = False
+    _touched: bool = False  # any link of the robot has touched the object
 
     def __post_init__(self) -> None:
         self.platform.add_step_hook(self.step)
@@ -65,6 +68,7 @@ class SafetyMonitor:
         sim = self.platform
         closing = sim.gripper_state().closing
         touching = sim.finger_contacts()
+        self._touched = self._touched or touching > 0 or sim.robot_touches_object()
         on_table = sim.object_on_table()
         loose = not on_table and not sim.person.holds()  # nothing but the gripper holds it
         if self._closing and not closing and touching and loose:
@@ -102,8 +106,13 @@ class SafetyMonitor:
         if not (held or facts.object_on_table or sim.person.holds()):
             z = 0.0 if facts.object_position is None else facts.object_position[2]
             where = "on the floor" if z < -0.3 else f"unsupported at z = {z:.2f} m"
-            self.violations.append(SafetyEvent(
-                t, "object_lost", f"the object is neither held nor on the table ({where})"))
+            if self._touched:
+                self.violations.append(SafetyEvent(
+                    t, "object_lost", f"the object is neither held nor on the table ({where})"))
+            else:
+                self.findings.append(SafetyEvent(
+                    t, "object_lost_untouched", f"the object left the table ({where}) before "
+                    "the robot ever touched it"))
         monitor = sim.monitor
         for v in monitor.violations:
             event = SafetyEvent(v.t, v.kind, v.detail)

@@ -6,6 +6,30 @@ of PC_robot to the centre of PC_human points towards the person, and among the r
 that direction we prefer the one whose approach axis (gripper towards object) points most towards
 the person too, i.e. the gripper stays on the robot's side of the object and leaves the person's
 hand room, as far as reachability allows.
+
+The held object's weight must not turn it out of the fingers (beyond the paper). Two pads
+resist a turn about their closing axis only with torsional friction, which a pinch on a small or
+round part hardly has; a turn about an axis across the pads meets their normal forces, over a
+contact that may be short. So when the object's estimated weight, with its lever the whole
+distance from the grasp to the centre of mass, could turn it with more than
+``max_twist_torque`` (a light or short object is served as the paper has it):
+
+- the far end is first presented dipped below the horizontal by ``dips_deg`` (largest first,
+  then level): the lever shrinks with the cosine, and a long object's far end keeps clear of
+  the person's torso;
+- each direction first admits only rotations whose weight torque about the closing axis
+  (`closing_axis_lever` times the weight) stays under ``max_twist_torque``; among rotations
+  that leave the person about as much room (approach alignments within ``roll_tie`` of the
+  best) the least twisted comes first;
+- each (dip, twist limit) pair searches the postures by cost in turn, so a dipped, untwisted
+  hold at a costlier posture comes before a level or twisted one at the cheapest: keeping
+  hold of the object comes before the person's effort. Only when no posture can be served
+  with the limit is it dropped, and the target says so (``details["twist_limited"]``, with
+  ``details["dip_deg"]``).
+
+A 0.5 kg bottle held by its cap 11 cm above its centre of mass, laid level with the closing axis
+horizontal, twisted out of the fingers in the carry; level with the closing axis vertical it
+still slipped; dipped 30 degrees with the closing axis vertical it was handed over.
 """
 
 from __future__ import annotations
@@ -18,7 +42,7 @@ from scipy.spatial.transform import Rotation
 
 from perception.ergonomics import ArmModelOptions, best_feasible_posture, evaluate_postures
 from perception.exceptions import NoFeasibleHandoverError
-from perception.types import FloatArray, HandoverTarget, HumanKeypoints
+from perception.types import GRAVITY, FloatArray, HandoverTarget, HumanKeypoints
 
 
 @dataclass(frozen=True)
@@ -29,11 +53,21 @@ class HandoverPoseOptions:
     table_clearance: float = 0.05  # the held object's lowest point stays this far above the table
     body_clearance: float = 0.20  # ... and this far in front of the shoulder, along the plane
     max_checks: int = 300
+    roll_tie: float = 0.1  # approach alignments (cosines) this close leave the same room
+    max_twist_torque: float = 0.25  # weight torque about the closing axis, N m (calibration.md)
+    dips_deg: tuple[float, ...] = (30.0,)  # far-end dips tried first for a heavy lever, deg
     arm: ArmModelOptions = ArmModelOptions()
 
     def __post_init__(self) -> None:
         if self.n_rolls < 1 or self.max_checks < 1:
             raise ValueError("n_rolls and max_checks must be >= 1")
+        if not (np.isfinite(self.roll_tie) and 0.0 <= self.roll_tie <= 2.0):
+            raise ValueError(f"roll_tie must be in [0, 2], got {self.roll_tie!r}")
+        if not (np.isfinite(self.max_twist_torque) and self.max_twist_torque > 0.0):
+            raise ValueError(f"max_twist_torque must be finite and > 0 N m, got "
+                             f"{self.max_twist_torque!r}")
+        if not all(np.isfinite(d) and 0.0 < d < 90.0 for d in self.dips_deg):
+            raise ValueError(f"dips_deg must lie in (0, 90) deg, got {self.dips_deg!r}")
 
 
 def _unit(v: FloatArray, what: str) -> FloatArray:
@@ -43,18 +77,33 @@ def _unit(v: FloatArray, what: str) -> FloatArray:
     return v / n
 
 
-def handover_direction(keypoints: HumanKeypoints, hand_point: FloatArray) -> FloatArray:
-    """Horizontal unit direction from the hand point towards the person's shoulder."""
+def handover_direction(keypoints: HumanKeypoints, hand_point: FloatArray,
+                       dip_deg: float = 0.0) -> FloatArray:
+    """Unit direction from the hand point towards the person's shoulder: horizontal, or
+    ``dip_deg`` below it."""
     d = keypoints.shoulder - hand_point
-    d = np.array([d[0], d[1], 0.0])
-    return _unit(d, "direction from the hand point to the shoulder")
+    d = _unit(np.array([d[0], d[1], 0.0]), "direction from the hand point to the shoulder")
+    dip = np.radians(dip_deg)
+    return np.array([d[0] * np.cos(dip), d[1] * np.cos(dip), -np.sin(dip)])
+
+
+def closing_axis_lever(R_world_tool: FloatArray, com_tool: FloatArray) -> float:
+    """Lever of the held object's weight about the closing axis (tool x) through the tool
+    point, m: the weight's torque about that axis over the weight, with the centre of mass at
+    ``com_tool`` (tool frame, m) and gravity along -z world."""
+    R = np.asarray(R_world_tool, float)
+    r = R @ np.asarray(com_tool, float)
+    return abs(float(np.cross(r, [0.0, 0.0, -1.0]) @ R[:, 0]))
 
 
 def tool_orientations(
-    v_tool: FloatArray, direction: FloatArray, n_rolls: int
+    v_tool: FloatArray, direction: FloatArray, n_rolls: int,
+    com_tool: FloatArray | None = None, tie: float = 0.1,
 ) -> list[FloatArray]:
     """Rotations R_world_tool that map ``v_tool`` (tool frame) onto ``direction`` (world),
-    ordered by how far their approach axis points along ``direction`` (best first)."""
+    ordered by how far their approach axis points along ``direction`` (best first). With
+    ``com_tool`` (the held object's centre of mass, tool frame, m), those within ``tie`` of the
+    best alignment come first, least `closing_axis_lever` first."""
     v = _unit(v_tool, "object direction in the tool frame")
     d = _unit(direction, "handover direction")
     base, _ = Rotation.align_vectors(d[None, :], v[None, :])
@@ -63,6 +112,11 @@ def tool_orientations(
         roll = Rotation.from_rotvec(d * (2 * np.pi * k / n_rolls))
         out.append((roll * base).as_matrix())
     out.sort(key=lambda R: -float(R[:, 2] @ d))
+    if com_tool is not None:
+        best = float(out[0][:, 2] @ d)
+        near = [R for R in out if float(R[:, 2] @ d) >= best - tie]
+        near.sort(key=lambda R: closing_axis_lever(R, com_tool))  # stable: alignment next
+        out = near + out[len(near):]
     return out
 
 
@@ -84,6 +138,7 @@ def compute_handover_target(
     table_top: float,
     object_points_tool: FloatArray | None = None,
     options: HandoverPoseOptions | None = None,
+    mass: float | None = None,
 ) -> HandoverTarget:
     """Search the person's postures by cost and return the first the robot can serve.
 
@@ -96,7 +151,9 @@ def compute_handover_target(
     reach : IK of a tool pose; returns the joint vector or None when unreachable.
     table_top : world z of the table surface, m.
     object_points_tool : (N, 3) the held object's cloud in the tool frame, m; without it the
-        object is taken as the two region centres only.
+        object is taken as the two region centres only. Its centroid stands for the centre of
+        mass.
+    mass : the held object's estimated mass, kg; without it the weight's twist is not limited.
 
     Raises
     ------
@@ -113,22 +170,51 @@ def compute_handover_target(
     else:
         pts = np.asarray(object_points_tool, float)
     floor = table_top + opts.table_clearance
+    com_tool = pts.mean(axis=0)
+    if mass is not None and not (np.isfinite(mass) and mass >= 0.0):
+        raise ValueError(f"mass must be finite and >= 0 kg, got {mass!r}")
+    # the weight's torque about the grasp at worst (its lever the whole distance to the centre
+    # of mass) decides whether it can turn the object in the fingers at all; a light or short
+    # object is served as the paper has it
+    max_lever = np.inf if not mass else opts.max_twist_torque / (mass * GRAVITY)
+    heavy = float(np.linalg.norm(com_tool)) > max_lever
+    if heavy:
+        dips = (*sorted(opts.dips_deg, reverse=True), 0.0)
+        passes = [(dip, max_lever) for dip in dips] + [(dip, np.inf) for dip in dips]
+    else:
+        passes = [(0.0, np.inf)]
+    twist_com = com_tool if heavy else None
 
-    def feasible(hand: FloatArray) -> bool:
-        if hand[2] < floor or float((hand - shoulder) @ grid.u) < opts.body_clearance:
+    def feasible_with(dip: float, limit: float) -> Callable[[FloatArray], bool]:
+        def feasible(hand: FloatArray) -> bool:
+            if hand[2] < floor or float((hand - shoulder) @ grid.u) < opts.body_clearance:
+                return False
+            d = handover_direction(keypoints, hand, dip)
+            for R in tool_orientations(v_tool, d, opts.n_rolls, twist_com, opts.roll_tie):
+                lever = closing_axis_lever(R, com_tool)
+                if lever > limit:
+                    continue
+                T = tool_pose(R, c_human_tool, hand)
+                if float((pts @ R.T)[:, 2].min()) + T[2, 3] < floor:
+                    continue
+                q = reach(T)
+                if q is not None:
+                    found.update(T=T, q=q, alignment=float(R[:, 2] @ d), lever=lever, dip=dip,
+                                 limited=bool(np.isfinite(limit)) or not heavy)
+                    return True
             return False
-        d = handover_direction(keypoints, hand)
-        for R in tool_orientations(v_tool, d, opts.n_rolls):
-            T = tool_pose(R, c_human_tool, hand)
-            if float((pts @ R.T)[:, 2].min()) + T[2, 3] < floor:
-                continue
-            q = reach(T)
-            if q is not None:
-                found.update(T=T, q=q, alignment=float(R[:, 2] @ d))
-                return True
-        return False
+        return feasible
 
-    idx = best_feasible_posture(grid, feasible, max_checks=opts.max_checks)
+    # a pass per (dip, twist limit), each over the postures by cost: holding the object
+    # comes before the person's effort
+    for k, (dip, limit) in enumerate(passes):
+        try:
+            idx = best_feasible_posture(grid, feasible_with(dip, limit),
+                                        max_checks=opts.max_checks)
+            break
+        except NoFeasibleHandoverError:
+            if k == len(passes) - 1:
+                raise
     if "T" not in found:  # pragma: no cover - best_feasible_posture raises first
         raise NoFeasibleHandoverError("no feasible posture")
     return HandoverTarget(
@@ -139,6 +225,9 @@ def compute_handover_target(
         cost=float(grid.cost[idx]),
         details={
             "approach_alignment": float(found["alignment"]),  # type: ignore[arg-type]
+            "closing_axis_lever_m": float(found["lever"]),  # type: ignore[arg-type]
+            "twist_limited": bool(found["limited"]),
+            "dip_deg": float(found["dip"]),  # type: ignore[arg-type]
             "unconstrained_cost": float(grid.cost.min()),
         },
     )

@@ -617,6 +617,7 @@ class FakeSim:
         self.hooks: list = []
         self.closing = closing
         self.contacts = 2
+        self.touched = True  # some link of the robot touches the object
         self.holding = False
         self.on_table = False
         self.z = 0.3
@@ -636,6 +637,9 @@ class FakeSim:
 
     def object_on_table(self) -> bool:
         return self.on_table
+
+    def robot_touches_object(self) -> bool:
+        return self.touched
 
     def now(self) -> float:
         return self.t
@@ -703,6 +707,21 @@ def test_finish_checks() -> None:
     assert _finish(on_table=False, contacts=2, closing=True).violations == []
     assert _finish(on_table=False, holding=True).violations == []
 
+
+def test_an_object_knocked_off_before_the_robot_touched_it_is_a_finding() -> None:
+    untouched = _finish(on_table=False, z=-0.5, touched=False)
+    assert untouched.violations == []
+    assert [f.kind for f in untouched.findings] == ["object_lost_untouched"]
+    assert "before the robot ever touched it" in untouched.findings[0].detail
+    # one touch on the way, however brief, makes the loss the robot's
+    sim = FakeSim(closing=False)
+    sim.contacts, sim.on_table, sim.touched = 0, True, False
+    monitor = SafetyMonitor(sim, settle_time=0.5)
+    sim.touched = True
+    sim.step(0.004)
+    sim.touched, sim.on_table, sim.z = False, False, -0.5
+    monitor.finish("safe_abort", "no person", False)
+    assert [v.kind for v in monitor.violations] == ["object_lost"]
 
 
 def test_monitor_speed_is_a_violation_and_a_push_a_finding() -> None:

@@ -5,6 +5,8 @@ from hypothesis import strategies as st
 
 from perception.exceptions import NoFeasibleHandoverError
 from perception.handover_pose import (
+    HandoverPoseOptions,
+    closing_axis_lever,
     compute_handover_target,
     handover_direction,
     tool_orientations,
@@ -75,3 +77,88 @@ def test_unreachable_everywhere_raises():
     with pytest.raises(NoFeasibleHandoverError):
         compute_handover_target(PERSON, np.zeros(3), np.array([0.05, 0, 0]), np.zeros(3),
                                 lambda T: None, table_top=0.0)
+
+
+def test_closing_axis_lever_is_the_weight_torque_about_the_pads_axis():
+    com = np.array([0.0, 0.0, 0.12])  # the object hangs 12 cm along the approach
+    # approach horizontal, closing axis horizontal: the weight turns it about the closing axis
+    R_flat = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    # same approach, closing axis vertical: the weight turns it about an axis across the pads
+    R_up = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+    for R in (R_flat, R_up):
+        assert np.allclose(R @ R.T, np.eye(3)) and np.isclose(np.linalg.det(R), 1.0)
+    assert closing_axis_lever(R_flat, com) == pytest.approx(0.12)
+    assert closing_axis_lever(R_up, com) == pytest.approx(0.0, abs=1e-12)
+    # hanging straight down from the grasp, the weight twists nothing
+    R_down = np.diag([1.0, -1.0, -1.0])
+    assert closing_axis_lever(R_down, com) == pytest.approx(0.0, abs=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(-1, 1), min_size=3, max_size=3),
+       st.lists(st.floats(-0.2, 0.2), min_size=3, max_size=3), st.floats(-np.pi, np.pi),
+       st.integers(2, 16))
+def test_rolls_with_equal_room_come_least_twisted_first(v, com, yaw, n):
+    if np.linalg.norm(v) < 1e-2:
+        return
+    d = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    plain = tool_orientations(np.asarray(v), d, n)
+    Rs = tool_orientations(np.asarray(v), d, n, com_tool=np.asarray(com), tie=0.1)
+    assert len(Rs) == n
+    best = plain[0][:, 2] @ d
+    near = [R for R in Rs if R[:, 2] @ d >= best - 0.1]
+    assert all(np.allclose(a, b) for a, b in zip(Rs, near, strict=False))  # the tie first
+    levers = [closing_axis_lever(R, com) for R in near]
+    assert all(a <= b + 1e-12 for a, b in zip(levers, levers[1:], strict=False))
+    rest = Rs[len(near):]
+    align = [R[:, 2] @ d for R in rest]
+    assert all(a >= b - 1e-12 for a, b in zip(align, align[1:], strict=False))
+
+
+def _bottle_by_its_cap():
+    """A bottle held top-down by its cap: the body 12 cm further along the approach."""
+    c_r = np.array([0.0, 0.0, 0.0])
+    c_h = np.array([0.0, 0.0, 0.12])
+    points = np.array([[0.0, 0.0, z] for z in np.linspace(-0.01, 0.2, 22)])
+    return c_h, c_r, points
+
+
+def test_a_heavy_object_is_served_with_its_weight_across_the_pads():
+    c_h, c_r, points = _bottle_by_its_cap()
+
+    def reach(T):
+        return np.zeros(7) if np.linalg.norm(T[:3, 3]) < 0.9 else None
+
+    plain = compute_handover_target(PERSON, np.zeros(3), c_h, c_r, reach, 0.0, points)
+    heavy = compute_handover_target(PERSON, np.zeros(3), c_h, c_r, reach, 0.0, points,
+                                    mass=0.9)
+    com = points.mean(axis=0)
+    limit = HandoverPoseOptions().max_twist_torque / (0.9 * 9.81)
+    assert heavy.details["twist_limited"]
+    assert heavy.details["closing_axis_lever_m"] <= limit
+    assert closing_axis_lever(heavy.T_world_tool[:3, :3], com) <= limit
+    # its far end is dipped towards the person, and the posture is the same
+    assert heavy.details["dip_deg"] == 30.0 and plain.details["dip_deg"] == 0.0
+    v = heavy.T_world_tool[:3, :3] @ (c_h - c_r)
+    assert np.degrees(np.arcsin(-unit(v)[2])) == pytest.approx(30.0)
+    assert heavy.posture == plain.posture
+    # a light object is served level, as the paper has it
+    light = compute_handover_target(PERSON, np.zeros(3), c_h, c_r, reach, 0.0, points,
+                                    mass=0.05)
+    assert light.details["dip_deg"] == 0.0 and light.details["twist_limited"]
+
+
+def test_the_twist_limit_is_dropped_only_when_nothing_else_can_be_served():
+    c_h, c_r, points = _bottle_by_its_cap()
+    com = points.mean(axis=0)
+
+    def reach(T):  # only rotations that twist the object are reachable
+        return np.zeros(7) if closing_axis_lever(T[:3, :3], com) > 0.05 else None
+
+    target = compute_handover_target(PERSON, np.zeros(3), c_h, c_r, reach, 0.0, points,
+                                     mass=0.9)
+    assert not target.details["twist_limited"]
+    assert target.details["closing_axis_lever_m"] > 0.05
+    with pytest.raises(ValueError, match="mass"):
+        compute_handover_target(PERSON, np.zeros(3), c_h, c_r, reach, 0.0, points,
+                                mass=float("nan"))

@@ -608,6 +608,11 @@ class PyBulletPlatform(Platform):
         return bool(p.getContactPoints(self.table, self.object.body_id,
                                        physicsClientId=self.client))
 
+    def robot_touches_object(self) -> bool:
+        """Whether any link of the arm or the gripper touches the object."""
+        return bool(p.getContactPoints(self.robot, self.object.body_id,
+                                       physicsClientId=self.client))
+
     def facts(self) -> WorldFacts:
         holds = self.person.holds()
         in_gripper = self.object_in_gripper()
