@@ -22,7 +22,7 @@ from concurrent.futures import ProcessPoolExecutor
 def _episode(args: tuple[str, int, str, str, str]) -> tuple[str, int, str, str, str, float,
                                                           tuple[float, float], int, int]:
     from executive.config import PersonConfig, SessionConfig, SimConfig
-    from executive.session import run_simulated
+    from executive.sim.session import run_simulated
 
     category, seed, grounder, grasps, person = args
     t0 = time.perf_counter()

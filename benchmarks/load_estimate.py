@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from executive.config import SessionConfig  # noqa: E402
-from executive.session import simulated_session  # noqa: E402
+from executive.sim.session import simulated_session  # noqa: E402
 from perception.grasp_load import estimate_load  # noqa: E402
 
 

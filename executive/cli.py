@@ -363,9 +363,10 @@ def _plural(n: int, word: str) -> str:
 
 def _run_simulated(cfg: Any, record: Path | None, progress: Any, viewer: bool,
                    fault_specs: list[Any], leaf_clock: Any) -> Any:
-    """`executive.session.run_simulated`, with the leaf clock on the tree before its first
+    """`executive.sim.session.run_simulated`, with the leaf clock on the tree before its first
     tick."""
-    from executive.session import run_recorded, simulated_session
+    from executive.session import run_recorded
+    from executive.sim.session import simulated_session
 
     if fault_specs:
         from executive.faults.episode import configure

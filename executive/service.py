@@ -71,14 +71,10 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from executive.config import PersonBehaviour, SessionConfig
 from executive.live_view import LiveView, jpeg
 from executive.run_summary import LeafClock, leaf_rows
-from executive.session import (
-    Session,
-    SessionResult,
-    new_session_id,
-    simulated_session,
-    write_session_folder,
-)
+from executive.session import Session, new_session_id
+from executive.session_result import SessionResult, write_session_folder
 from executive.sim.objects import CATEGORIES, instances_of
+from executive.sim.session import simulated_session
 from executive.transitions import node_path, tree_structure
 from executive.tree_view import (
     ActivityCounter,

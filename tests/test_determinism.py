@@ -15,7 +15,7 @@ import pytest
 from typer.testing import CliRunner
 
 from executive.config import SessionConfig
-from executive.session import run_simulated
+from executive.sim.session import run_simulated
 from executive.transitions import read_transitions
 
 pytestmark = pytest.mark.integration

@@ -23,7 +23,7 @@ from executive.faults.spec import FaultFileError, FaultSpec, Trigger, load_fault
 from executive.monitor import SpeedSeparationMonitor, Violation
 from executive.platform import CameraError, GripperState, Platform, WorldFacts, Wrench
 from executive.safety import SafetyMonitor
-from executive.session import SessionResult
+from executive.session_result import SessionResult
 from executive.transitions import Transition
 from motion.trajectory import JointTrajectory
 from perception.exceptions import ObjectNotFoundError

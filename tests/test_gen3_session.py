@@ -402,7 +402,7 @@ def test_the_simulation_tree_file_runs_on_the_gen3_platform_to_its_first_motion(
     import perception.real_detection as real_detection
     import trees.handover as handover
     from executive.gen3.platform import Gen3Platform
-    from executive.session import simulated_session
+    from executive.sim.session import simulated_session
 
     loaded: list[Path] = []
     load_tree = handover.load_tree

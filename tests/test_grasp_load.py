@@ -142,7 +142,7 @@ def _pad_forces(pad_force: float, control: str) -> list[float]:
     import pybullet as p
 
     from executive.config import SessionConfig
-    from executive.session import simulated_session
+    from executive.sim.session import simulated_session
 
     config = SessionConfig(object="mug", seed=0)
     config = config.model_copy(update={"sim": config.sim.model_copy(

@@ -48,13 +48,13 @@ def nothing_starts(monkeypatch: pytest.MonkeyPatch) -> None:
     import executive.faults.campaign
     import executive.runner
     import executive.service
-    import executive.session
+    import executive.sim.session
     import executive.sim.snapshot
 
     def started(*args: Any, **kwargs: Any) -> None:
         raise Started("started before the input was checked")
 
-    for module, name in ((executive.session, "run_simulated"),
+    for module, name in ((executive.sim.session, "run_simulated"),
                          (executive.faults.campaign, "run_campaign"),
                          (executive.runner, "run_episodes"),
                          (executive.bench.ablation, "run_ablation"),
@@ -101,7 +101,7 @@ def test_run_json_holds_the_objects_folder_as_text(tmp_path: Path,
     """The request's ``sim.objects_dir`` (a Path) was the TypeError after a whole session."""
     import executive.cli
     from executive.platform import WorldFacts
-    from executive.session import SessionResult, StepRecord
+    from executive.session_result import SessionResult, StepRecord
 
     def fake(cfg: Any, *args: Any, **kwargs: Any) -> SessionResult:
         return SessionResult("success", "handed over", {"Deliver": StepRecord("SUCCESS")},

@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from executive.config import PersonConfig, SessionConfig, SimConfig
-from executive.session import run_simulated
+from executive.sim.session import run_simulated
 
 pytestmark = pytest.mark.integration
 

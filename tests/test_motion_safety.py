@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from executive.config import MotionConfig, PersonConfig, SessionConfig, SimConfig
-from executive.session import SessionResult, run_simulated
+from executive.session_result import SessionResult
+from executive.sim.session import run_simulated
 from motion.robot import RobotModel
 
 pytestmark = pytest.mark.integration

@@ -15,25 +15,25 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from perception.exceptions import DetectorUnavailableError
-from perception.person_pose import (
+from perception.person_pose import PersonPoseEstimator
+from perception.person_tracking import OneEuroFilter, PersonTracker, PersonTrackerOptions
+from perception.pose_detectors import (
     BLAZEPOSE_INDEX,
     COCO17_INDEX,
     Joint2D,
     Keypoints2D,
-    LiftOptions,
     MediaPipePoseDetector,
-    OneEuroFilter,
     OnnxPoseDetector,
-    PersonPoseEstimator,
-    PersonTracker,
-    PersonTrackerOptions,
     PoseDetectionError,
-    PoseLiftError,
     letterbox,
-    lift_keypoints,
-    lift_keypoints_or_raise,
     load_mediapipe,
     load_onnxruntime,
+)
+from perception.pose_lifting import (
+    LiftOptions,
+    PoseLiftError,
+    lift_keypoints,
+    lift_keypoints_or_raise,
 )
 from perception.types import CameraIntrinsics, HumanKeypoints, RGBDFrame
 

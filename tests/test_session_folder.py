@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 from executive.config import SessionConfig
-from executive.session import SessionResult, run_simulated
+from executive.session_result import SessionResult
+from executive.sim.session import run_simulated
 from executive.transitions import read_transitions
 from trees.handover import STEPS
 

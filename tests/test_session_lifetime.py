@@ -14,7 +14,8 @@ import pytest
 from behaviours.context import NAMESPACE, LeafContext
 from behaviours.workers import LeafWorkers, WorkersClosedError
 from executive.config import SessionConfig
-from executive.session import SessionResult, run_simulated
+from executive.session_result import SessionResult
+from executive.sim.session import run_simulated
 
 
 def _names() -> set[str]:

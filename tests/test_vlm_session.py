@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from executive.config import SessionConfig, VLMConfig
-from executive.session import run_simulated
+from executive.sim.session import run_simulated
 from executive.sim.snapshot import observe_scene
 from perception.grounding import OracleGrounder
 from perception.visual_prompt import draw_visual_prompt

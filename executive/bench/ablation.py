@@ -379,10 +379,10 @@ def run_trial(spec: TrialSpec) -> TrialResult:
 
 def run_physical(spec: TrialSpec, record: Path | None = None) -> PhysicalResult:
     """Carry out the trial's scene as a whole A3 handover session in pybullet; with
-    ``record``, keep its session folder (`executive.session.run_simulated`) there."""
+    ``record``, keep its session folder (`executive.sim.session.run_simulated`) there."""
     from executive.config import SessionConfig, SimConfig, VLMConfig
-    from executive.session import run_simulated
     from executive.sim.platform import TABLE_TOP
+    from executive.sim.session import run_simulated
 
     opts = spec.options
     grounder = opts.grounder

@@ -103,7 +103,7 @@ def _measure_episode(name: str, repeats: int) -> dict[str, Any]:
     first motion command timed; then the handover-pose search re-run on its inputs."""
     from behaviours.compute_handover_pose import ComputeHandoverPose
     from executive.config import SessionConfig
-    from executive.session import simulated_session
+    from executive.sim.session import simulated_session
 
     session = simulated_session(SessionConfig(object=name, seed=0, grounder="geometric"))
     platform = session.platform

@@ -18,7 +18,9 @@ from executive.faults.injector import FaultInjector
 from executive.faults.spec import FaultSpec
 from executive.runner.results import json_default
 from executive.safety import SafetyMonitor
-from executive.session import Session, SessionResult, simulated_session, write_session_folder
+from executive.session import Session
+from executive.session_result import SessionResult, write_session_folder
+from executive.sim.session import simulated_session
 
 # Objects the campaign hands over, by seed: ones the simulated handover succeeds with in every
 # seed 0-4 without faults (benchmarks/handover_sweep.py), so a failure is the fault's doing.

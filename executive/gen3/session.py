@@ -89,7 +89,7 @@ class HardwareConfig(BaseModel):
 def pose_detector(path: Path) -> Any:
     """The person-pose detector for a model file: MediaPipe for ``.task``, ONNX for
     ``.onnx``."""
-    from perception.person_pose import MediaPipePoseDetector, OnnxPoseDetector
+    from perception.pose_detectors import MediaPipePoseDetector, OnnxPoseDetector
 
     if path.suffix.lower() == ".task":
         return MediaPipePoseDetector(path)
@@ -147,7 +147,8 @@ def gen3_session(config: SessionConfig, hw: HardwareConfig, *, kortex: Any | Non
     k = load_kortex() if kortex is None else kortex
     detect = detect or real_detector(hw)
     if people is None:
-        from perception.person_pose import PersonPoseEstimator, PersonTracker
+        from perception.person_pose import PersonPoseEstimator
+        from perception.person_tracking import PersonTracker
 
         people = PersonPoseEstimator(pose_detector(hw.pose_model), PersonTracker())
     opened = None
