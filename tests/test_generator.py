@@ -32,6 +32,8 @@ HOLLOW = {"cup": ("body", "rim"), "mug": ("body",), "saucepan": ("pot",), "lid":
 
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One object of each family, with V-HACD decompositions: tests that use it run in the
+    integration lane (the decompositions take most of a minute)."""
     folder = tmp_path_factory.mktemp("generated") / "set"
     generate_set(folder, N, 0)
     return folder
@@ -45,6 +47,7 @@ def mass_of(link: ET.Element) -> float:
     return float(link.find("inertial/mass").get("value"))  # type: ignore[union-attr]
 
 
+@pytest.mark.integration
 def test_every_family_generates_and_loads_as_an_object_set(generated: Path) -> None:
     found = load_object_set(generated)
     assert found.warnings == ()
@@ -60,6 +63,7 @@ def test_every_family_generates_and_loads_as_an_object_set(generated: Path) -> N
         assert obj.human_links[0] in ("handle", "body", "bow", "bows")
 
 
+@pytest.mark.integration
 def test_masses_are_positive_and_heavy_heads_are_heavy(generated: Path) -> None:
     for urdf in sorted(generated.glob("*.urdf")):
         links = links_of(urdf)
@@ -80,6 +84,7 @@ def test_heavy_heads_hold_over_many_seeds() -> None:
             assert heads > obj.link("handle").mass, obj.name
 
 
+@pytest.mark.integration
 def test_meshes_are_watertight_and_masses_come_from_their_volume(generated: Path) -> None:
     meshes = 0
     for urdf in sorted(generated.glob("*.urdf")):
@@ -98,6 +103,7 @@ def test_meshes_are_watertight_and_masses_come_from_their_volume(generated: Path
     assert meshes >= N
 
 
+@pytest.mark.integration
 def test_hollow_bodies_have_walls_and_a_convex_decomposition(generated: Path) -> None:
     for family, names in HOLLOW.items():
         urdf = next(generated.glob(f"{family}_*.urdf"))
@@ -113,6 +119,7 @@ def test_hollow_bodies_have_walls_and_a_convex_decomposition(generated: Path) ->
             assert text.count("\no ") + text.startswith("o ") >= 2, collision  # several hulls
 
 
+@pytest.mark.integration
 def test_inertias_are_written_in_principal_axes(generated: Path) -> None:
     for urdf in sorted(generated.glob("*.urdf")):
         for link in links_of(urdf).values():
@@ -123,6 +130,7 @@ def test_inertias_are_written_in_principal_axes(generated: Path) -> None:
             assert min(i) > 0.0 and max(i) <= sum(i) - max(i) + 1e-6 * sum(i)
 
 
+@pytest.mark.integration
 def test_same_seed_gives_byte_identical_files(generated: Path, tmp_path: Path) -> None:
     seeds = (5, 9, 13)  # a cup, a key and a mug: revolved, looped and swept meshes, V-HACD
     for seed in seeds:

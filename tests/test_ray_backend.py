@@ -1,5 +1,6 @@
 """The Ray back end on a local Ray instance (2 CPUs): the same rows as the local back end, and
-lost workers retried then failed. Skipped where Ray is not installed."""
+lost workers retried then failed. Skipped where Ray is not installed; the tests that start Ray
+run in the integration lane."""
 
 from __future__ import annotations
 
@@ -41,6 +42,7 @@ def _outcomes(rows: list[Any]) -> list[tuple[int, Any, Any, str | None]]:
                   for r in rows)
 
 
+@pytest.mark.integration
 def test_ray_and_local_give_the_same_rows(local_ray: Any) -> None:
     specs = [FakeSpec("e", seed) for seed in range(6)] + [FakeSpec("r", 9, "raise")]
     via_ray = list(run_episodes(specs, fake_episode, RayBackend(episode_timeout=60.0)))
@@ -59,6 +61,7 @@ def test_ray_and_local_give_the_same_rows(local_ray: Any) -> None:
 
 @pytest.mark.parametrize(("isolation", "lost"), [("child", "WorkerDied"),
                                                  ("worker", "WorkerCrashedError")])
+@pytest.mark.integration
 def test_a_lost_worker_is_retried_then_failed(local_ray: Any, tmp_path: Path, isolation: str,
                                               lost: str) -> None:
     """``os._exit`` in the episode: its child (isolation "child") or its Ray worker
@@ -75,6 +78,7 @@ def test_a_lost_worker_is_retried_then_failed(local_ray: Any, tmp_path: Path, is
     assert ok.ok and ok.attempts == 1
 
 
+@pytest.mark.integration
 def test_a_task_over_its_time_is_cancelled(local_ray: Any) -> None:
     specs = [FakeSpec("h", 0, "hang", 60.0), FakeSpec("ok", 1)]
     hung, ok = sorted(run_episodes(specs, fake_episode, RayBackend(episode_timeout=12.0)),
