@@ -105,7 +105,7 @@ class SeparationGuard:
         return float(d)
 
     def _sync_held(self, points: FloatArray | None) -> None:
-        if points is None:
+        if points is None or len(points) < 4:  # nothing held (or nothing to model it by)
             if self._held is not None:
                 self._scene.detach()
                 self._held = None

@@ -338,8 +338,14 @@ class CollisionScene:
 
     @property
     def held_points(self) -> FloatArray | None:
-        """Points of the held object in the tool frame [m], or None."""
-        return self._held_points.copy() if self._held is not None else None
+        """Points of the held object in the tool frame [m], or None.
+
+        Read once: a leaf's job may be inside `carrying` on another thread (on a wall-clock
+        platform), so the points are taken only with a held object to match."""
+        points = self._held_points
+        if self._held is None or len(points) < 4:
+            return None
+        return points.copy()
 
     def pick(self, name: str, T_world_tool: FloatArray) -> None:
         """The cloud obstacle ``name`` is now in the gripper at tool pose ``T_world_tool``."""

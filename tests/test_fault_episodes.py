@@ -114,8 +114,10 @@ def test_a_bad_fault_file_is_refused_before_any_simulation(tmp_path: Path) -> No
 
 def test_the_monitor_catches_a_gripper_opened_with_nobody_holding() -> None:
     """A release set to open on any pull, with anybody anywhere, opens before the person's
-    hand has closed on the object: the monitor must see it (it is independent of the tree)."""
-    config = SessionConfig(object="mug", seed=0, release=ReleaseConfig(
+    hand has closed on the object: the monitor must see it (it is independent of the tree).
+    The knife: the mug, now presented dipped for its weight, reaches the hand before the eager
+    release opens."""
+    config = SessionConfig(object="knife", seed=0, release=ReleaseConfig(
         threshold=0.01, hold_time=0.0, hand_distance=10.0))
     result, _, monitor = _session(config, [FaultSpec(kind="wrench_bias")])
     outcome, reason = classify(result, monitor)

@@ -100,6 +100,21 @@ def test_the_held_object_counts() -> None:
     assert d_held < d_arm - 0.1
     # and letting go of it restores the arm's own distance
     assert guard.step(platform, None) == pytest.approx(d_arm)  # type: ignore[arg-type]
+    # a held object with no points to model it by counts as nothing held, not as an error
+    assert guard.step(platform, np.zeros((0, 3))) == pytest.approx(d_arm)  # type: ignore[arg-type]
+
+
+def test_held_points_are_none_without_a_held_object_to_match() -> None:
+    from motion.collision import CollisionOptions, CollisionScene
+
+    scene = CollisionScene(MODEL, CollisionOptions())
+    assert scene.held_points is None
+    cube = np.array([[x, y, z] for x in (0, 0.02) for y in (0, 0.02) for z in (0, 0.02)])
+    scene.attach(cube)
+    held = scene.held_points
+    assert held is not None and held.shape == (8, 3)
+    scene.detach()
+    assert scene.held_points is None
 
 
 @pytest.mark.integration
