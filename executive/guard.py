@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from executive.platform import Platform
-from motion.collision import PERSON_BODY, CollisionOptions, CollisionScene
+from motion.collision import MIN_HELD_POINTS, PERSON_BODY, CollisionOptions, CollisionScene
 from motion.robot import RobotModel
 from perception.types import FloatArray
 
@@ -105,7 +105,7 @@ class SeparationGuard:
         return float(d)
 
     def _sync_held(self, points: FloatArray | None) -> None:
-        if points is None or len(points) < 4:  # nothing held (or nothing to model it by)
+        if points is None or len(points) < MIN_HELD_POINTS:  # nothing to model a held object by
             if self._held is not None:
                 self._scene.detach()
                 self._held = None

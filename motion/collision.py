@@ -33,6 +33,7 @@ from perception.validation import check_float
 
 TABLE = "table"
 HELD = "held object"
+MIN_HELD_POINTS = 4  # fewest points a held object's hull is built from
 PERSON_HAND = "person hand"
 PERSON_PARTS = ("person torso", "person head", "person upper arm", "person forearm", PERSON_HAND)
 PERSON_BODY = ("person torso", "person head", "person upper arm")
@@ -327,8 +328,9 @@ class CollisionScene:
     def attach(self, points_tool: FloatArray) -> None:
         """Carry an object with the gripper: its points in the tool frame [m]."""
         pts = np.asarray(points_tool, float)
-        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 4:
-            raise ValueError(f"held object: expected (N >= 4, 3) points, got {pts.shape}")
+        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < MIN_HELD_POINTS:
+            raise ValueError(f"held object: expected (N >= {MIN_HELD_POINTS}, 3) points, got "
+                             f"{pts.shape}")
         if not np.all(np.isfinite(pts)):
             raise ValueError("held object: the points hold NaN or infinite coordinates")
         M = self._T_joint7_tool
@@ -343,7 +345,7 @@ class CollisionScene:
         Read once: a leaf's job may be inside `carrying` on another thread (on a wall-clock
         platform), so the points are taken only with a held object to match."""
         points = self._held_points
-        if self._held is None or len(points) < 4:
+        if self._held is None or len(points) < MIN_HELD_POINTS:
             return None
         return points.copy()
 
