@@ -636,9 +636,14 @@ def replay(
             raise typer.BadParameter(f"{session} holds no {f.name}: not a session folder",
                                      param_hint="SESSION")
     from executive.safe_load import load_data
+    from executive.tree_shape import TreeShape, TreeShapeError
 
     try:
-        structure = load_data(tree_file, fmt="json", what="session file")
+        data = load_data(tree_file, fmt="json", what="session file")
+        try:
+            structure = TreeShape.from_json(data)
+        except TreeShapeError as exc:
+            raise ValueError(f"{tree_file}: {exc}") from None
         transitions = read_transitions(log_file)
     except ValueError as exc:  # ConfigFileError, and the log's own errors
         raise typer.BadParameter(str(exc), param_hint="SESSION") from None

@@ -85,6 +85,7 @@ import pinocchio as pin
 import rerun as rr
 import rerun.urdf
 
+from executive.tree_shape import TreeShape
 from motion.robot import ARM_JOINTS, FINGER_JOINTS, FINGER_STROKE, URDF_PATH, RobotModel
 from motion.trajectory import JointTrajectory
 from perception.types import Grasp, HumanKeypoints, RGBDFrame
@@ -152,20 +153,19 @@ def gripper_glyphs(poses: np.ndarray, opening: float = GRIPPER_OPEN) -> np.ndarr
     return np.einsum("nij,pj->npi", poses[:, :3, :3], template) + poses[:, None, :3, 3]
 
 
-def tree_layout(structure: Sequence[Mapping[str, Any]],
-                dx: float = TREE_DX, dy: float = TREE_DY) -> dict[str, tuple[float, float]]:
-    """Top-down tidy layout of a `executive.transitions.tree_structure`: y = depth * dy, the
-    leaves ``dx`` apart in depth-first order, each parent centred over its children's span."""
-    nodes = _check_structure(structure)
-    children = {n["path"]: list(n["children"]) for n in nodes}
-    root = nodes[0]["path"]
+def tree_layout(shape: TreeShape, dx: float = TREE_DX,
+                dy: float = TREE_DY) -> dict[str, tuple[float, float]]:
+    """Top-down tidy layout of a tree's shape: y = depth * dy, the leaves ``dx`` apart in
+    depth-first order, each parent centred over its children's span."""
+    if not isinstance(shape, TreeShape):
+        raise ValueError(f"the tree must be a TreeShape, got {type(shape).__name__}")
     pos: dict[str, tuple[float, float]] = {}
     next_leaf = 0
     # iterative post-order (a deep tree must not hit the recursion limit)
-    stack: list[tuple[str, int, bool]] = [(root, 0, False)]
+    stack: list[tuple[str, int, bool]] = [(shape.root.path, 0, False)]
     while stack:
         path, depth, expanded = stack.pop()
-        kids = children[path]
+        kids = shape.node(path).children
         if not kids:
             pos[path] = (next_leaf * dx, depth * dy)
             next_leaf += 1
@@ -175,50 +175,6 @@ def tree_layout(structure: Sequence[Mapping[str, Any]],
             stack.append((path, depth, True))
             stack.extend((k, depth + 1, False) for k in reversed(kids))
     return pos
-
-
-def _check_structure(structure: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
-    if isinstance(structure, (str, bytes)) or not isinstance(structure, Sequence) \
-            or len(structure) == 0:
-        raise ValueError("tree structure must be a non-empty list of node dicts")
-    seen: dict[str, Mapping[str, Any]] = {}
-    for i, node in enumerate(structure):
-        if not isinstance(node, Mapping):
-            raise ValueError(f"tree structure entry {i} is not a dict: {node!r}")
-        for key in ("path", "name", "parent", "children"):
-            if key not in node:
-                raise ValueError(f"tree structure entry {i} lacks {key!r}")
-        path, parent = node["path"], node["parent"]
-        if not isinstance(path, str) or not path or not isinstance(node["name"], str):
-            raise ValueError(f"tree structure entry {i}: path and name must be strings")
-        if path in seen:
-            raise ValueError(f"tree structure: duplicate path {path!r}")
-        if (parent is None) != (i == 0):
-            raise ValueError("tree structure: the first entry, and only it, is the root "
-                             f"(parent None); entry {i} {path!r} has parent {parent!r}")
-        if parent is not None and (parent not in seen
-                                   or path not in seen[parent]["children"]):
-            raise ValueError(f"tree structure: {path!r} does not follow a parent {parent!r} "
-                             "that lists it as a child")
-        if not isinstance(node["children"], (list, tuple)):
-            raise ValueError(f"tree structure: children of {path!r} must be a list")
-        seen[path] = node
-    for node in structure:
-        for child in node["children"]:
-            if child not in seen or seen[child]["parent"] != node["path"]:
-                raise ValueError(f"tree structure: child {child!r} of {node['path']!r} "
-                                 "is not a node whose parent it is")
-    return list(structure)
-
-
-def _node_key(node: object) -> tuple[Any, ...]:
-    """What identifies a node of a tree structure for the layout (anything for a bad entry,
-    which the structure check then reports)."""
-    if not isinstance(node, Mapping):
-        return ("?", repr(node))
-    children = node.get("children", ())
-    return (node.get("path"), node.get("parent"), node.get("name"),
-            tuple(children) if isinstance(children, (list, tuple)) else repr(children))
 
 
 def _points(value: object, name: str) -> np.ndarray:
@@ -341,7 +297,7 @@ class SessionRecorder:
         self._camera_K: tuple[float, ...] | None = None
         self._plan_colors: dict[str, tuple[int, int, int]] = {}
         self._person_shown = False
-        self._tree_key: tuple[Any, ...] | None = None
+        self._tree_key: TreeShape | None = None
         self._tree_paths: list[str] = []
         self._tree_index: dict[str, int] = {}
         self._tree_colors_last: np.ndarray | None = None
@@ -651,21 +607,19 @@ class SessionRecorder:
                                                 colors=FORCE_COLOR, radii=0.003))
 
     # ------------------------------------------------------------------ behaviour tree
-    def log_tree(self, structure: Sequence[Mapping[str, Any]],
-                 statuses: Mapping[str, object]) -> None:
+    def log_tree(self, shape: TreeShape, statuses: Mapping[str, object]) -> None:
         """The behaviour tree as a graph: nodes (ids = node paths, labels = names) placed by
-        `tree_layout` and directed parent -> child edges, logged once per structure; node
+        `tree_layout` and directed parent -> child edges, logged once per shape; node
         colours by status (RUNNING blue, SUCCESS green, FAILURE red, INVALID grey; a node
         missing from ``statuses`` is INVALID), logged when a status changed. Statuses may be
         strings or py_trees Status values."""
         self._check_open()
-        if isinstance(structure, (str, bytes)) or not isinstance(structure, Sequence):
-            raise ValueError(f"structure must be a list of node dicts, got {structure!r}")
-        key = tuple(_node_key(n) for n in structure)
-        new_structure = key != self._tree_key
+        if not isinstance(shape, TreeShape):
+            raise ValueError(f"the tree must be a TreeShape, got {type(shape).__name__}")
+        new_structure = shape is not self._tree_key and shape != self._tree_key
         if new_structure:
-            pos = tree_layout(structure)
-            paths = [n["path"] for n in structure]
+            pos = tree_layout(shape)
+            paths = shape.paths
             index = {p: i for i, p in enumerate(paths)}
         else:
             paths, index = self._tree_paths, self._tree_index
@@ -683,12 +637,12 @@ class SessionRecorder:
             colors[i] = self._status_colors[value]
         rec = self.rec
         if new_structure:
-            edges = [(n["parent"], n["path"]) for n in structure if n["parent"] is not None]
+            edges = [(n.parent, n.path) for n in shape if n.parent is not None]
             rec.log("tree", rr.GraphNodes(
                 paths, positions=[pos[p] for p in paths],
-                labels=[n["name"] for n in structure], show_labels=True, colors=colors))
+                labels=[n.name for n in shape], show_labels=True, colors=colors))
             rec.log("tree", rr.GraphEdges(edges, graph_type="directed"))
-            self._tree_key, self._tree_paths, self._tree_index = key, paths, index
+            self._tree_key, self._tree_paths, self._tree_index = shape, paths, index
         elif self._tree_colors_last is None or not np.array_equal(colors,
                                                                    self._tree_colors_last):
             rec.log("tree", rr.GraphNodes.from_fields(colors=colors))

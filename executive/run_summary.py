@@ -18,7 +18,7 @@ import numpy as np
 import py_trees
 
 from behaviours.records import GroundingAttempt
-from executive.transitions import node_path
+from executive.tree_shape import TreeShape, node_path
 from executive.tree_view import NodeActivity, node_activity
 from executive.wording import plural
 
@@ -82,20 +82,19 @@ class LeafRow:
     message: str
 
 
-def leaf_rows(structure: list[dict[str, Any]], transitions: list[Any],
+def leaf_rows(shape: TreeShape, transitions: list[Any],
               walls: dict[str, float] | None, steps: tuple[str, ...] = ()) -> list[LeafRow]:
     """Every leaf that ran, and every step (named in ``steps``) that is a subtree with its
     leaves under it, in the order they first started."""
     activity = node_activity(transitions)
-    by_path = {e["path"]: e for e in structure}
-    order = {e["path"]: i for i, e in enumerate(structure)}
+    order = {p: i for i, p in enumerate(shape.paths)}
 
     def step_of(path: str) -> str | None:
-        entry = by_path.get(by_path[path].get("parent") or "")
-        while entry is not None:
-            if entry["name"] in steps:
-                return str(entry["path"])
-            entry = by_path.get(entry.get("parent") or "")
+        node = shape.get(shape.node(path).parent)
+        while node is not None:
+            if node.name in steps:
+                return node.path
+            node = shape.get(node.parent)
         return None
 
     def row(path: str, depth: int) -> LeafRow:
@@ -103,11 +102,11 @@ def leaf_rows(structure: list[dict[str, Any]], transitions: list[Any],
         wall = None
         if walls is not None:
             wall = sum(w for p, w in walls.items() if p == path or p.startswith(path + "/"))
-        return LeafRow(path, by_path[path]["name"], depth, a.runs, a.outcome, a.first_start,
+        return LeafRow(path, shape.node(path).name, depth, a.runs, a.outcome, a.first_start,
                        a.sim_s, wall, a.message)
 
-    ran = [p for p, a in activity.items() if p in by_path and a.runs]
-    leaves = sorted((p for p in ran if not by_path[p]["children"]),
+    ran = [p for p, a in activity.items() if p in shape and a.runs]
+    leaves = sorted((p for p in ran if shape.node(p).is_leaf),
                     key=lambda p: (activity[p].first_start or 0.0, order[p]))
     rows: list[LeafRow] = []
     shown_steps: set[str] = set()

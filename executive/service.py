@@ -75,7 +75,7 @@ from executive.session import Session, new_session_id
 from executive.session_result import SessionResult, write_session_folder
 from executive.sim.objects import CATEGORIES, instances_of
 from executive.sim.session import simulated_session
-from executive.transitions import node_path, tree_structure
+from executive.tree_shape import TreeShape, node_path, tree_shape
 from executive.tree_view import (
     ActivityCounter,
     GraphvizMissingError,
@@ -140,7 +140,7 @@ class TreeSnapshot:
     """What the HTTP side may read of a tree: copied by the session thread after a tick."""
 
     session: str | None
-    structure: list[dict[str, Any]]
+    structure: TreeShape
     statuses: dict[str, str]
     messages: dict[str, str]
     version: int = 0
@@ -152,9 +152,8 @@ class TreeSnapshot:
 
     def as_json(self) -> dict[str, Any]:
         # the kind of each node (sequence, selector, ..., leaf) for the page's symbols
-        kinds = {e["path"]: node_kind(e["type"], len(e.get("children", [])))
-                 for e in self.structure}
-        return {"session": self.session, "structure": self.structure,
+        kinds = {n.path: node_kind(n.type, len(n.children)) for n in self.structure}
+        return {"session": self.session, "structure": self.structure.to_json(),
                 "statuses": self.statuses, "messages": self.messages, "kinds": kinds,
                 "activity": self.activity, "stopped_at": self.stopped_at, "stop": self.stop,
                 "version": self.version}
@@ -277,10 +276,10 @@ class SessionManager:
         self._svg: dict[int, str] = {}
         # before any session: the tree the base configuration builds, every node INVALID
         root = create_tree(self.config_base)
-        structure = tree_structure(root)
+        structure = tree_shape(root)
         self._snapshot = TreeSnapshot(None, structure,
-                                      {e["path"]: Status.INVALID.value for e in structure},
-                                      {e["path"]: "" for e in structure})
+                                      dict.fromkeys(structure.paths, Status.INVALID.value),
+                                      dict.fromkeys(structure.paths, ""))
 
     # --- requests ------------------------------------------------------------------------------
     def config_for(self, request: HandoverRequest) -> SessionConfig:
@@ -353,8 +352,8 @@ class SessionManager:
                 self._current = run
                 self._snapshot = TreeSnapshot(
                     run.id, session.structure,
-                    {e["path"]: Status.INVALID.value for e in session.structure},
-                    {e["path"]: "" for e in session.structure},
+                    dict.fromkeys(session.structure.paths, Status.INVALID.value),
+                    dict.fromkeys(session.structure.paths, ""),
                     self._snapshot.version + 1)
                 self._frame = self._scene = None
                 self._frame_version += 1

@@ -23,7 +23,8 @@ from executive.config import SessionConfig
 from executive.guard import GuardOptions, SeparationGuard
 from executive.platform import Platform
 from executive.session_result import SessionResult, StepRecord, write_session_folder
-from executive.transitions import TransitionLog, node_path, tree_structure
+from executive.transitions import TransitionLog
+from executive.tree_shape import node_path, tree_shape
 from motion.collision import CollisionOptions, CollisionScene
 from motion.robot import RobotModel
 from motion.speed_zone import SpeedZone, SpeedZoneOptions
@@ -90,7 +91,7 @@ class Session:
         self._job_bound = max(60.0, config.vlm.timeout + 10.0)
         self._nodes = {n.name: n for n in self.root.iterate() if n.name in STEPS}
         self.transitions = TransitionLog(platform.now)
-        self.structure = tree_structure(self.root)
+        self.structure = tree_shape(self.root)
         self._ticks = 0
         self._logged: dict[str, int] = {}  # blackboard key -> id of the value last recorded
         # "abort" or "estop", set from any thread; "protective" when a stop lasted too long;

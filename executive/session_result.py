@@ -28,6 +28,7 @@ from executive.guard import GuardEvent
 from executive.monitor import SafetySummary
 from executive.platform import WorldFacts
 from executive.transitions import Transition
+from executive.tree_shape import TreeShape
 from perception.types import HandoverTarget
 
 
@@ -81,7 +82,7 @@ class SessionResult:
     session_id: str = ""
     # every node's status transitions and the tree's shape (written as their own files)
     transitions: list[Transition] = field(default_factory=list, repr=False)
-    tree: list[dict[str, Any]] = field(default_factory=list, repr=False)
+    tree: TreeShape | None = field(default=None, repr=False)
 
     @property
     def digest(self) -> str:
@@ -141,7 +142,8 @@ def write_session_folder(folder: Path, config: SessionConfig, result: SessionRes
     with (folder / "transitions.jsonl").open("w") as f:
         for tr in result.transitions:
             f.write(json.dumps(asdict(tr)) + "\n")
-    (folder / "tree.json").write_text(json.dumps(result.tree, indent=1))
+    (folder / "tree.json").write_text(json.dumps(
+        [] if result.tree is None else result.tree.to_json(), indent=1))
     if result.prompt_image is not None:
         bgr = cv2.cvtColor(result.prompt_image, cv2.COLOR_RGB2BGR)
         if not cv2.imwrite(str(folder / "prompt.png"), bgr):

@@ -3,17 +3,13 @@
 `TransitionLog` is a py_trees visitor: after each tick it compares each node's status with
 the one it had after the previous tick and records the changes (tick, platform time, node
 path, old and new status, feedback message). Nodes the tick did not reach keep their status,
-so an aborted subtree's INVALID is recorded when it happens. `tree_structure` describes the
-tree's shape once, so a log can be replayed without building the tree again.
+so an aborted subtree's INVALID is recorded when it happens. `executive.tree_shape` describes
+the tree's shape once (``tree.json``), so a log can be replayed without building the tree.
 
 Formats (one object per line, ``transitions.jsonl``)::
 
     {"tick": 12, "t": 0.4, "path": "Handover/Deliver handover/Perceive", "node": "Perceive",
      "type": "Perceive", "old": "RUNNING", "new": "SUCCESS", "message": "9827 points ..."}
-
-``tree.json``: a list of ``{"path", "name", "type", "parent", "children"}`` in depth-first
-order (``parent`` is None for the root; ``children`` are paths; retries and timeouts also
-carry ``params``).
 """
 
 from __future__ import annotations
@@ -22,10 +18,11 @@ import json
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
 
 import py_trees
 from py_trees.common import Status
+
+from executive.tree_shape import node_path
 
 
 @dataclass(frozen=True)
@@ -38,42 +35,6 @@ class Transition:
     old: str
     new: str
     message: str
-
-
-def node_path(node: py_trees.behaviour.Behaviour) -> str:
-    """The node's names from the root, joined by '/' (unique in the handover tree)."""
-    names = []
-    n: py_trees.behaviour.Behaviour | None = node
-    while n is not None:
-        names.append(n.name)
-        n = n.parent
-    return "/".join(reversed(names))
-
-
-def tree_structure(root: py_trees.behaviour.Behaviour) -> list[dict[str, Any]]:
-    """The tree's nodes, depth first with parents before children: path, name, type, parent
-    path and children paths; a retry also its tries in all (``params.num_attempts``), a
-    timeout its bound (``params.timeout_s``), for the renderings to show."""
-    out: list[dict[str, Any]] = []
-
-    def visit(node: py_trees.behaviour.Behaviour) -> None:
-        entry: dict[str, Any] = {
-            "path": node_path(node),
-            "name": node.name,
-            "type": type(node).__name__,
-            "parent": None if node.parent is None else node_path(node.parent),
-            "children": [node_path(c) for c in node.children],
-        }
-        if isinstance(node, py_trees.decorators.Retry):
-            entry["params"] = {"num_attempts": int(node.num_failures)}
-        elif isinstance(node, py_trees.decorators.Timeout):
-            entry["params"] = {"timeout_s": float(node.duration)}
-        out.append(entry)
-        for child in node.children:
-            visit(child)
-
-    visit(root)
-    return out
 
 
 class TransitionLog(py_trees.visitors.VisitorBase):

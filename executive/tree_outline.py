@@ -4,8 +4,9 @@ Building the tree (`trees.handover.create_tree`) imports every leaf, and with th
 coal, toppra, scipy and OpenCV: seconds before ``handover tree`` could print anything. The
 shape alone needs only the file and the configuration's placeholder values, so
 `outline_structure` reads the packaged file (trusted, already checked by `trees.loader` in
-the tests) with the standard library and gives the list `executive.transitions.tree_structure`
-gives for the built tree; ``tests/test_tree_outline.py`` keeps the two equal.
+the tests) with the standard library and gives the `TreeShape` that
+`executive.tree_shape.tree_shape` gives for the built tree; ``tests/test_tree_outline.py``
+keeps the two equal.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from typing import Any
 
 import trees
 from executive.config import SessionConfig
+from executive.tree_shape import TreeNode, TreeShape
 
 #: The packaged tree file (the same file `trees.handover.TREE_FILE` names; the ``trees``
 #: package itself imports nothing).
@@ -62,14 +64,14 @@ def node_params(type_id: str, attrs: dict[str, str], config: SessionConfig) -> d
 
 
 def outline_structure(config: SessionConfig | None = None, path: Path = TREE_FILE,
-                      tree_id: str | None = None) -> list[dict[str, Any]]:
-    """The ``tree.json`` structure of the tree the file builds for ``config``: depth first,
-    each entry ``{"path", "name", "type", "parent", "children"}`` (and ``params`` for the
-    retry and timeout decorators, as `executive.transitions.tree_structure` gives them)."""
+                      tree_id: str | None = None) -> TreeShape:
+    """The shape of the tree the file builds for ``config``: depth first, with a retry's
+    tries and a timeout's bound, as `executive.tree_shape.tree_shape` gives it for the built
+    tree."""
     config = config or SessionConfig()
     root = ET.parse(path).getroot()
     trees = {t.get("ID", ""): t for t in root.iter("BehaviorTree")}
-    out: list[dict[str, Any]] = []
+    out: list[TreeNode] = []
 
     def visit(el: ET.Element, parent: str | None) -> str:
         attrs = dict(el.attrib)
@@ -83,16 +85,14 @@ def outline_structure(config: SessionConfig | None = None, path: Path = TREE_FIL
             return visit(list(trees[attrs["ID"]])[0], parent)
         name = attrs.get("name") or type_id
         node_path = name if parent is None else f"{parent}/{name}"
-        entry: dict[str, Any] = {"path": node_path, "name": name,
-                                 "type": PY_TREES_TYPES.get(type_id, type_id),
-                                 "parent": parent, "children": []}
         params = node_params(type_id, attrs, config)
-        if params:
-            entry["params"] = params
-        out.append(entry)
-        entry["children"] = [visit(child, node_path) for child in el]
+        index = len(out)
+        out.append(TreeNode(node_path, name, PY_TREES_TYPES.get(type_id, type_id), parent))
+        children = tuple(visit(child, node_path) for child in el)
+        out[index] = TreeNode(node_path, name, out[index].type, parent, children,
+                              params.get("num_attempts"), params.get("timeout_s"))
         return node_path
 
     main = tree_id or root.get("main_tree_to_execute") or next(iter(trees))
     visit(list(trees[main])[0], None)
-    return out
+    return TreeShape(tuple(out))

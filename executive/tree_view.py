@@ -1,10 +1,9 @@
 """Renderings of a behaviour tree: indented text, Graphviz source and images, and replays.
 
-Everything is drawn from a tree *structure* (the ``tree.json`` list that
-`executive.transitions.tree_structure` gives: depth first, each entry ``{"path", "name",
-"type", "parent", "children"}``), so a live tree and a recorded one replayed from its
+Everything is drawn from a tree's shape (`executive.tree_shape.TreeShape`, what
+``tree.json`` holds), so a live tree and a recorded one replayed from its
 ``transitions.jsonl`` render identically. Statuses, when given, map a node's path (as
-`executive.transitions.node_path` gives it) to ``(status, feedback message)``; a node missing
+`executive.tree_shape.node_path` gives it) to ``(status, feedback message)``; a node missing
 from the map is drawn INVALID.
 
 Formats: ``unicode`` (text, no colour codes), ``dot`` (Graphviz source, top down), ``svg`` and
@@ -22,7 +21,8 @@ from typing import Any
 
 import py_trees
 
-from executive.transitions import Transition, node_path, statuses_at, tree_structure
+from executive.transitions import Transition, statuses_at
+from executive.tree_shape import TreeNode, TreeShape, node_path, tree_shape
 
 FORMATS = ("unicode", "dot", "svg", "png", "xml")
 STRUCTURE_FORMATS = ("unicode", "dot")
@@ -94,30 +94,18 @@ def node_kind(type_name: str, n_children: int) -> str:
 
 # --------------------------------------------------------------------------- structure
 
-def _walk(structure: list[dict[str, Any]]) -> list[tuple[dict[str, Any], int, list[bool]]]:
-    """(entry, depth, for each ancestor level below the root and the node itself: whether it
+def _walk(shape: TreeShape) -> list[tuple[TreeNode, int, list[bool]]]:
+    """(node, depth, for each ancestor level below the root and the node itself: whether it
     is its parent's last child) in depth-first order from the root."""
-    if not structure:
-        raise ValueError("empty tree structure")
-    by_path = {entry["path"]: entry for entry in structure}
-    roots = [entry for entry in structure if entry.get("parent") is None]
-    if len(roots) != 1:
-        raise ValueError(f"a tree structure needs one root, found {len(roots)}")
-    out: list[tuple[dict[str, Any], int, list[bool]]] = []
-    seen: set[str] = set()
-
-    def visit(entry: dict[str, Any], lasts: list[bool]) -> None:
-        if entry["path"] in seen:
-            raise ValueError(f"node {entry['path']!r} appears twice in the tree structure")
-        seen.add(entry["path"])
-        out.append((entry, len(lasts), lasts))
-        children = entry.get("children", [])
-        for i, child in enumerate(children):
-            if child not in by_path:
-                raise ValueError(f"node {entry['path']!r} has an unknown child {child!r}")
-            visit(by_path[child], [*lasts, i == len(children) - 1])
-
-    visit(roots[0], [])
+    out: list[tuple[TreeNode, int, list[bool]]] = []
+    # iterative pre-order: a deep tree must not reach the recursion limit
+    stack: list[tuple[TreeNode, list[bool]]] = [(shape.root, [])]
+    while stack:
+        node, lasts = stack.pop()
+        out.append((node, len(lasts), lasts))
+        n = len(node.children)
+        stack.extend((shape.node(child), [*lasts, i == n - 1])
+                     for i, child in reversed(list(enumerate(node.children))))
     return out
 
 
@@ -133,15 +121,14 @@ def live_statuses(root: py_trees.behaviour.Behaviour) -> dict[str, tuple[str, st
             for node in root.iterate()}
 
 
-def bounds_text(entry: dict[str, Any]) -> str:
-    """A retry's tries and a timeout's bound, from a structure entry's ``params``: ``"up to 3
-    tries"``, ``"20 s bound"``; "" for other nodes."""
-    params = entry.get("params") or {}
-    if "num_attempts" in params:
-        n = int(params["num_attempts"])
+def bounds_text(node: TreeNode) -> str:
+    """A retry's tries and a timeout's bound: ``"up to 3 tries"``, ``"20 s bound"``; "" for
+    other nodes."""
+    if node.num_attempts is not None:
+        n = node.num_attempts
         return f"up to {n} {'try' if n == 1 else 'tries'}"
-    if "timeout_s" in params:
-        return f"{float(params['timeout_s']):g} s bound"
+    if node.timeout_s is not None:
+        return f"{node.timeout_s:g} s bound"
     return ""
 
 
@@ -152,15 +139,15 @@ def activity_text(a: NodeActivity | None) -> str:
     return f"{a.runs} {'run' if a.runs == 1 else 'runs'}, {a.sim_s:.2f} s"
 
 
-def _unicode(structure: list[dict[str, Any]], statuses: Statuses | None,
+def _unicode(shape: TreeShape, statuses: Statuses | None,
              activity: Mapping[str, NodeActivity] | None = None) -> str:
     rows = []
-    for entry, depth, lasts in _walk(structure):
+    for entry, depth, lasts in _walk(shape):
         prefix = "".join("    " if last else "│   " for last in lasts[:-1])
         if depth:
             prefix += "└── " if lasts[-1] else "├── "
         bounds = bounds_text(entry)
-        rows.append((entry["path"], f"{prefix}{entry['name']} ({entry['type']})"
+        rows.append((entry.path, f"{prefix}{entry.name} ({entry.type})"
                                     + (f" {bounds}" if bounds else "")))
     if statuses is None:
         return "\n".join(text for _, text in rows) + "\n"
@@ -186,11 +173,11 @@ def _dot_string(text: str) -> str:
     return '"' + text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
 
 
-def _dot(structure: list[dict[str, Any]], statuses: Statuses | None,
+def _dot(shape: TreeShape, statuses: Statuses | None,
          activity: Mapping[str, NodeActivity] | None = None, legend: bool = True) -> str:
-    walk = _walk(structure)
-    ids = {entry["path"]: f"n{i}" for i, (entry, _, _) in enumerate(walk)}
-    root_name = walk[0][0]["name"]
+    walk = _walk(shape)
+    ids = {entry.path: f"n{i}" for i, (entry, _, _) in enumerate(walk)}
+    root_name = walk[0][0].name
     lines = [
         f"digraph {_dot_string(root_name)} {{",
         '    graph [rankdir=TB, ordering=out, nodesep=0.3, ranksep=0.45, '
@@ -199,10 +186,9 @@ def _dot(structure: list[dict[str, Any]], statuses: Statuses | None,
         "    edge [arrowsize=0.6];",
     ]
     for entry, _, _ in walk:
-        children = entry.get("children", [])
-        kind = node_kind(entry["type"], len(children))
-        shape, style, symbol, fill = _KIND_STYLE[kind]
-        name, type_name = entry["name"], entry["type"]
+        kind = node_kind(entry.type, len(entry.children))
+        box, style, symbol, fill = _KIND_STYLE[kind]
+        name, type_name = entry.name, entry.type
         bounds = bounds_text(entry)
         if symbol:
             label = f"{symbol} {name}"
@@ -212,28 +198,28 @@ def _dot(structure: list[dict[str, Any]], statuses: Statuses | None,
             label = f"{name}\n({type_name}, {bounds})"
         else:
             label = f"{name}\n({type_name})"
-        ran = activity_text((activity or {}).get(entry["path"]))
+        ran = activity_text((activity or {}).get(entry.path))
         if ran:
             label += f"\n{ran}"
-        attrs = [f"label={_dot_string(label)}", f"shape={shape}",
+        attrs = [f"label={_dot_string(label)}", f"shape={box}",
                  f'style="{style}filled"']
-        tooltip = f"{entry['path']} ({type_name})"
+        tooltip = f"{entry.path} ({type_name})"
         if statuses is None:
             attrs += [f'fillcolor="{fill}"', 'color="#555555"']
         else:
-            status, message = _status(statuses, entry["path"])
+            status, message = _status(statuses, entry.path)
             fill, border = STATUS_COLOURS.get(status, ("#ffffff", "#000000"))
             attrs += [f'fillcolor="{fill}"', f'color="{border}"']
             tooltip += f": {status}" + (f" — {message}" if message else "")
         if ran:
             tooltip += f" ({ran} running)"
         attrs.append(f"tooltip={_dot_string(tooltip)}")
-        lines.append(f"    {ids[entry['path']]} [{', '.join(attrs)}];")
+        lines.append(f"    {ids[entry.path]} [{', '.join(attrs)}];")
     for entry, _, _ in walk:
-        for child in entry.get("children", []):
-            lines.append(f"    {ids[entry['path']]} -> {ids[child]};")
+        for child in entry.children:
+            lines.append(f"    {ids[entry.path]} -> {ids[child]};")
     if legend:
-        deepest = max(walk, key=lambda w: w[1])[0]["path"]
+        deepest = max(walk, key=lambda w: w[1])[0].path
         lines += _dot_legend(statuses is not None, below=ids[deepest])
     lines.append("}")
     return "\n".join(lines) + "\n"
@@ -272,16 +258,16 @@ def _dot_legend(with_statuses: bool, below: str) -> list[str]:
     return out
 
 
-def render_structure(structure: list[dict[str, Any]], statuses: Statuses | None = None,
+def render_structure(shape: TreeShape, statuses: Statuses | None = None,
                      fmt: str = "unicode",
                      activity: Mapping[str, NodeActivity] | None = None) -> str:
-    """Render a ``tree.json`` structure as ``unicode`` text or ``dot`` source (with a legend
+    """Render a tree's shape as ``unicode`` text or ``dot`` source (with a legend
     of the shapes and colours), with each node's status when ``statuses`` is given, and how
     often it ran and for how long with ``activity`` (`node_activity`)."""
     if fmt == "unicode":
-        return _unicode(structure, statuses, activity)
+        return _unicode(shape, statuses, activity)
     if fmt == "dot":
-        return _dot(structure, statuses, activity)
+        return _dot(shape, statuses, activity)
     raise ValueError(f"unknown format {fmt!r} for a tree structure; known formats: "
                      f"{', '.join(STRUCTURE_FORMATS)}")
 
@@ -308,15 +294,15 @@ def render_dot(source: str, fmt: str) -> str | bytes:
     return done.stdout.decode() if fmt == "svg" else done.stdout
 
 
-def render_outline(structure: list[dict[str, Any]], fmt: str,
+def render_outline(shape: TreeShape, fmt: str,
                    statuses: Statuses | None = None,
                    activity: Mapping[str, NodeActivity] | None = None) -> str | bytes:
-    """A structure in ``unicode``, ``dot``, ``svg`` or ``png`` (bytes): what `render_tree`
+    """A tree's shape in ``unicode``, ``dot``, ``svg`` or ``png`` (bytes): what `render_tree`
     gives for the built tree, from its shape alone (`executive.tree_outline`)."""
     if fmt in STRUCTURE_FORMATS:
-        return render_structure(structure, statuses, fmt, activity)
+        return render_structure(shape, statuses, fmt, activity)
     if fmt in ("svg", "png"):
-        return render_dot(render_structure(structure, statuses, "dot", activity), fmt)
+        return render_dot(render_structure(shape, statuses, "dot", activity), fmt)
     raise ValueError(f"unknown format {fmt!r} for a tree structure; known formats: "
                      "unicode, dot, svg, png")
 
@@ -341,12 +327,12 @@ def render_tree(root: py_trees.behaviour.Behaviour, fmt: str,
                 f"the xml format needs trees.loader.tree_to_xml, which is unavailable: {exc}"
             ) from None
         return str(tree_to_xml(root))
-    return render_outline(tree_structure(root), fmt, statuses)
+    return render_outline(tree_shape(root), fmt, statuses)
 
 
 # --------------------------------------------------------------------------- replays
 
-def replay_frames(structure: list[dict[str, Any]],
+def replay_frames(shape: TreeShape,
                   transitions: Iterable[Transition]) -> list[tuple[float, int, str]]:
     """One frame per tick that had transitions, in time order: (platform time [s], tick,
     the unicode tree with every node's status after that tick, and how often each node had
@@ -363,11 +349,11 @@ def replay_frames(structure: list[dict[str, Any]],
             state[tr.path] = (tr.new, tr.message)
         counter.extend(by_tick[tick])
         t = min(tr.t for tr in by_tick[tick])
-        frames.append((t, tick, render_structure(structure, state, "unicode", counter.at(t))))
+        frames.append((t, tick, render_structure(shape, state, "unicode", counter.at(t))))
     return frames
 
 
-def replay_at(structure: list[dict[str, Any]], transitions: Iterable[Transition],
+def replay_at(shape: TreeShape, transitions: Iterable[Transition],
               t: float) -> str:
     """The unicode tree as it was at platform time ``t`` [s] (after the last transition at
     or before ``t``), under a header line ``t = ... s, tick ...``."""
@@ -378,7 +364,7 @@ def replay_at(structure: list[dict[str, Any]], transitions: Iterable[Transition]
         header = f"t = {t:.3f} s, tick {last.tick} (last transition at {last.t:.3f} s)"
     else:
         header = f"t = {t:.3f} s, tick 0 (before the first transition)"
-    return header + "\n" + render_structure(structure, statuses_at(ordered, t), "unicode",
+    return header + "\n" + render_structure(shape, statuses_at(ordered, t), "unicode",
                                              node_activity(before, t_end=t))
 
 

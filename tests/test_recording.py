@@ -23,7 +23,7 @@ from executive.recording import (
     gripper_glyphs,
     tree_layout,
 )
-from executive.transitions import tree_structure
+from executive.tree_shape import TreeShape, tree_shape
 from motion.robot import ARM_JOINTS, URDF_PATH, RobotModel
 from motion.trajectory import JointTrajectory, time_optimal
 from perception.types import CameraIntrinsics, Grasp, HumanKeypoints, RGBDFrame
@@ -38,8 +38,8 @@ def robot() -> RobotModel:
 
 
 @pytest.fixture(scope="module")
-def structure() -> list[dict]:
-    return tree_structure(create_tree(SessionConfig()))
+def structure() -> TreeShape:
+    return tree_shape(create_tree(SessionConfig()))
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +81,7 @@ def keypoints() -> HumanKeypoints:
                           head=np.array([1.0, -0.02, 0.7]))
 
 
-def record_session(path: Path, robot: RobotModel, structure: list[dict],
+def record_session(path: Path, robot: RobotModel, structure: TreeShape,
                    traj: JointTrajectory, ticks: int = 10) -> None:
     frame = make_frame(robot)
     grasps = make_grasps(12)
@@ -90,7 +90,7 @@ def record_session(path: Path, robot: RobotModel, structure: list[dict],
     mask_r = np.zeros((H, W), dtype=bool)
     mask_r[200:280, 330:380] = True
     cloud = np.random.default_rng(2).normal([0.55, 0.0, 0.04], 0.02, (500, 3))
-    paths = [n["path"] for n in structure]
+    paths = structure.paths
     with SessionRecorder(path, robot) as rec:
         for i in range(ticks):
             t = i / 30.0
@@ -131,7 +131,7 @@ def read_rows(store: rerun.chunk.LazyStore, entity: str, component: str) -> list
 
 @pytest.fixture(scope="module")
 def session_file(tmp_path_factory: pytest.TempPathFactory, robot: RobotModel,
-                 structure: list[dict], traj: JointTrajectory) -> Path:
+                 structure: TreeShape, traj: JointTrajectory) -> Path:
     path = tmp_path_factory.mktemp("rec") / "session.rrd"
     record_session(path, robot, structure, traj)
     return path
@@ -183,7 +183,7 @@ def test_ten_640x480_frames_stay_small(session_file: Path) -> None:
     assert session_file.stat().st_size < 2_000_000
 
 
-def test_values_read_back(session_file: Path, structure: list[dict]) -> None:
+def test_values_read_back(session_file: Path, structure: TreeShape) -> None:
     store = rerun.chunk.RrdReader(session_file).store()
     # scalars: one per tick, on the sim_time/tick timelines
     fz = read_rows(store, "/wrench/force/z", "Scalars:scalars")
@@ -191,9 +191,9 @@ def test_values_read_back(session_file: Path, structure: list[dict]) -> None:
     assert all(v == [9.0] for _, v in fz)
     # tree: node ids are the paths, labels the names; edges parent -> child
     ids = read_rows(store, "/tree", "GraphNodes:node_ids")
-    assert ids[0][1] == [n["path"] for n in structure]
+    assert ids[0][1] == structure.paths
     labels = read_rows(store, "/tree", "GraphNodes:labels")
-    assert labels[0][1] == [n["name"] for n in structure]
+    assert labels[0][1] == [n.name for n in structure]
     edges = read_rows(store, "/tree", "GraphEdges:edges")[0][1]
     assert len(edges) == len(structure) - 1
     # colours: logged at tick 0 and when node 2 turned SUCCESS at tick 3 only
@@ -259,30 +259,29 @@ def test_arm_uses_the_urdf_loader_and_our_fk_matches_rerun_joints(
         assert min(np.abs(q_got - q_ref).max(), np.abs(q_got + q_ref).max()) < 1e-5, name
 
 
-def test_tree_layout_is_a_tidy_top_down_layout(structure: list[dict]) -> None:
+def test_tree_layout_is_a_tidy_top_down_layout(structure: TreeShape) -> None:
     pos = tree_layout(structure)
     assert pos == tree_layout(structure)  # deterministic
-    by_path = {n["path"]: n for n in structure}
-    leaves = [n["path"] for n in structure if not n["children"]]  # depth-first order
+    leaves = [n.path for n in structure if n.is_leaf]  # depth-first order
     assert [pos[p][0] for p in leaves] == [k * TREE_DX for k in range(len(leaves))]
     for n in structure:
-        depth = n["path"].count("/")
-        assert pos[n["path"]][1] == depth * TREE_DY
-        if n["children"]:
-            xs = [pos[c][0] for c in n["children"]]
-            assert pos[n["path"]][0] == pytest.approx((xs[0] + xs[-1]) / 2)
+        depth = n.path.count("/")
+        assert pos[n.path][1] == depth * TREE_DY
+        if n.children:
+            xs = [pos[c][0] for c in n.children]
+            assert pos[n.path][0] == pytest.approx((xs[0] + xs[-1]) / 2)
             assert xs == sorted(xs)
-    root = structure[0]["path"]
-    assert by_path[root]["parent"] is None
+    root = structure.root.path
+    assert structure.node(root).parent is None
     assert 0.0 < pos[root][0] < (len(leaves) - 1) * TREE_DX
 
 
 def test_tree_colours_follow_status_and_accept_py_trees_status(
-        tmp_path: Path, robot: RobotModel, structure: list[dict]) -> None:
+        tmp_path: Path, robot: RobotModel, structure: TreeShape) -> None:
     from py_trees.common import Status
 
     path = tmp_path / "tree.rrd"
-    paths = [n["path"] for n in structure]
+    paths = structure.paths
     with SessionRecorder(path, robot) as rec:
         rec.set_time(0.0, 0)
         rec.log_tree(structure, {paths[0]: Status.RUNNING, paths[2]: Status.FAILURE,
@@ -352,8 +351,8 @@ def test_gripper_glyph_shape() -> None:
 
 
 def test_per_tick_methods_are_cheap_enough_for_30_hz(
-        tmp_path: Path, robot: RobotModel, structure: list[dict]) -> None:
-    paths = [n["path"] for n in structure]
+        tmp_path: Path, robot: RobotModel, structure: TreeShape) -> None:
+    paths = structure.paths
     rng = np.random.default_rng(4)
     with SessionRecorder(tmp_path / "timing.rrd", robot) as rec:
         t0 = time.perf_counter()
@@ -377,7 +376,7 @@ def bad_frame(robot: RobotModel, **changes: object) -> RGBDFrame:
 
 
 def test_bad_inputs_raise_value_error(tmp_path: Path, robot: RobotModel,
-                                      structure: list[dict], traj: JointTrajectory) -> None:
+                                      structure: TreeShape, traj: JointTrajectory) -> None:
     grasps = make_grasps(3)
     nan_pose = np.full((4, 4), np.nan)
     with SessionRecorder(tmp_path / "bad.rrd", robot) as rec:
@@ -418,11 +417,9 @@ def test_bad_inputs_raise_value_error(tmp_path: Path, robot: RobotModel,
             lambda: rec.log_trajectory("x", np.zeros((3, 7))),  # type: ignore[arg-type]
             lambda: rec.log_wrench(np.zeros(2), np.zeros(3)),
             lambda: rec.log_wrench(np.zeros(3), np.array([0.0, np.nan, 0.0])),
-            lambda: rec.log_tree(structure, {structure[0]["path"]: "DONE"}),
+            lambda: rec.log_tree(structure, {structure.root.path: "DONE"}),
             lambda: rec.log_tree(structure, {"Nowhere/node": "RUNNING"}),
-            lambda: rec.log_tree(structure[1:], {}),  # no root first
-            lambda: rec.log_tree([{"path": "a"}], {}),
-            lambda: rec.log_tree([], {}),
+            lambda: rec.log_tree(structure.to_json(), {}),  # type: ignore[arg-type]
             lambda: rec.log_tree("tree", {}),  # type: ignore[arg-type]
         ]
         for i, case in enumerate(cases):

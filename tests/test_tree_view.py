@@ -16,7 +16,8 @@ from py_trees.common import Status
 
 from executive import tree_view
 from executive.config import SessionConfig
-from executive.transitions import Transition, TransitionLog, tree_structure
+from executive.transitions import Transition, TransitionLog
+from executive.tree_shape import TreeShape, TreeShapeError, tree_shape
 from executive.tree_view import (
     FORMATS,
     GraphvizMissingError,
@@ -94,7 +95,7 @@ def test_unicode_statuses_mark_the_right_nodes(root):
 def test_live_statuses_after_a_tick(root):
     root.tick_once()  # leaves fail: no setup()
     statuses = tree_view.live_statuses(root)
-    assert set(statuses) == {entry["path"] for entry in tree_structure(root)}
+    assert set(statuses) == set(tree_shape(root).paths)
     # the first leaf, going to the observation pose, fails: nothing was set up
     assert statuses[f"{PICK}/Go to observe"][0] == "FAILURE"
     assert "setup" in statuses[f"{PICK}/Go to observe"][1]
@@ -147,11 +148,11 @@ def test_dot_colours_by_status(root):
 
 
 def test_dot_escapes_names():
-    structure = [
+    structure = TreeShape.from_json([
         {"path": 'a"b', "name": 'a"b', "type": "Sequence", "parent": None,
          "children": ['a"b/c\\d']},
         {"path": 'a"b/c\\d', "name": "c\\d", "type": "Thing", "parent": 'a"b', "children": []},
-    ]
+    ])
     dot = render_structure(structure, None, "dot")
     assert dot.startswith('digraph "a\\"b" {')
     assert 'label="c\\\\d\\n(Thing)"' in dot
@@ -226,28 +227,28 @@ def test_unknown_formats_name_the_known_ones(root):
     for fmt in FORMATS:
         assert fmt in str(info.value)
     with pytest.raises(ValueError, match="unicode, dot"):
-        render_structure(tree_structure(root), None, "svg")
+        render_structure(tree_shape(root), None, "svg")
 
 
 def test_live_and_structure_renderings_agree(root):
-    structure = tree_structure(root)
+    structure = tree_shape(root)
     statuses = {"Handover/Safe abort": ("FAILURE", "x")}
     for fmt in ("unicode", "dot"):
         assert render_tree(root, fmt, statuses) == render_structure(structure, statuses, fmt)
 
 
 def test_bad_structures():
-    with pytest.raises(ValueError, match="empty"):
-        render_structure([], None)
-    with pytest.raises(ValueError, match="unknown child"):
-        render_structure([{"path": "R", "name": "R", "type": "Sequence", "parent": None,
-                           "children": ["R/x"]}], None)
+    with pytest.raises(TreeShapeError, match="non-empty"):
+        TreeShape.from_json([])
+    with pytest.raises(TreeShapeError, match="child 'R/x' of 'R'"):
+        TreeShape.from_json([{"path": "R", "name": "R", "type": "Sequence", "parent": None,
+                              "children": ["R/x"]}])
 
 
 # --------------------------------------------------------------------------- replay
 
 @pytest.fixture
-def recorded() -> tuple[list[dict], list[Transition]]:
+def recorded() -> tuple[TreeShape, list[Transition]]:
     """Root (sequence) over A (RUNNING, then SUCCESS) and B (RUNNING, then FAILURE), ticked
     at t = 0, 0.5 and 1 s."""
     a = py_trees.behaviours.StatusQueue("A", [Status.RUNNING, Status.SUCCESS], None)
@@ -259,7 +260,7 @@ def recorded() -> tuple[list[dict], list[Transition]]:
         now[0] = 0.5 * i
         root.tick_once()
         log.record(root)
-    return tree_structure(root), log.transitions
+    return tree_shape(root), log.transitions
 
 
 def _status_of(text: str, name: str) -> str:
@@ -303,8 +304,8 @@ def test_replay_frames_one_per_tick_in_time_order(recorded):
     assert "* RUNNING — again" in frames[-1][2]
 
 
-def test_replay_of_the_handover_tree_structure(root):
-    structure = tree_structure(root)
+def test_replay_of_the_handover_tree_shape(root):
+    structure = tree_shape(root)
     transitions = [
         Transition(1, 0.1, "Handover", "Handover", "Selector", "INVALID", "RUNNING", ""),
         Transition(1, 0.1, f"{PICK}/Look/Perceive", "Perceive", "Perceive",
@@ -346,7 +347,7 @@ def test_dot_has_a_legend_of_shapes_and_statuses(root):
 
 
 def test_activity_counts_runs_and_time_in_renderings_and_replays(root):
-    structure = tree_structure(root)
+    structure = tree_shape(root)
     perceive = f"{PICK}/Look/Perceive"
     log = [Transition(1, 0.0, perceive, "Perceive", "Perceive", "INVALID", "RUNNING", ""),
            Transition(4, 0.3, perceive, "Perceive", "Perceive", "RUNNING", "FAILURE", "no"),
