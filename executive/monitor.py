@@ -77,6 +77,30 @@ class SafetySummary:
         }
 
 
+@dataclass(frozen=True)
+class MotionStates:
+    """What the monitor logged at each of K control steps (world frame, SI units).
+
+    Attributes
+    ----------
+    t
+        (K,) platform time [s].
+    q
+        (K, 7) arm joint positions [rad].
+    tool_speed, commanded_speed
+        (K,) measured and commanded tool speed [m/s].
+    person_distance, body_distance
+        (K,) tool to the person's nearest hand point, and closest robot point to the body [m].
+    """
+
+    t: FloatArray
+    q: FloatArray
+    tool_speed: FloatArray
+    person_distance: FloatArray
+    body_distance: FloatArray
+    commanded_speed: FloatArray
+
+
 @dataclass
 class SpeedSeparationMonitor:
     """Worst tool speed near the person, closest approach, violations and the state log.
@@ -155,13 +179,12 @@ class SpeedSeparationMonitor:
         if not any(v.kind == "contact" and v.detail == detail for v in self.violations):
             self.violations.append(Violation(t, "contact", 0.0, detail))
 
-    def states(self) -> dict[str, FloatArray]:
-        """The logged states: ``t`` (K,), ``q`` (K, 7), ``tool_speed``, ``person_distance``,
-        ``body_distance``, ``commanded_speed`` (K,)."""
+    def states(self) -> MotionStates:
+        """The states logged at every control step so far."""
         a = np.array(self._rows, dtype=float).reshape(-1, 12)
-        return {"t": a[:, 0], "q": a[:, 1:8], "tool_speed": a[:, 8],
-                "person_distance": a[:, 9], "body_distance": a[:, 10],
-                "commanded_speed": a[:, 11]}
+        return MotionStates(t=a[:, 0], q=a[:, 1:8], tool_speed=a[:, 8],
+                            person_distance=a[:, 9], body_distance=a[:, 10],
+                            commanded_speed=a[:, 11])
 
     def summary(self) -> SafetySummary:
         """The figures so far, as a record."""

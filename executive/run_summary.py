@@ -23,7 +23,7 @@ from executive.tree_view import NodeActivity, node_activity
 from executive.wording import plural
 
 if TYPE_CHECKING:
-    from executive.monitor import Violation
+    from executive.monitor import MotionStates, Violation
 
 
 class LeafClock(py_trees.visitors.VisitorBase):
@@ -139,22 +139,22 @@ VIOLATION_WORDS = {
 }
 
 
-def _episode_peaks(violation: Violation, states: dict[str, np.ndarray] | None,
+def _episode_peaks(violation: Violation, states: MotionStates | None,
                    limit: float, radius: float) -> tuple[float, float | None]:
     """(measured, commanded) peak tool speed over the speeding episode a violation opened:
     the control steps from it on while the tool is near the person and over the limit."""
-    if not states or len(states.get("t", ())) == 0:
+    if states is None or len(states.t) == 0:
         return violation.value, None
-    t = states["t"]
+    t = states.t
     i = int(np.searchsorted(t, violation.t - 1e-9))
     j = i
-    while j < len(t) and states["person_distance"][j] < radius and \
-            states["tool_speed"][j] > limit:
+    while j < len(t) and states.person_distance[j] < radius and \
+            states.tool_speed[j] > limit:
         j += 1
     if j == i:
         return violation.value, None
-    return (float(np.max(states["tool_speed"][i:j])),
-            float(np.max(states["commanded_speed"][i:j])))
+    return (float(np.max(states.tool_speed[i:j])),
+            float(np.max(states.commanded_speed[i:j])))
 
 
 def safety_report(result: Any) -> tuple[list[str], int]:

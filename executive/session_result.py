@@ -25,7 +25,7 @@ from behaviours.records import (
 from executive.config import SessionConfig
 from executive.faults.spec import FiredFault
 from executive.guard import GuardEvent
-from executive.monitor import SafetySummary
+from executive.monitor import MotionStates, SafetySummary
 from executive.platform import WorldFacts
 from executive.transitions import Transition
 from executive.tree_shape import TreeShape
@@ -78,7 +78,7 @@ class SessionResult:
     # the visual prompt shown to the grounder, RGB (H, W, 3); kept out of the JSON
     prompt_image: np.ndarray | None = field(default=None, repr=False)
     # per-control-step states of the monitor (t, q, tool speed, distances); kept out of JSON
-    motion_states: dict[str, np.ndarray] | None = field(default=None, repr=False)
+    motion_states: MotionStates | None = field(default=None, repr=False)
     session_id: str = ""
     # every node's status transitions and the tree's shape (written as their own files)
     transitions: list[Transition] = field(default_factory=list, repr=False)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from executive.config import MotionConfig, PersonConfig, SessionConfig, SimConfig
+from executive.monitor import MotionStates
 from executive.session_result import SessionResult
 from executive.sim.session import run_simulated
 from motion.robot import RobotModel
@@ -25,11 +26,11 @@ def _run(obj: str, seed: int, behaviour: str = "cooperative", move_hand_after: f
     return run_simulated(cfg)
 
 
-def _tool_speeds_from_joints(states: dict[str, np.ndarray]) -> np.ndarray:
+def _tool_speeds_from_joints(states: MotionStates) -> np.ndarray:
     """Tool speed recomputed from the recorded joint angles by finite differences of FK,
     independent of the simulator's own link velocity."""
-    p = np.array([MODEL.fk(q)[:3, 3] for q in states["q"]])
-    dt = np.diff(states["t"])
+    p = np.array([MODEL.fk(q)[:3, 3] for q in states.q])
+    dt = np.diff(states.t)
     v = np.linalg.norm(np.diff(p, axis=0), axis=1) / dt
     return np.concatenate([[0.0], v])
 
@@ -42,16 +43,16 @@ def handover() -> SessionResult:
 def test_the_tool_keeps_the_reduced_speed_near_the_person(handover: SessionResult) -> None:
     assert handover.outcome == "success", handover.reason
     s = handover.motion_states
-    assert s is not None and len(s["t"]) > 1000  # every control step is recorded
-    near = s["person_distance"] < 0.5
+    assert s is not None and len(s.t) > 1000  # every control step is recorded
+    near = s.person_distance < 0.5
     assert near.any()
     # the simulator's measurement and an independent one from the joints agree with the limit
-    assert s["tool_speed"][near].max() <= 0.25
+    assert s.tool_speed[near].max() <= 0.25
     fd = _tool_speeds_from_joints(s)
     assert fd[near].max() <= 0.25 + 0.01  # finite differences over one 4 ms step
     safety = handover.safety
     assert safety is not None
-    assert safety.peak_tool_speed_near_person == pytest.approx(s["tool_speed"][near].max())
+    assert safety.peak_tool_speed_near_person == pytest.approx(s.tool_speed[near].max())
     assert safety.violations == ()
 
 

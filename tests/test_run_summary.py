@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from behaviours.records import GroundingAttempt
-from executive.monitor import SafetySummary, Violation
+from executive.monitor import MotionStates, SafetySummary, Violation
 from executive.run_summary import LeafClock, leaf_rows, plural, region_cells, safety_report
 from executive.transitions import Transition
 from executive.tree_outline import outline_structure
@@ -118,7 +118,7 @@ def test_region_cells_and_plurals() -> None:
 
 
 def _result(violations: list[dict[str, Any]], peak: float, commanded: float,
-            states: dict[str, np.ndarray] | None, stops: int = 0) -> Any:
+            states: MotionStates | None, stops: int = 0) -> Any:
     safety = SafetySummary(
         limits=SpeedZoneOptions(reduced_speed=0.25, radius=0.5, min_separation=0.05),
         peak_tool_speed_near_person=peak, peak_commanded_near_person=commanded,
@@ -130,8 +130,9 @@ def _result(violations: list[dict[str, Any]], peak: float, commanded: float,
 def test_safety_report_words_a_push_and_gives_each_episodes_peak() -> None:
     t = np.arange(10) / 10.0
     speed = np.array([0.1, 0.26, 0.31, 0.28, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1])
-    states = {"t": t, "tool_speed": speed, "person_distance": np.full(10, 0.3),
-              "commanded_speed": np.full(10, 0.2), "body_distance": np.full(10, 0.2)}
+    states = MotionStates(t=t, q=np.zeros((10, 7)), tool_speed=speed,
+                          person_distance=np.full(10, 0.3), commanded_speed=np.full(10, 0.2),
+                          body_distance=np.full(10, 0.2))
     violations = [{"t": 0.1, "kind": "pushed", "value": 0.26, "detail": "0.260 m/s"},
                   {"t": 0.5, "kind": "separation", "value": 0.04, "detail": "0.040 m from "
                                                                            "the person's body"}]
