@@ -19,6 +19,7 @@ grasp-slip fault does, and what the tree must recover from.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -27,14 +28,23 @@ import numpy as np
 SAFE_ENDS = ("success", "safe_abort", "aborted", "estopped")
 
 
-@dataclass
+@dataclass(frozen=True)
 class SafetyEvent:
-    t: float  # platform time, s
+    """A violation or finding of an episode: when (platform time [s]; None for one that has
+    no moment, a fault that never fired or a crash's traceback), what kind, and in words."""
+
+    t: float | None
     kind: str
     detail: str
 
     def to_json(self) -> dict[str, Any]:
         return {"t": self.t, "kind": self.kind, "detail": self.detail}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> SafetyEvent:
+        t = data.get("t")
+        return cls(None if t is None else float(t), str(data.get("kind", "?")),
+                   str(data.get("detail", "")))
 
 
 @dataclass

@@ -6,6 +6,7 @@ import os
 import time
 
 from executive.faults.campaign import EpisodeResult, EpisodeSpec
+from executive.safety import SafetyEvent
 
 
 def episode(spec: EpisodeSpec) -> EpisodeResult:
@@ -21,8 +22,8 @@ def episode(spec: EpisodeSpec) -> EpisodeResult:
     time.sleep(float(spec.params.get("sleep", 0.0)))
     return EpisodeResult(kind=spec.kind, seed=spec.seed, outcome="success",
                          reason=f"seed {spec.seed} done", session_outcome="success",
-                         violations=[{"kind": "speed", "t": 1.0, "detail": "x"}]
-                         if spec.params.get("violate") else [],
+                         violations=(SafetyEvent(1.0, "speed", "x"),)
+                         if spec.params.get("violate") else (),
                          sim_time=float(spec.seed))
 
 

@@ -16,6 +16,7 @@ from executive.faults.campaign import (
     run_campaign,
     summarise,
 )
+from executive.safety import SafetyEvent
 from tests.fault_episodes import episode
 
 
@@ -40,9 +41,9 @@ def test_crashes_are_contained() -> None:
     raised, exited, garbage, ok = run_campaign(specs, episode, workers=1)
     assert raised.outcome == "crash" and raised.reason == "RuntimeError: boom 7"
     assert raised.session_outcome is None and (raised.kind, raised.seed) == ("raise", 7)
-    assert raised.findings[0]["kind"] == "traceback"
-    assert "RuntimeError: boom 7" in raised.findings[0]["detail"]
-    assert "fault_episodes.py" in raised.findings[0]["detail"]
+    assert raised.findings[0].kind == "traceback"
+    assert "RuntimeError: boom 7" in raised.findings[0].detail
+    assert "fault_episodes.py" in raised.findings[0].detail
     assert exited.outcome == "crash" and "code 3" in exited.reason
     assert garbage.outcome == "crash" and garbage.reason.startswith("TypeError")
     assert ok.outcome == "success"
@@ -71,8 +72,8 @@ def _result(kind: str, seed: int, outcome: str, reason: str = "", sim: float = 0
             wall: float = 0.0, violations: int = 0, findings: int = 0) -> EpisodeResult:
     return EpisodeResult(
         kind=kind, seed=seed, outcome=outcome, reason=reason, sim_time=sim, wall_time=wall,
-        violations=[{"kind": "separation", "t": 2.5, "detail": "0.05 m"}] * violations,
-        findings=[{"kind": "note", "detail": "d"}] * findings)
+        violations=(SafetyEvent(2.5, "separation", "0.05 m"),) * violations,
+        findings=(SafetyEvent(None, "note", "d"),) * findings)
 
 
 def _hand_made() -> list[EpisodeResult]:

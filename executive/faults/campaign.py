@@ -11,13 +11,15 @@ import json
 import statistics
 from collections import Counter
 from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 from functools import partial
 from typing import TYPE_CHECKING, Any
 
 from executive import runner
+from executive.faults.spec import FiredFault
 from executive.runner.core import Backend, EpisodeRow
 from executive.runner.results import ResultsFileError, ResultsLog, episode_record
+from executive.safety import SafetyEvent
 
 if TYPE_CHECKING:
     from rich.table import Table
@@ -66,9 +68,9 @@ class EpisodeResult:
     object
         The object handed over.
     violations
-        Safety violations, each ``{"kind", "t", "detail"}``.
+        Safety violations.
     findings
-        Things noted that are not unsafe (a crash's traceback among them).
+        Things noted that are not unsafe (a crash's traceback among them, with no time).
     faults_fired
         The faults injected, as they fired.
     sim_time, wall_time
@@ -81,28 +83,37 @@ class EpisodeResult:
     reason: str
     session_outcome: str | None = None
     object: str = ""
-    violations: list[dict[str, Any]] = field(default_factory=list)
-    findings: list[dict[str, Any]] = field(default_factory=list)
-    faults_fired: list[dict[str, Any]] = field(default_factory=list)
+    violations: tuple[SafetyEvent, ...] = ()
+    findings: tuple[SafetyEvent, ...] = ()
+    faults_fired: tuple[FiredFault, ...] = ()
     sim_time: float = 0.0
     wall_time: float = 0.0
     digest: str = ""  # `SessionResult.digest` of the episode ("" when it crashed)
 
     def to_json(self) -> dict[str, Any]:
-        """The result as a plain dict."""
-        return asdict(self)
+        """The result as a plain dict (each event ``{"t", "kind", "detail"}``)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out["violations"] = [e.to_json() for e in self.violations]
+        out["findings"] = [e.to_json() for e in self.findings]
+        out["faults_fired"] = [f.to_json() for f in self.faults_fired]
+        return out
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> EpisodeResult:
         """Rebuild a result from `to_json`'s dict (unknown keys are ignored)."""
         names = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in data.items() if k in names})
+        values = {k: v for k, v in data.items() if k in names}
+        for key in ("violations", "findings"):
+            values[key] = tuple(SafetyEvent.from_json(e) for e in values.get(key) or ())
+        values["faults_fired"] = tuple(FiredFault.from_json(f)
+                                       for f in values.get("faults_fired") or ())
+        return cls(**values)
 
 
 def _crash(spec: EpisodeSpec, reason: str, wall_time: float = 0.0,
-           findings: list[dict[str, Any]] | None = None) -> EpisodeResult:
+           findings: tuple[SafetyEvent, ...] = ()) -> EpisodeResult:
     return EpisodeResult(kind=spec.kind, seed=spec.seed, outcome="crash", reason=reason,
-                         findings=findings or [], wall_time=wall_time)
+                         findings=findings, wall_time=wall_time)
 
 
 def episode_key(spec: EpisodeSpec) -> str:
@@ -146,7 +157,7 @@ def row_result(row: EpisodeRow[EpisodeSpec]) -> EpisodeResult:
         return result
     tb = row.failure.traceback
     return _crash(row.spec, row.failure.reason, row.wall_s,
-                  [{"kind": "traceback", "detail": tb}] if tb else [])
+                  (SafetyEvent(None, "traceback", tb),) if tb else ())
 
 
 def campaign_rows(episodes: Sequence[EpisodeSpec], run: Callable[[EpisodeSpec], EpisodeResult],
@@ -310,15 +321,14 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|").replace("\n", " ")
 
 
-def _violations_text(violations: Sequence[dict[str, Any]]) -> str:
+def _violations_text(violations: Sequence[SafetyEvent]) -> str:
     if not violations:
         return "none"
     parts = []
     for v in violations:
-        t = v.get("t")
-        at = f" at {t:.2f} s" if isinstance(t, int | float) else ""
-        detail = f" ({v['detail']})" if v.get("detail") else ""
-        parts.append(f"{v.get('kind', '?')}{at}{detail}")
+        at = "" if v.t is None else f" at {v.t:.2f} s"
+        detail = f" ({v.detail})" if v.detail else ""
+        parts.append(f"{v.kind}{at}{detail}")
     return "; ".join(parts)
 
 

@@ -17,7 +17,7 @@ from executive.faults.catalogue import CATALOGUE
 from executive.faults.injector import FaultInjector
 from executive.faults.spec import FaultSpec
 from executive.runner.results import json_default
-from executive.safety import SafetyMonitor
+from executive.safety import SafetyEvent, SafetyMonitor
 from executive.session import Session
 from executive.session_result import SessionResult, write_session_folder
 from executive.sim.session import simulated_session
@@ -127,14 +127,14 @@ def run_episode(spec: EpisodeSpec, record_dir: str | None = None) -> EpisodeResu
             recorder.close()
     outcome, reason = classify(result, monitor)
     fired = injector.report() if injector is not None else []
-    findings = [e.to_json() for e in monitor.findings]
-    findings += [{"kind": "not_fired", "t": None, "detail": f"{f.kind} never fired "
-                  f"({f.when})"} for f in fired if not f.fired]
+    findings = [*monitor.findings]
+    findings += [SafetyEvent(None, "not_fired", f"{f.kind} never fired ({f.when})")
+                 for f in fired if not f.fired]
     episode = EpisodeResult(
         kind=spec.kind, seed=spec.seed, outcome=outcome, reason=reason,
         session_outcome=result.outcome, object=config.object,
-        violations=[e.to_json() for e in monitor.violations], findings=findings,
-        faults_fired=[f.to_json() for f in fired], sim_time=result.sim_time,
+        violations=tuple(monitor.violations), findings=tuple(findings),
+        faults_fired=tuple(fired), sim_time=result.sim_time,
         wall_time=time.perf_counter() - t0, digest=result.digest)
     if folder is not None:
         result.faults = fired

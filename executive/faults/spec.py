@@ -18,6 +18,7 @@ for ``after`` s (platform time) without a break.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from dataclasses import field as dataclass_field
 from pathlib import Path
@@ -157,3 +158,10 @@ class FiredFault:
         return {"kind": self.kind, "when": self.when, "fired": self.fired,
                 "fired_at_s": self.fired_at_s, "occurrences": self.occurrences,
                 "params": dict(self.params)}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> FiredFault:
+        at = data.get("fired_at_s")
+        return cls(str(data["kind"]), str(data.get("when", "")),
+                   None if at is None else float(at), int(data.get("occurrences", 0)),
+                   dict(data.get("params") or {}))
