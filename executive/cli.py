@@ -79,6 +79,12 @@ def _check_scene(object: str, instance: int, objects_dir: Path | None = None) ->
             param_hint="--instance")
 
 
+def _check_choice(value: str, known: tuple[str, ...], what: str, hint: str) -> None:
+    if value not in known:
+        raise typer.BadParameter(f"unknown {what} {value!r}; known: {', '.join(known)}",
+                                 param_hint=hint)
+
+
 def _check_cgn() -> None:
     """Fail before any simulation when Contact-GraspNet's packages are missing."""
     import importlib.util
@@ -233,9 +239,7 @@ def run(
 ) -> None:
     """Run one handover session: in simulation (default) or on a real Gen3."""
     hardware = None
-    if platform not in ("sim", "gen3"):
-        raise typer.BadParameter(f"unknown platform {platform!r}; known: sim, gen3",
-                                 param_hint="--platform")
+    _check_choice(platform, ("sim", "gen3"), "platform", "--platform")
     if platform == "gen3":
         hardware = _hardware_config(
             robot_ip=robot_ip, robot_user=robot_user, camera_calibration=camera_calibration,
@@ -271,27 +275,15 @@ def run(
         VLMConfig,
     )
 
-    if grounder not in get_args(GrounderName):
-        raise typer.BadParameter(
-            f"unknown grounder {grounder!r}; known: {', '.join(get_args(GrounderName))}",
-            param_hint="--grounder")
+    _check_choice(grounder, get_args(GrounderName), "grounder", "--grounder")
     if grounder == "vlm" and not vlm_base_url:
         raise typer.BadParameter("--grounder vlm needs --vlm-base-url (or HANDOVER_VLM_BASE_URL)",
                                  param_hint="--grounder")
-    if grasps not in get_args(GraspBackend):
-        raise typer.BadParameter(
-            f"unknown grasp back end {grasps!r}; known: {', '.join(get_args(GraspBackend))}",
-            param_hint="--grasps")
+    _check_choice(grasps, get_args(GraspBackend), "grasp back end", "--grasps")
     if grasps == "cgn":
         _check_cgn()
-    if selection not in get_args(SelectionMode):
-        raise typer.BadParameter(
-            f"unknown selection {selection!r}; known: {', '.join(get_args(SelectionMode))}",
-            param_hint="--selection")
-    if person not in PERSON_BEHAVIOURS:
-        raise typer.BadParameter(
-            f"unknown person behaviour {person!r}; known: {', '.join(PERSON_BEHAVIOURS)}",
-            param_hint="--person")
+    _check_choice(selection, get_args(SelectionMode), "selection", "--selection")
+    _check_choice(person, PERSON_BEHAVIOURS, "person behaviour", "--person")
     try:
         cfg = SessionConfig(
             object=object, instance=instance, seed=seed,
@@ -329,6 +321,14 @@ def run(
             result = _run_simulated(cfg, record, progress, viewer, fault_specs, leaf_clock)
     title = f"handover: {object} on the Gen3 at {robot_ip}" if hardware is not None else \
         f"handover: {object} (instance {instance}, seed {seed})"
+    _report_run(result, cfg, title, leaf_clock, record=record, json_path=json_path,
+                strict=strict, on_hardware=hardware is not None)
+
+
+def _report_run(result: Any, cfg: Any, title: str, leaf_clock: Any, record: Path | None,
+                json_path: Path | None, strict: bool, on_hardware: bool) -> None:
+    """Print the run's summary, write its JSON, and exit: 0 when the person took the object
+    (and, with ``strict``, nothing unsafe was found), else 1."""
     findings = _print_summary(result, title, leaf_clock)
     for fault in result.faults:
         when = "never fired" if fault.fired_at_s is None else \
@@ -340,7 +340,7 @@ def run(
     if json_path is not None:
         json_path.write_text(json.dumps({"request": cfg.shown(),
                                          **result.to_json()}, indent=2, default=json_default))
-    clock = "platform time" if hardware is not None else "simulated"
+    clock = "platform time" if on_hardware else "simulated"
     line = f"{result.outcome}: {result.reason} ({result.sim_time:.1f} s {clock}, " \
            f"{result.wall_time:.1f} s wall)"
     if strict and findings:
