@@ -67,6 +67,9 @@ without.
 
 A recorder is not thread-safe; it keeps its own Pinocchio data, so it never touches the model's
 shared ``pin_data`` that planners in worker threads use.
+
+One module over 500 lines: one recorder, a method per entity of the tree above, each
+validating its own input; the entity layout is kept in one place so the tree above stays true.
 """
 
 from __future__ import annotations

@@ -13,6 +13,9 @@ the arm (the hull fills a mug's handle: conservative, and its distances cost mic
 where an octree's cost milliseconds). Checks are boolean
 collisions with a security margin (about 15 us per configuration); distances, used for the
 speed-and-separation zone, are computed to the person's primitive shapes only.
+
+One module over 500 lines: one collision scene (arm, table, obstacles, held object,
+person), whose shapes and queries share the same Pinocchio geometry data.
 """
 
 from __future__ import annotations

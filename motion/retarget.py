@@ -9,6 +9,9 @@ so a caller can collision-check the whole path before streaming it.
 
 Only ruckig's community features are used: intermediate waypoints are a Pro feature that calls
 a cloud service, so every trajectory here goes straight from a state to one target.
+
+One module over 500 lines: one online re-targeter (ruckig) with the input checks and the
+continuous-joint unwrapping it needs on every update.
 """
 
 from __future__ import annotations

@@ -56,6 +56,10 @@ side is as wide as its visible part; collisions of the fingers with the object a
 toothbrush, spatula, wrench, hammer) often get no confident grasp at all (8 of 45 scene and seed
 pairs of the simulated library), as the network sees the table right under the fingers; the
 results vary with ``seed`` more than the sampler's.
+
+One module over 500 lines: one learned back end, with the conversions between its
+Panda-hand contacts and our gripper's poses that must stay next to the network's own
+conventions.
 """
 
 from __future__ import annotations

@@ -70,6 +70,9 @@ Known failure modes
   judged by what is seen.
 * A flat-topped compact object seen from above is cut in halves, an arbitrary but valid
   answer.
+
+One module over 500 lines: one grounder, whose shape analysis (slicing, splitting,
+loops) feeds only its region choice.
 """
 
 from __future__ import annotations

@@ -55,6 +55,10 @@ Limitations: faces thinner than ``normal_radius`` (e.g. the 8 mm rim of a plate)
 blended with the adjacent face, so straight grasps on them may fail the friction test and tilted
 pinches win; the quality is a geometric heuristic, not a learned or force-closure score; the
 object is assumed to rest on (or above) the support plane.
+
+One module over 500 lines: one sampler, whose steps (normals, approaches, closing-region
+and collision tests, edge and rim grasps) share the options object and the cloud's KD-tree;
+each step is a function of its own below.
 """
 
 from __future__ import annotations

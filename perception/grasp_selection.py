@@ -95,6 +95,10 @@ Precision (``precision`` argument, ``GraspSelectionOptions.precision``):
 
 From 2^20 pairs the two halves of the rows are swept on two threads (numpy's loops and BLAS
 release the GIL), which pays when a second core is free.
+
+One module over 500 lines: the paper's equations (1)-(7), the ablation's selection rules
+and their vectorised forms are read side by side with the paper; splitting them would separate
+each equation from the rule that uses it.
 """
 
 from __future__ import annotations

@@ -24,6 +24,9 @@ JSON (``.json``) or YAML (``.yaml`` / ``.yml``) holding one mapping::
 
 The frame names are checked so that a file written the other way round (camera to end effector)
 is refused rather than silently inverted. Any other key is refused as a likely typo.
+
+One module over 500 lines: one device and its calibration file, whose checks (frame names,
+finite numbers, rotations) are most of it.
 """
 
 from __future__ import annotations

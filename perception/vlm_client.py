@@ -14,6 +14,9 @@ Transient failures (connection refused, dropped or reset, timeouts, HTTP 408, 42
 504) are retried with jittered exponential backoff; anything else fails at once with a typed
 :class:`VLMError`. A reply the caller cannot use (HTTP 200 without content) is not retried here:
 the caller re-asks at its own level.
+
+One module over 500 lines: one HTTP client, its options, its typed error tree and its
+retry and size-cap rules, which callers import together.
 """
 
 from __future__ import annotations

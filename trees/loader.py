@@ -61,6 +61,10 @@ explicitly, ``<Action ID="Perceive" .../>``. Node types and how they map onto py
 
 ``check_tree`` reports every problem it finds with its line and never raises for bad content;
 ``load_tree`` raises ``TreeFileError`` (a ``ValueError``) listing them.
+
+One module over 500 lines: parsing, checking (every problem with its line) and building
+share one walk over the XML and one table of node types; the checker and the builder must agree
+node by node, which is easiest to keep true when they sit together.
 """
 
 from __future__ import annotations

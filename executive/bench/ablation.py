@@ -35,6 +35,10 @@ With ``physical`` > 0 the first ``physical`` trials of each category and instanc
 carried out as whole handover sessions in pybullet with A3 (the tree, the simulated person):
 success is the session's success with the person holding the object at the end. Those
 sessions observe from the tree's own observation pose, not from the trial's viewpoint.
+
+One module over 500 lines: one benchmark, the scene draw, the trial, the physical
+sessions and the tables of the paper's Tables I and II, which share the trial's record; the
+CLI and the summaries live in `executive/bench/cli.py`.
 """
 
 from __future__ import annotations

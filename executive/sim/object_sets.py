@@ -50,6 +50,9 @@ Each error names the file and the field (and the link or joint). `check_physics`
 every object into a pybullet world and lets it come to rest on a table, which catches a URDF
 pybullet refuses and an object that never comes to rest within 3 s, leaves the table or
 explodes.
+
+One module over 500 lines: one file format, loaded and refused field by field; every
+check names the file, the link and the field, and they belong beside the format they check.
 """
 
 from __future__ import annotations
