@@ -35,7 +35,7 @@ def shares(cloud: np.ndarray, points: np.ndarray, support: float) -> tuple[float
 
 
 def main() -> None:
-    from executive.sim.objects import CATEGORIES
+    from executive.sim.object_library import CATEGORIES
     from executive.sim.snapshot import observe_scene
     from perception.contact_graspnet import (
         ContactGraspNet,

@@ -33,7 +33,8 @@ import numpy as np
 
 from executive.config import SimConfig
 from executive.sim import platform as sim_platform
-from executive.sim.objects import CATEGORIES, ObjectModel, Part, instances_of
+from executive.sim.object_library import CATEGORIES, instances_of
+from executive.sim.parts import ObjectModel, Part
 from executive.sim.platform import PyBulletPlatform
 from executive.sim.snapshot import capture_settled
 from motion.robot import RobotModel

@@ -20,7 +20,7 @@ import numpy as np
 
 
 def main() -> None:
-    from executive.sim.objects import CATEGORIES
+    from executive.sim.object_library import CATEGORIES
     from executive.sim.snapshot import observe_scene
     from perception.exceptions import PerceptionError
     from perception.geometric_grounding import GeometricGrounder

@@ -39,7 +39,7 @@ def _episode(args: tuple[str, int, str, str, str]) -> tuple[str, int, str, str, 
 
 
 def main() -> None:
-    from executive.sim.objects import CATEGORIES
+    from executive.sim.object_library import CATEGORIES
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--objects", default=",".join(CATEGORIES))

@@ -74,7 +74,7 @@ def measure(config: SessionConfig, label: str) -> dict[str, Any]:
 
 
 def main() -> int:
-    from executive.sim.objects import CATEGORIES
+    from executive.sim.object_library import CATEGORIES
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, default=3, help="seeds per library instance")

@@ -1,4 +1,10 @@
-"""The ``handover`` command line."""
+"""The ``handover`` command line.
+
+One module over 500 lines: the top-level commands (run, prompt, objects, tree, replay,
+serve) with their typer options, which are most of it; each command checks its input before
+anything starts. The sub-apps live beside it: `executive/bench/cli.py`,
+`executive/faults/cli.py` and `executive/generate_cli.py`.
+"""
 
 from __future__ import annotations
 
@@ -68,7 +74,7 @@ def _check_scene(object: str, instance: int, objects_dir: Path | None = None) ->
         except ObjectSetError as exc:
             raise typer.BadParameter(str(exc), param_hint="--object") from None
         return
-    from executive.sim.objects import CATEGORIES, instances_of
+    from executive.sim.object_library import CATEGORIES, instances_of
 
     if object not in CATEGORIES:
         raise typer.BadParameter(
@@ -394,7 +400,9 @@ def _print_summary(result: Any, title: str, leaf_clock: Any) -> int:
         table.add_column(escape(f"{name}\n[s]"), justify="right", no_wrap=True)
     table.add_column("detail", overflow="fold", min_width=16)
     cells = region_cells(result.grounding_attempts)
-    for row in leaf_rows(result.tree, result.transitions, leaf_clock.walls, STEPS):
+    rows = [] if result.tree is None else leaf_rows(result.tree, result.transitions,
+                                                    leaf_clock.walls, STEPS)
+    for row in rows:
         detail = row.message
         if row.name == "Ground regions" and cells:
             detail = cells
@@ -518,7 +526,7 @@ def objects(
     if ctx.invoked_subcommand is not None:
         return
     if objects_dir is None:
-        from executive.sim.objects import CATEGORIES, HUMAN_PART_OF, instances_of
+        from executive.sim.object_library import CATEGORIES, HUMAN_PART_OF, instances_of
 
         for name in CATEGORIES:
             out.print(f"{name:12s} {instances_of(name)} instances, a person holds the "
@@ -640,11 +648,11 @@ def replay(
 
     try:
         data = load_data(tree_file, fmt="json", what="session file")
+        transitions = read_transitions(log_file)
         try:
             structure = TreeShape.from_json(data)
         except TreeShapeError as exc:
             raise ValueError(f"{tree_file}: {exc}") from None
-        transitions = read_transitions(log_file)
     except ValueError as exc:  # ConfigFileError, and the log's own errors
         raise typer.BadParameter(str(exc), param_hint="SESSION") from None
     except OSError as exc:
@@ -689,8 +697,8 @@ def serve(
     if sessions is not None:
         _check_out_dir(sessions, "--sessions")
         sessions.mkdir(parents=True, exist_ok=True)
-    from executive.service import check_token
     from executive.service import serve as run_service
+    from executive.service_guard import check_token
 
     if token is not None:
         try:

@@ -31,7 +31,9 @@ def generate(
         help="comma-separated families to draw from (default: all of them)")] = None,
 ) -> None:
     """Write procedural objects as an object set (help: GENERATE_HELP)."""
-    from executive.sim.generator import FAMILIES, GeneratorError, generate_set, parse_families
+    from executive.sim.gen_families import FAMILIES, parse_families
+    from executive.sim.gen_meshes import GeneratorError
+    from executive.sim.generator import generate_set
     from executive.sim.object_sets import ObjectSetError, load_object_set
 
     out = Console()

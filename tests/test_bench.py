@@ -38,8 +38,8 @@ from executive.bench.ablation import (
     viewpoint,
 )
 from executive.bench.perf import figure, timed
+from executive.sim.object_library import CATEGORIES, instances_of
 from executive.sim.object_sets import ObjectSetError
-from executive.sim.objects import CATEGORIES, instances_of
 from perception.types import Grasp
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -62,7 +62,8 @@ def test_the_cli_with_json_and_record_gives_the_same_episode(
 
 
 def test_the_service_gives_the_same_episode(mug_plain: tuple[str, list]) -> None:
-    from executive.service import HandoverRequest, SessionManager
+    from executive.service_requests import HandoverRequest
+    from executive.service_sessions import SessionManager
 
     manager = SessionManager(pace=0.0, config_base=SessionConfig(grounder="geometric"))
     try:

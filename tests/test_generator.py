@@ -13,15 +13,14 @@ import pytest
 
 trimesh = pytest.importorskip("trimesh")
 
-from executive.sim.generator import (  # noqa: E402 - after the importorskip
+from executive.sim.gen_families import (  # noqa: E402 - after the importorskip
     FAMILIES,
     HEAVY_HEAD_FAMILIES,
-    MATERIALS,
     family_of,
-    generate_object,
-    generate_set,
     parse_families,
 )
+from executive.sim.gen_model import MATERIALS  # noqa: E402
+from executive.sim.generator import generate_object, generate_set  # noqa: E402
 from executive.sim.object_sets import load_object_set  # noqa: E402
 
 # seeds 0..14 draw one object of each family (family = FAMILIES[seed % 15]); tuning seeds
@@ -228,7 +227,7 @@ def test_one_object_of_each_family_comes_to_rest_on_the_table(generated: Path) -
 def test_settling_refuses_an_object_off_the_table_edge(generated: Path, table: int) -> None:
     import pybullet as p
 
-    from executive.sim.objects import spawn_external
+    from executive.sim.spawning import spawn_external
 
     obj = load_object_set(generated).get("box")
     bodies = p.getNumBodies(physicsClientId=table)
@@ -242,7 +241,7 @@ def test_settling_refuses_an_object_off_the_table_edge(generated: Path, table: i
 def test_settling_refuses_an_exploding_or_restless_object(generated: Path, table: int) -> None:
     import pybullet as p
 
-    from executive.sim.objects import settle_until_rest, spawn_external
+    from executive.sim.spawning import settle_until_rest, spawn_external
 
     obj = load_object_set(generated).get("mug")
     spawned = spawn_external(table, obj, (0.3, 0.0), 0.0, 0.0)
@@ -269,7 +268,7 @@ def test_a_tool_that_rests_tilted_is_kept_tilted(tmp_path: Path, table: int) -> 
     blade's tip, tilted as a real one does, where the old rule refused anything over 5 deg."""
     import pybullet as p
 
-    from executive.sim.objects import base_link_pose, spawn_external
+    from executive.sim.spawning import base_link_pose, spawn_external
 
     generate_set(tmp_path / "tilted", 1, 21, ("knife",))  # a tuning seed that tilts ~10 deg
     obj = load_object_set(tmp_path / "tilted").objects[0]
@@ -310,7 +309,7 @@ def test_an_object_dropped_balanced_on_an_edge_falls_before_it_counts_as_resting
     it does not tip later, in the session."""
     import pybullet as p
 
-    from executive.sim.objects import spawn_external
+    from executive.sim.spawning import spawn_external
 
     folder = tmp_path / "cube"
     folder.mkdir()

@@ -40,7 +40,7 @@ def test_separation_and_contacts_and_states() -> None:
     kinds = [v.kind for v in m.violations]
     assert kinds == ["separation", "contact"]
     st = m.states()
-    assert st["q"].shape == (2, 7) and np.allclose(st["body_distance"], 0.03)
+    assert st.q.shape == (2, 7) and np.allclose(st.body_distance, 0.03)
     assert m.summary().min_body_distance == 0.03
 
 

@@ -24,7 +24,7 @@ from executive.sim.object_sets import (
     load_object_set,
     settle_objects,
 )
-from executive.sim.objects import base_link_pose, human_region_centroid, spawn_external
+from executive.sim.spawning import base_link_pose, human_region_centroid, spawn_external
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "objects"
 

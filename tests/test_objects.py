@@ -1,4 +1,4 @@
-"""Tests for the household object library (executive.sim.objects)."""
+"""Tests for the household object library (executive.sim.parts, object_library, spawning)."""
 
 from __future__ import annotations
 
@@ -13,18 +13,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from executive.sim.objects import (
+from executive.sim.object_library import (
     CATEGORIES,
     HUMAN_PART_OF,
-    ObjectModel,
-    Part,
-    SpawnedObject,
     UnknownObjectError,
-    human_link_indices,
-    human_region_centroid,
     instances_of,
     make_object,
-    object_urdf,
+)
+from executive.sim.parts import ObjectModel, Part, object_urdf
+from executive.sim.spawning import (
+    SpawnedObject,
+    human_link_indices,
+    human_region_centroid,
     robot_link_indices,
     spawn_object,
 )

@@ -14,8 +14,11 @@ import pytest
 from fastapi.testclient import TestClient
 
 from executive.config import SessionConfig, VLMConfig
-from executive.service import MAX_BODY_BYTES, _shown_config, create_app, encode_frame
-from executive.sim.objects import CATEGORIES
+from executive.service import create_app
+from executive.service_frames import encode_frame
+from executive.service_guard import MAX_BODY_BYTES
+from executive.service_sessions import _shown_config
+from executive.sim.object_library import CATEGORIES
 
 TOKEN = "test-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -599,7 +602,7 @@ def test_rerun_viewer_serves_the_running_session() -> None:
     import socket
     import urllib.request
 
-    from executive.service import start_rerun_viewer
+    from executive.service_viewer import start_rerun_viewer
 
     def free_port() -> int:
         with socket.socket() as s:

@@ -426,7 +426,7 @@ def plan(options: AblationOptions) -> list[TrialSpec]:
         known = objects.categories
         count: Callable[[str], int] = lambda c: len(objects.instances(c))  # noqa: E731
     else:
-        from executive.sim.objects import CATEGORIES, instances_of
+        from executive.sim.object_library import CATEGORIES, instances_of
 
         known, count = CATEGORIES, instances_of
     from executive.sim.object_sets import normalise_category

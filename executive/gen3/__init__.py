@@ -12,7 +12,8 @@ from executive.gen3.config import Gen3Config
 from executive.gen3.kortex import INSTALL_STEPS, KortexUnavailableError, load_kortex
 
 if TYPE_CHECKING:
-    from executive.gen3.platform import CameraSource, Gen3Platform, PeopleSource
+    from executive.gen3.platform import Gen3Platform
+    from executive.gen3.sources import CameraSource, PeopleSource
 
 __all__ = [
     "INSTALL_STEPS",
@@ -27,8 +28,12 @@ __all__ = [
 
 def __getattr__(name: str) -> Any:
     # the platform module (threads, kinematics workspace) only when it is asked for
-    if name in ("Gen3Platform", "CameraSource", "PeopleSource"):
+    if name == "Gen3Platform":
         from executive.gen3 import platform
 
-        return getattr(platform, name)
+        return platform.Gen3Platform
+    if name in ("CameraSource", "PeopleSource"):
+        from executive.gen3 import sources
+
+        return getattr(sources, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

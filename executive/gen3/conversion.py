@@ -10,6 +10,10 @@ Everything here is plain numpy, testable without ``kortex_api``:
 - gripper opening (m) to and from Kortex's relative position (0 open .. 1 closed);
 - the tool wrench to world axes, and the joint speed command of the streaming loop;
 - `remaining_path`: the waypoints left of a trajectory stopped part way (for `resume`).
+
+One module over 500 lines: plain, tested conversions between our units and frames and
+Kortex's (degrees, 0..360 wrapping, 1 ms trajectory elements, gripper 0..1, wrench axes), kept
+together so that every unit change of the Gen3 seam is in one file.
 """
 
 from __future__ import annotations

@@ -525,10 +525,10 @@ class SettleResult:
 
 def settle_objects(objects: ObjectSet, max_settle_s: float | None = None) -> list[SettleResult]:
     """Load each object into its own pybullet world on a table and let it come to rest
-    (`executive.sim.objects.spawn_external`; the tilt it settles at is information, not a
+    (`executive.sim.spawning.spawn_external`; the tilt it settles at is information, not a
     failure)."""
     from executive.sim import quiet_stdout
-    from executive.sim.objects import REST_BOUND, spawn_external
+    from executive.sim.spawning import REST_BOUND, spawn_external
 
     results = []
     for obj in objects.objects:

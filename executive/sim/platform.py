@@ -1,4 +1,10 @@
-"""PyBulletPlatform: the platform seam over a simulated Gen3, table, object and person."""
+"""PyBulletPlatform: the platform seam over a simulated Gen3, table, object and person.
+
+One module over 500 lines: one class implementing the whole `executive.platform.Platform`
+seam (motion, gripper, wrench, camera, ground truth), each method a few lines over the
+simulated world it owns; the object comes from `executive/sim/object_library.py` (spawned by
+`executive/sim/spawning.py`) and the person from `executive/sim/person.py`.
+"""
 
 from __future__ import annotations
 
@@ -18,15 +24,15 @@ from executive.config import SimConfig
 from executive.monitor import SpeedSeparationMonitor
 from executive.platform import GripperState, Platform, PlatformError, WorldFacts, Wrench
 from executive.sim import quiet_stdout
-from executive.sim.objects import (
+from executive.sim.object_library import make_object
+from executive.sim.person import ObjectProbe, PersonState, SimulatedPerson
+from executive.sim.spawning import (
     SpawnedObject,
     base_link_pose,
     human_region_centroid,
-    make_object,
     spawn_external,
     spawn_object,
 )
-from executive.sim.person import ObjectProbe, PersonState, SimulatedPerson
 from motion.retarget import JointRetargeter
 from motion.robot import ARM_JOINTS, FINGER_JOINTS, URDF_PATH, RobotModel
 from motion.speed_zone import SpeedZoneOptions
