@@ -22,6 +22,7 @@ from executive.sim.object_library import (
 )
 from executive.sim.parts import ObjectModel, Part, object_urdf
 from executive.sim.spawning import (
+    ROLLING_FRICTION,
     SpawnedObject,
     human_link_indices,
     human_region_centroid,
@@ -209,6 +210,44 @@ def test_loaded_dynamics_match_model(client: int, tmp_path: Path, category: str,
 # ------------------------------------------------------------------------------------------
 # Resting on a table
 # ------------------------------------------------------------------------------------------
+
+
+def _lying_roll(cid: int, tmp_path: Path, rolling: float) -> float:
+    """Speed [m/s] of the bottle lying on its side 2 s after it was set rolling at 0.05 m/s."""
+    model = make_object("bottle", 0)
+    spawned = spawn_object(cid, model, (0.0, 0.0), 0.0, 0.0, tmp_path)
+    body = spawned.body_id
+    for link in _links(cid, body):
+        p.changeDynamics(body, link, rollingFriction=rolling, physicsClientId=cid)
+    radius = max(part.size[0] for part in model.parts)  # the body's cylinder
+    p.resetBasePositionAndOrientation(body, (0.0, 0.0, radius + 0.001),
+                                      p.getQuaternionFromEuler((math.pi / 2, 0.0, 0.0)),
+                                      physicsClientId=cid)
+    _step(cid, 0.5)
+    p.resetBaseVelocity(body, (0.05, 0.0, 0.0), (0.0, 0.05 / radius, 0.0), physicsClientId=cid)
+    _step(cid, 2.0)
+    speed = float(np.linalg.norm(p.getBaseVelocity(body, physicsClientId=cid)[0]))
+    p.removeBody(body, physicsClientId=cid)
+    return speed
+
+
+def test_a_round_object_rolling_on_the_table_comes_to_rest(tmp_path: Path) -> None:
+    # Bullet's cylinder speeds up as it rolls on a level box; the library's rolling friction
+    # is what stops it, as a real bottle would stop
+    cid = p.connect(p.DIRECT)
+    try:
+        p.setGravity(0.0, 0.0, -9.81, physicsClientId=cid)
+        p.setTimeStep(DT, physicsClientId=cid)
+        # the simulated cell's table: a box with the robot's and table's friction (1.0)
+        box = p.createCollisionShape(p.GEOM_BOX, halfExtents=[1.0, 1.0, 0.02],
+                                     physicsClientId=cid)
+        table = p.createMultiBody(0.0, box, basePosition=[0.0, 0.0, -0.02],
+                                  physicsClientId=cid)
+        p.changeDynamics(table, -1, lateralFriction=1.0, physicsClientId=cid)
+        assert _lying_roll(cid, tmp_path, 0.0) > 0.05
+        assert _lying_roll(cid, tmp_path, ROLLING_FRICTION) < 1e-3
+    finally:
+        p.disconnect(cid)
 
 
 @pytest.mark.parametrize(("category", "instance"), ALL, ids=IDS)
