@@ -33,7 +33,7 @@ from perception.grasp_load import estimate_load  # noqa: E402
 
 def true_load(platform: Any) -> tuple[float, np.ndarray]:
     """The object's mass, kg, and centre of mass, world frame, m, from pybullet."""
-    import pybullet as p
+    from executive.sim.bullet import pybullet as p
 
     body, c = platform.object.body_id, platform.client
     masses, points = [], []

@@ -201,7 +201,7 @@ def test_loaded_dynamics_match_model(client: int, tmp_path: Path, category: str,
         assert info[0] == pytest.approx(part.mass)
         assert np.allclose(info[2], part.inertia_diagonal, rtol=1e-4, atol=1e-12)
         assert info[1] == pytest.approx(1.0)  # lateral friction
-        assert info[6] == pytest.approx(0.0)  # rolling friction
+        assert info[6] == pytest.approx(ROLLING_FRICTION)  # rolling friction
         assert info[7] == pytest.approx(0.005)  # spinning friction
         assert spawned.link_labels[link] == part.label
     assert set(human_link_indices(spawned)) | set(robot_link_indices(spawned)) == set(names)

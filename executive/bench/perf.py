@@ -243,9 +243,9 @@ def pybullet_ik(model: Any) -> tuple[Callable[[np.ndarray, bool], np.ndarray],
                                       Callable[[], None]]:
     """pybullet's ``calculateInverseKinematics`` on our arm from the observation pose with 100
     iterations, plain or with its null-space options (limits, ranges, rest pose)."""
-    import pybullet as p
     from scipy.spatial.transform import Rotation
 
+    from executive.sim.bullet import pybullet as p
     from motion.robot import ARM_JOINTS, URDF_PATH
 
     with quiet_stdout():

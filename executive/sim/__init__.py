@@ -1,4 +1,9 @@
-"""The pybullet world: objects, the person, the platform."""
+"""The pybullet world: objects, the person, the platform.
+
+pybullet itself is imported by `executive.sim.bullet` (with its build-time banner silenced),
+only by the modules that simulate: listing the library or reading an object set does not load
+it.
+"""
 
 import contextlib
 import os
@@ -23,6 +28,3 @@ def quiet_stdout() -> Iterator[None]:
         for fd in (*saved, devnull):
             os.close(fd)
 
-
-with quiet_stdout():
-    import pybullet  # noqa: F401

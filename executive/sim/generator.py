@@ -138,9 +138,8 @@ def _vhacd(mesh: Any, target: Path, what: str) -> None:
     or a long handle would take millions of voxels (minutes). The mesh is stretched to a
     cube-like box first and the hulls squeezed back: a linear map keeps convex hulls convex.
     """
-    import pybullet as p
-
     from executive.sim import quiet_stdout
+    from executive.sim.bullet import pybullet as p
 
     extents = np.asarray(mesh.extents, dtype=float)
     scale = np.clip(extents.max() / np.maximum(extents, 1e-9), 1.0, 16.0)

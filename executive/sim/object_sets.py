@@ -64,7 +64,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import pybullet as p
 
 from perception.types import FloatArray
 
@@ -528,6 +527,7 @@ def settle_objects(objects: ObjectSet, max_settle_s: float | None = None) -> lis
     (`executive.sim.spawning.spawn_external`; the tilt it settles at is information, not a
     failure)."""
     from executive.sim import quiet_stdout
+    from executive.sim.bullet import pybullet as p
     from executive.sim.spawning import REST_BOUND, spawn_external
 
     results = []

@@ -13,9 +13,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as p
 
 from executive.config import PersonConfig
+from executive.sim.bullet import pybullet as p
 from perception.types import FloatArray, HumanKeypoints
 
 HAND_LENGTH = 0.08  # wrist to palm centre, m

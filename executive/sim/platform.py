@@ -18,12 +18,12 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
-import pybullet as p
 
 from executive.config import SimConfig
 from executive.monitor import SpeedSeparationMonitor
 from executive.platform import GripperState, Platform, PlatformError, WorldFacts, Wrench
 from executive.sim import quiet_stdout
+from executive.sim.bullet import pybullet as p
 from executive.sim.object_library import make_object
 from executive.sim.person import ObjectProbe, PersonState, SimulatedPerson
 from executive.sim.spawning import (

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import pybullet as p
 
+from executive.sim.bullet import pybullet as p
 from executive.sim.object_sets import ExternalObject, HumanBox
 from executive.sim.parts import ObjectModel, Part, object_urdf
 
