@@ -53,13 +53,13 @@ def _fake_session(folder: Path, ticks: int = 300) -> Path:
     from executive.tree_outline import outline_structure
 
     structure = outline_structure()
-    (folder / "tree.json").write_text(json.dumps(structure))
+    (folder / "tree.json").write_text(json.dumps(structure.to_json()))
     lines, tick = [], 0
-    for entry in structure:
+    for node in structure:
         for old, new in (("INVALID", "RUNNING"), ("RUNNING", "SUCCESS")):
             tick += max(1, ticks // (2 * len(structure)))
-            lines.append(json.dumps({"tick": tick, "t": tick / 30.0, "path": entry["path"],
-                                     "node": entry["name"], "type": entry["type"],
+            lines.append(json.dumps({"tick": tick, "t": tick / 30.0, "path": node.path,
+                                     "node": node.name, "type": node.type,
                                      "old": old, "new": new, "message": ""}))
     (folder / "transitions.jsonl").write_text("\n".join(lines) + "\n")
     return folder
