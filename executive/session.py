@@ -49,6 +49,10 @@ def _hold_at(q: Any) -> Any:
     return JointTrajectory(np.zeros(1), qv, np.zeros_like(qv), np.zeros_like(qv))
 
 
+#: Wall-clock seconds a leaf's job may take in a lock-step run before the session ends as a
+#: safe abort: only a hung computation should reach it (docs/calibration.md).
+JOB_BOUND = 300.0
+
 class Session:
     """Ticks the handover tree on a platform until it ends or ``max_duration`` passes.
 
@@ -87,8 +91,8 @@ class Session:
         self._writer.register_key("object_name", access=py_trees.common.Access.WRITE)
         self._writer.object_name = config.object
         self.records = {name: StepRecord() for name in STEPS}
-        # a VLM request ends by its own deadline; computation gets a minute
-        self._job_bound = max(60.0, config.vlm.timeout + 10.0)
+        # a VLM request ends by its own deadline; computation gets JOB_BOUND
+        self._job_bound = max(JOB_BOUND, config.vlm.timeout + 10.0)
         self._nodes = {n.name: n for n in self.root.iterate() if n.name in STEPS}
         self.transitions = TransitionLog(platform.now)
         self.structure = tree_shape(self.root)
