@@ -139,7 +139,7 @@ def main() -> int:
             from ray.cluster_utils import Cluster
 
             t0 = time.perf_counter()
-            node = {"num_cpus": 1, "object_store_memory": 80 * 2**20}
+            node: dict[str, Any] = {"num_cpus": 1, "object_store_memory": 80 * 2**20}
             cluster = Cluster(initialize_head=True,
                               head_node_args={**node, "include_dashboard": False})
             for _ in range(3):

@@ -79,15 +79,15 @@ def main() -> None:
                 print(f"{cat:12s} seed {seed} {backend:8s} {len(proposal.grasps):4d} grasps  "
                       + "  ".join(line), flush=True)
 
-    cols = [(b, m) for b in backends for m in modes]
+    columns = [(b, m) for b in backends for m in modes]
     print("\nhandover-grasp success (true person's region)")
-    print(f"{'category':12s} " + " ".join(f"{b[:3]}-{m:>3s}" for b, m in cols))
+    print(f"{'category':12s} " + " ".join(f"{b[:3]}-{m:>3s}" for b, m in columns))
     for cat in objects:
         print(f"{cat:12s} " + " ".join(
-            f"{wins[(cat, b, m)]:>3d}/{runs[(cat, b)]:<3d}" for b, m in cols))
+            f"{wins[(cat, b, m)]:>3d}/{runs[(cat, b)]:<3d}" for b, m in columns))
     print(f"{'all':12s} " + " ".join(
         f"{sum(wins[(c, b, m)] for c in objects):>3d}/{sum(runs[(c, b)] for c in objects):<3d}"
-        for b, m in cols))
+        for b, m in columns))
     for backend, ts in times.items():
         n = int(np.median(counts[backend])) if counts[backend] else 0
         print(f"{backend}: {np.median(ts):.3f} s per call (median of {len(ts)}, "

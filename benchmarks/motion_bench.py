@@ -169,7 +169,7 @@ def bench_planning(model: RobotModel, objects: list[str], seeds: list[int],
             with PyBulletPlatform(cfg.sim, obj, 0, seed, model.observe) as platform:
                 platform.step(0.5)
                 frame = platform.capture()
-                mask = frame.segmentation == platform.object.body_id
+                mask = np.asarray(frame.segmentation == platform.object.body_id)
                 obs = observe_object(frame, mask, obj)
                 people = platform.people()
                 populate_scene(scene, obs, platform.joint_positions(),

@@ -24,6 +24,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -108,7 +109,7 @@ def main() -> int:
              [sys.executable, "-c", FIRST_TICK, "run", "--object", "mug", "--grounder",
               "oracle"], 3.0, MARK),
         ]
-        rows = []
+        rows: list[dict[str, Any]] = []
         for name, argv, bound, until in commands:
             runs = [_time(argv, until) for _ in range(args.repeat)]
             wall = statistics.median(r[0] for r in runs)
