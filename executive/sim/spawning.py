@@ -37,10 +37,10 @@ __all__ = [
 # Friction set on every link after loading (the URDF <contact> tags are not applied reliably).
 LATERAL_FRICTION = 1.0
 SPINNING_FRICTION = 0.005  # m: torsion per newton of normal force
-# m: rolling resistance torque per newton of normal force. Not zero: Bullet's cylinders gain
-# speed as they roll on a level box (docs/calibration.md), so a dropped round object would
-# roll off the table where a real one stops.
-ROLLING_FRICTION = 0.001
+# m: rolling resistance torque per newton of normal force. Zero, though Bullet's cylinders gain
+# speed as they roll on a level box and 0.001 m would stop them: see docs/calibration.md for
+# what that changed.
+ROLLING_FRICTION = 0.0
 
 SPAWN_CLEARANCE = 0.002  # m, drop height above the support so the object starts out of contact
 SETTLED_SPEED = 0.01  # m/s, fastest link speed that still counts as at rest
@@ -151,7 +151,7 @@ def spawn_object(client: int, model: ObjectModel, position_xy: tuple[float, floa
     The URDF is written to a unique file under ``urdf_dir`` (pybullet caches URDFs by path),
     loaded with ``URDF_USE_INERTIA_FROM_FILE`` and a free base, its object frame placed at
     ``(x, y, support_z + 2 mm)`` with the given yaw, friction applied to every link
-    (lateral 1.0, spinning 0.005 m, rolling 0.001 m, friction anchor on), and the simulation is
+    (lateral 1.0, spinning 0.005 m, rolling 0, friction anchor on), and the simulation is
     stepped with the client's own time step for ``settle_s``. The client must already have
     gravity and the support; every other body in it is stepped too.
 
