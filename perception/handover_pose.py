@@ -148,7 +148,9 @@ def compute_handover_target(
     robot_base : (3,) the robot's base point, world frame, m.
     c_human_tool, c_robot_tool : (3,) centres of PC_human and PC_robot in the tool frame of the
         grasp that holds the object, m.
-    reach : IK of a tool pose; returns the joint vector or None when unreachable.
+    reach : IK of a tool pose; returns the joint vector or None when unreachable. It must be a
+        function of the pose alone: each distinct pose is asked once, and a later pass that
+        meets the same pose again reuses the answer.
     table_top : world z of the table surface, m.
     object_points_tool : (N, 3) the held object's cloud in the tool frame, m; without it the
         object is taken as the two region centres only. Its centroid stands for the centre of
@@ -184,6 +186,14 @@ def compute_handover_target(
     else:
         passes = [(0.0, np.inf)]
     twist_com = com_tool if heavy else None
+    # the unlimited passes meet again every pose the limited ones tried: IK is the cost
+    answers: dict[bytes, FloatArray | None] = {}
+
+    def reach_once(T: FloatArray) -> FloatArray | None:
+        key = np.ascontiguousarray(T, dtype=float).tobytes()
+        if key not in answers:
+            answers[key] = reach(T)
+        return answers[key]
 
     def feasible_with(dip: float, limit: float) -> Callable[[FloatArray], bool]:
         def feasible(hand: FloatArray) -> bool:
@@ -197,7 +207,7 @@ def compute_handover_target(
                 T = tool_pose(R, c_human_tool, hand)
                 if float((pts @ R.T)[:, 2].min()) + T[2, 3] < floor:
                     continue
-                q = reach(T)
+                q = reach_once(T)
                 if q is not None:
                     found.update(T=T, q=q, alignment=float(R[:, 2] @ d), lever=lever, dip=dip,
                                  limited=bool(np.isfinite(limit)) or not heavy)

@@ -162,3 +162,16 @@ def test_the_twist_limit_is_dropped_only_when_nothing_else_can_be_served():
     with pytest.raises(ValueError, match="mass"):
         compute_handover_target(PERSON, np.zeros(3), c_h, c_r, reach, 0.0, points,
                                 mass=float("nan"))
+
+
+def test_each_distinct_pose_is_asked_of_the_ik_once_over_every_pass():
+    c_h, c_r, points = _bottle_by_its_cap()
+    asked: list[bytes] = []
+
+    def reach(T):  # nothing reachable: every pass runs to its budget
+        asked.append(np.asarray(T, float).tobytes())
+        return None
+
+    with pytest.raises(NoFeasibleHandoverError):
+        compute_handover_target(PERSON, np.zeros(3), c_h, c_r, reach, 0.0, points, mass=0.9)
+    assert asked and len(asked) == len(set(asked))
