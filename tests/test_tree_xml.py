@@ -50,7 +50,8 @@ def shape(node: py_trees.behaviour.Behaviour) -> Shape:
 def _handover(name_regions: list[Any]) -> Shape:
     """The handover tree with ``name_regions`` as the grounders' selector's children: the
     tree first captured from the code-built create_tree(), with the pick since wrapped in a
-    fresh look (go to observe, perceive retried) that is retried after a failed pick."""
+    fresh look (go to observe, perceive retried, a second look at an object the view cut)
+    that is retried after a failed pick."""
     return ("Selector", "Handover", {"memory": True}, [
         ("Sequence", "Deliver handover", {"memory": True}, [
             ("Retry", "Pick", {"num_failures": 2}, [
@@ -59,6 +60,7 @@ def _handover(name_regions: list[Any]) -> Shape:
                     ("Retry", "Look", {"num_failures": 3}, [
                         ("Perceive", "Perceive", {}, []),
                     ]),
+                    ("FrameObject", "Frame object", {}, []),
                     ("Sequence", "Ground regions", {"memory": True}, [
                         ("MakePrompt", "Make prompt", {}, []),
                         ("Selector", "Name regions", {"memory": True}, name_regions),

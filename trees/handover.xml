@@ -42,6 +42,9 @@
               <Perceive name="Perceive"
                         object_name="{object_name}" frame="{frame}" observation="{observation}"/>
             </RetryUntilSuccessful>
+            <!-- an object the view cut at the image border gets a second look from further back -->
+            <FrameObject name="Frame object"
+                         object_name="{object_name}" frame="{frame}" observation="{observation}"/>
             <SubTree ID="GroundRegions" _autoremap="true"/>
             <SelectGrasp name="Select grasp"
                          observation="{observation}" regions="{regions}"
@@ -133,6 +136,11 @@
       <input_port name="object_name" type="str">the requested object's class name</input_port>
       <output_port name="frame" type="RGBDFrame">the frame perceive used</output_port>
       <output_port name="observation" type="ObjectObservation">mask, box and world-frame cloud of the object</output_port>
+    </Action>
+    <Action ID="FrameObject">
+      <input_port name="object_name" type="str">the requested object's class name</input_port>
+      <inout_port name="observation" type="ObjectObservation">mask, box and world-frame cloud of the object</inout_port>
+      <output_port name="frame" type="RGBDFrame">the frame perceive used</output_port>
     </Action>
     <Action ID="MakePrompt">
       <input_port name="observation" type="ObjectObservation">mask, box and world-frame cloud of the object</input_port>

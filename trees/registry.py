@@ -43,6 +43,7 @@ from behaviours.common import KEYS, HandoverLeaf
 from behaviours.compute_handover_pose import ComputeHandoverPose
 from behaviours.deliver import Deliver
 from behaviours.execute_grasp import ExecuteGrasp, VerifyHeld
+from behaviours.frame_object import FrameObject
 from behaviours.ground_regions import OFFLINE_GROUNDERS, GroundWith, MakePrompt, QueryVLM
 from behaviours.perceive import Perceive
 from behaviours.plan_grasp import PlanGrasp
@@ -249,7 +250,7 @@ def leaf_params(cls: type[HandoverLeaf]) -> tuple[Param, ...]:
 
 # The project's leaves, in the order of the handover.
 LEAF_CLASSES: tuple[type[HandoverLeaf], ...] = (
-    Perceive, MakePrompt, QueryVLM, GroundWith, SelectGrasp, PlanGrasp, ExecuteGrasp,
+    Perceive, FrameObject, MakePrompt, QueryVLM, GroundWith, SelectGrasp, PlanGrasp, ExecuteGrasp,
     VerifyHeld, TrackHuman, ComputeHandoverPose, Deliver, ReleaseOnPull, Retreat,
 )
 

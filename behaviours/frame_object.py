@@ -1,0 +1,86 @@
+"""Frame object: a second look from further back when the object runs out of the image."""
+
+from __future__ import annotations
+
+from py_trees.common import Status
+
+from behaviours.common import HandoverLeaf
+from executive.platform import CameraError
+from motion.camera_view import plan_camera_view
+from motion.exceptions import MotionError
+from motion.planning_scene import populate_scene
+from perception.exceptions import PerceptionError
+from perception.framing import cut_sides, reframed_cameras
+from perception.pointcloud import observe_object
+from perception.types import ObjectObservation
+
+
+def _cuts(observation: ObjectObservation) -> int:
+    K = observation.frame.intrinsics
+    return len(cut_sides(observation.bbox, K.width, K.height))
+
+
+class FrameObject(HandoverLeaf):
+    """Takes a second look, from further back, at an object the first view cut at its border.
+
+    The camera keeps its orientation, its axis through the cut part and backed off
+    (`perception.framing`); the object is perceived again, and the view that cuts it on fewer
+    sides (or, as often, shows more of it) is kept. It never fails the tree: a second look
+    that cannot be planned, finished in time or perceived keeps the first view and says so.
+    """
+
+    reads = ("object_name", "observation")
+    writes = ("frame", "observation")
+
+    def initialise(self) -> None:
+        self._moving = False
+        self._deadline = 0.0
+
+    def _keep_first(self, why: str) -> Status:
+        self.feedback_message = f"kept the first view: {why}"
+        return Status.SUCCESS
+
+    def step(self) -> Status:
+        first: ObjectObservation = self.bb.observation
+        if not self._moving:
+            poses = reframed_cameras(first.frame, first)
+            if not poses:
+                self.feedback_message = "the object is in full view"
+                return Status.SUCCESS
+            try:
+                traj = plan_camera_view(self.robot, self.scene, self.platform.joint_positions(),
+                                        poses, self.config.tree.speed_scale,
+                                        speed_limit=self.zone)
+            except MotionError as exc:
+                return self._keep_first(str(exc))
+            self.platform.execute(traj)
+            self._moving = True
+            self._deadline = (self.platform.motion_time() + traj.duration
+                              + self.config.tree.tracking_margin)
+        if not self.platform.trajectory_done():
+            if self.platform.motion_time() > self._deadline:
+                self.platform.stop()
+                return self._keep_first("the arm did not reach the second look in time")
+            self.feedback_message = "moving back for a second look"
+            return Status.RUNNING
+        if not self.platform.arm_still(0.02):
+            self.feedback_message = "waiting for the arm to settle"
+            return Status.RUNNING
+        try:
+            frame = self.platform.capture()
+            second = observe_object(frame, self.backends.detect(frame, self.bb.object_name),
+                                    self.bb.object_name)
+        except (CameraError, PerceptionError) as exc:
+            return self._keep_first(f"no second view: {exc}")
+        if (_cuts(second), -len(second.cloud_world)) > (_cuts(first), -len(first.cloud_world)):
+            return self._keep_first(f"the second ({len(second.cloud_world)} points, box "
+                                    f"{second.bbox}) showed less of it")
+        self.bb.frame = frame
+        self.bb.observation = second
+        people = self.platform.people()
+        populate_scene(self.scene, second, self.platform.joint_positions(),
+                       people[0] if people else None)
+        self.feedback_message = (f"second look: {len(second.cloud_world)} points, box "
+                                 f"{second.bbox} (first {len(first.cloud_world)}, "
+                                 f"{first.bbox})")
+        return Status.SUCCESS
