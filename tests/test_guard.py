@@ -150,6 +150,6 @@ def test_the_simulated_arm_pauses_smoothly_and_finishes_its_move() -> None:
         assert platform.trajectory_done()
         assert np.abs(platform.joint_positions() - traj.positions[-1]).max() < 0.02
         states = platform.monitor.states()
-        speed = states["tool_speed"]
+        speed = states.tool_speed
         # no jolt: the tool speed changes by little from one control step to the next
         assert np.abs(np.diff(speed)).max() < 0.02
