@@ -23,10 +23,11 @@ def _cuts(observation: ObjectObservation) -> int:
 class FrameObject(HandoverLeaf):
     """Takes a second look, from further back, at an object the first view cut at its border.
 
-    The camera keeps its orientation, its axis through the cut part and backed off
-    (`perception.framing`); the object is perceived again, and the view that cuts it on fewer
-    sides (or, as often, shows more of it) is kept. It never fails the tree: a second look
-    that cannot be planned, finished in time or perceived keeps the first view and says so.
+    Only with ``tree.second_look`` (off by default: see docs/benchmarks.md). The camera keeps
+    its orientation, its axis through the cut part and backed off (`perception.framing`); the
+    object is perceived again, and the view that cuts it on fewer sides (or, as often, shows
+    more of it) is kept. It never fails the tree: a second look that cannot be planned,
+    finished in time or perceived keeps the first view and says so.
     """
 
     reads = ("object_name", "observation")
@@ -42,6 +43,9 @@ class FrameObject(HandoverLeaf):
 
     def step(self) -> Status:
         first: ObjectObservation = self.bb.observation
+        if not self._moving and not self.config.tree.second_look:
+            self.feedback_message = "no second look (tree.second_look is off)"
+            return Status.SUCCESS
         if not self._moving:
             poses = reframed_cameras(first.frame, first)
             if not poses:

@@ -199,6 +199,9 @@ def run(
     vlm_attempts: Annotated[int, typer.Option(min=1, max=10,
                                               help="VLM questions before the fallback")] = 3,
     grid: Annotated[int, typer.Option(min=2, max=10, help="visual prompt cells per side")] = 5,
+    second_look: Annotated[bool, typer.Option(
+        help="look again from further back at an object the first view cuts at the image "
+             "border (docs/benchmarks.md)")] = False,
     grasps: Annotated[str, typer.Option(
         help="grasp candidates: sampler (antipodal, default) | cgn (Contact-GraspNet)")
     ] = "sampler",
@@ -301,7 +304,7 @@ def run(
             sim=SimConfig(gui=gui, person=PersonConfig(behaviour=person,  # type: ignore[arg-type]
                                                        pull_force=pull_force),
                           objects_dir=objects_dir),
-            tree=TreeConfig(grid=grid),
+            tree=TreeConfig(grid=grid, second_look=second_look),
         )
     except ValidationError as exc:
         raise _config_error(exc) from None

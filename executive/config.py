@@ -105,6 +105,10 @@ class TreeConfig(_Model):
         True, description="rank last the grasps a person's pull would jam in the open fingers")
     approach_side_first: bool = Field(
         False, description="rank behind the grasps that approach from the person's side")
+    second_look: bool = Field(
+        False, description="look again from further back at an object the view cuts at the "
+                           "image border (off: it helped the library's large objects, not the "
+                           "held-out thin ones; docs/benchmarks.md)")
 
 
 class MotionConfig(_Model):

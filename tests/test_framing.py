@@ -3,6 +3,8 @@ camera goes (perception.framing), and the move there (motion.camera_view)."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -125,18 +127,40 @@ def test_the_camera_moves_to_the_first_pose_the_arm_can_reach() -> None:
         plan_camera_view(MODEL, CollisionScene(MODEL), q, [])
 
 
-@pytest.mark.integration
-def test_the_tree_takes_a_second_look_at_a_hammer_the_first_view_cut() -> None:
-    from executive.config import SessionConfig
+def _frame_object_outcome(config: Any) -> tuple[Any, Any]:
     from executive.sim.session import simulated_session
 
-    session = simulated_session(SessionConfig(object="hammer", seed=0))
+    session = simulated_session(config)
+    node = next(n for n in session.root.iterate() if n.name == "Frame object")
+    for _ in range(600):
+        session.tick_once()
+        if node.status.value in ("SUCCESS", "FAILURE"):
+            break
+    return session, node
+
+
+@pytest.mark.integration
+def test_without_the_option_the_tree_keeps_the_first_view() -> None:
+    from executive.config import SessionConfig
+
+    session, node = _frame_object_outcome(SessionConfig(object="hammer", seed=0))
     try:
-        node = next(n for n in session.root.iterate() if n.name == "Frame object")
-        for _ in range(600):
-            session.tick_once()
-            if node.status.value in ("SUCCESS", "FAILURE"):
-                break
+        assert node.status.value == "SUCCESS"
+        assert "second_look is off" in node.feedback_message
+        obs = session.value("observation")
+        K = obs.frame.intrinsics
+        assert cut_sides(obs.bbox, K.width, K.height) != ()  # still cut, as seen first
+    finally:
+        session.close()
+
+
+@pytest.mark.integration
+def test_the_tree_takes_a_second_look_at_a_hammer_the_first_view_cut() -> None:
+    from executive.config import SessionConfig, TreeConfig
+
+    session, node = _frame_object_outcome(SessionConfig(object="hammer", seed=0,
+                                                        tree=TreeConfig(second_look=True)))
+    try:
         assert node.status.value == "SUCCESS"
         assert node.feedback_message.startswith("second look"), node.feedback_message
         obs = session.value("observation")
