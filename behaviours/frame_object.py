@@ -5,13 +5,12 @@ from __future__ import annotations
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
+from behaviours.perceive import perceive_in, refill_scene
 from executive.platform import CameraError
 from motion.camera_view import plan_camera_view
 from motion.exceptions import MotionError
-from motion.planning_scene import populate_scene
 from perception.exceptions import PerceptionError
 from perception.framing import cut_sides, reframed_cameras
-from perception.pointcloud import observe_object
 from perception.types import ObjectObservation
 
 
@@ -72,8 +71,7 @@ class FrameObject(HandoverLeaf):
             return Status.RUNNING
         try:
             frame = self.platform.capture()
-            second = observe_object(frame, self.backends.detect(frame, self.bb.object_name),
-                                    self.bb.object_name)
+            second = perceive_in(self, frame)
         except (CameraError, PerceptionError) as exc:
             return self._keep_first(f"no second view: {exc}")
         if (_cuts(second), -len(second.cloud_world)) > (_cuts(first), -len(first.cloud_world)):
@@ -81,9 +79,7 @@ class FrameObject(HandoverLeaf):
                                     f"{second.bbox}) showed less of it")
         self.bb.frame = frame
         self.bb.observation = second
-        people = self.platform.people()
-        populate_scene(self.scene, second, self.platform.joint_positions(),
-                       people[0] if people else None)
+        refill_scene(self, second)
         self.feedback_message = (f"second look: {len(second.cloud_world)} points, box "
                                  f"{second.bbox} (first {len(first.cloud_world)}, "
                                  f"{first.bbox})")

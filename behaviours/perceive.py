@@ -8,6 +8,21 @@ from behaviours.common import HandoverLeaf
 from executive.platform import CameraError
 from motion.planning_scene import populate_scene
 from perception.pointcloud import observe_object
+from perception.types import ObjectObservation, RGBDFrame
+
+
+def perceive_in(leaf: HandoverLeaf, frame: RGBDFrame) -> ObjectObservation:
+    """The requested object in ``frame``: the detector's mask, its box and world-frame cloud."""
+    name = leaf.bb.object_name
+    return observe_object(frame, leaf.backends.detect(frame, name), name)
+
+
+def refill_scene(leaf: HandoverLeaf, observation: ObjectObservation) -> int:
+    """Put the table, the object and what else the frame shows (and the person, if seen) in
+    the collision scene; returns the count of other obstacle points."""
+    people = leaf.platform.people()
+    return populate_scene(leaf.scene, observation, leaf.platform.joint_positions(),
+                          people[0] if people else None)
 
 
 class Perceive(HandoverLeaf):
@@ -38,13 +53,10 @@ class Perceive(HandoverLeaf):
                                  f"({self._missed} missed): {exc}")
             self.feedback_message = f"waiting for a camera frame ({self._missed} missed)"
             return Status.RUNNING
-        mask = self.backends.detect(frame, self.bb.object_name)
-        obs = observe_object(frame, mask, self.bb.object_name)
+        obs = perceive_in(self, frame)
         self.bb.frame = frame
         self.bb.observation = obs
-        people = self.platform.people()
-        others = populate_scene(self.scene, obs, self.platform.joint_positions(),
-                                people[0] if people else None)
+        others = refill_scene(self, obs)
         self.feedback_message = (f"{len(obs.cloud_world)} points, box {obs.bbox}, "
                                  f"{others} obstacle points")
         return Status.SUCCESS

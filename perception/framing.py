@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from perception.types import FloatArray, ObjectObservation, RGBDFrame
 from perception.validation import as_pose
@@ -66,14 +67,8 @@ def cut_sides(bbox: tuple[int, int, int, int], width: int, height: int,
 def _turned_to(R: FloatArray, z_new: FloatArray) -> FloatArray:
     """``R`` turned by the least rotation that takes its z axis to ``z_new`` (the image keeps
     its roll about the line of sight)."""
-    z = R[:, 2]
-    axis = np.cross(z, z_new)
-    s, c = float(np.linalg.norm(axis)), float(z @ z_new)
-    if s < 1e-9:
-        return R.copy()
-    k = axis / s
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return (np.eye(3) + s * K + (1.0 - c) * K @ K) @ R
+    turn, _ = Rotation.align_vectors(z_new[None, :], R[None, :, 2])
+    return np.asarray(turn.as_matrix() @ R, dtype=float)
 
 
 def reframed_cameras(frame: RGBDFrame, observation: ObjectObservation,
