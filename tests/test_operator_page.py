@@ -7,6 +7,7 @@ downloads a browser; without them the test is skipped.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import socket
@@ -45,12 +46,13 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-@pytest.fixture
-def service() -> Iterator[tuple[str, Any]]:
+@contextlib.contextmanager
+def _serving(rerun_viewer: Any = None) -> Iterator[tuple[str, Any]]:
     """The service on a free loopback port, in real time (pace 1), on a uvicorn thread."""
     import uvicorn
 
-    app = create_app(TOKEN, pace=1.0, config_base=SessionConfig(grounder="oracle"))
+    app = create_app(TOKEN, pace=1.0, config_base=SessionConfig(grounder="oracle"),
+                     rerun_viewer=rerun_viewer)
     port = _free_port()
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port,
                                            log_level="warning", access_log=False))
@@ -68,7 +70,13 @@ def service() -> Iterator[tuple[str, Any]]:
 
 
 @pytest.fixture
-def browser() -> Iterator[Any]:
+def service() -> Iterator[tuple[str, Any]]:
+    with _serving() as served:
+        yield served
+
+
+@contextlib.contextmanager
+def _chromium(*extra: str) -> Iterator[Any]:
     if CHROMIUM is None or CHROMEDRIVER is None:
         pytest.skip("needs Chromium and its driver (apt-get install chromium chromium-driver); "
                     f"found browser={CHROMIUM}, driver={CHROMEDRIVER}")
@@ -77,9 +85,9 @@ def browser() -> Iterator[Any]:
 
     options = webdriver.ChromeOptions()
     options.binary_location = CHROMIUM
-    for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--disable-gpu",
+    for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage",
                 "--window-size=1400,900", "--no-first-run", "--disable-extensions",
-                "--hide-scrollbars", "--force-device-scale-factor=1"):
+                "--hide-scrollbars", "--force-device-scale-factor=1", *extra):
         options.add_argument(arg)
     driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
     driver.set_page_load_timeout(30)
@@ -87,6 +95,12 @@ def browser() -> Iterator[Any]:
         yield driver
     finally:
         driver.quit()
+
+
+@pytest.fixture
+def browser() -> Iterator[Any]:
+    with _chromium("--disable-gpu") as driver:
+        yield driver
 
 
 def _until(what: str, check: Callable[[], T | None], timeout: float) -> T:
@@ -261,3 +275,52 @@ def test_camera_cell_and_tree_drawn_side_by_side_and_changing(
     assert "SUCCESS" in browser.find_element(By.ID, "tree-legend").text
     browser.find_element(By.ID, "stop").click()
     _until("the stop", lambda: manager.get(sid)["status"] == "ended", 10)
+
+
+def test_rerun_viewer_on_the_page_draws_the_running_session(tmp_path: Path) -> None:
+    """`serve --rerun-viewer`: the page embeds Rerun's own web viewer (bundled with the SDK),
+    connected to the running session's recording; drawn in software (SwiftShader's WebGL, no
+    GPU), and changing as the session runs."""
+    import numpy as np
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select
+
+    from executive.service_viewer import start_rerun_viewer
+
+    viewer = start_rerun_viewer(_free_port(), _free_port())
+    with _serving(viewer) as (base, app), \
+            _chromium("--use-angle=swiftshader", "--enable-unsafe-swiftshader") as browser:
+        browser.execute_cdp_cmd("Emulation.setDeviceMetricsOverride", {
+            "width": 1400, "height": 900, "deviceScaleFactor": 1, "mobile": False})
+        browser.get(f"{base}/?token={TOKEN}")
+        _until("the object list",
+               lambda: browser.find_elements(By.CSS_SELECTOR, "#object option"), 15)
+        Select(browser.find_element(By.ID, "object")).select_by_value("mug")
+        browser.find_element(By.ID, "handover").click()
+        manager = app.state.manager
+        sid = _until("the session", lambda: manager.overview()["current"], 20)
+        _until("the embedded viewer", lambda: browser.execute_script(
+            "return !document.getElementById('rerun-view').hidden && "
+            "document.getElementById('rerun').src"), 20)
+        assert browser.find_element(By.ID, "rerun").get_attribute("src") == viewer.url
+        shots = []
+        for i, at in enumerate((3.0, 12.0)):
+            _until(f"sim time {at} s", lambda at=at: manager.get(sid)["sim_time"] >= at or
+                   manager.get(sid)["status"] == "ended", 120)
+            time.sleep(3.0)  # the viewer streams what the session logged meanwhile
+            png = browser.find_element(By.ID, "rerun").screenshot_as_png
+            (tmp_path / f"rerun-{i}.png").write_bytes(png)
+            shots.append(_png(png))
+        browser.find_element(By.ID, "stop").click()
+        _until("the stop", lambda: manager.get(sid)["status"] == "ended", 10)
+    out = os.environ.get("HANDOVER_PAGE_SHOTS")
+    if out:
+        import shutil as sh
+
+        sh.copytree(tmp_path, out, dirs_exist_ok=True)
+    for image in shots:
+        assert image.shape[0] > 300 and image.shape[1] > 600, image.shape
+        assert float(np.std(image)) > 12.0, "the viewer looks blank"
+    # its plots and 3D views move on with the session (a welcome screen would stand still)
+    changed = float(np.mean(np.max(np.abs(shots[0] - shots[1]), axis=2) > 40))
+    assert changed > 0.01, f"the viewer did not change ({changed:.4f} of its pixels)"
