@@ -1,7 +1,7 @@
 """Throughput of the real fault campaign through each back end, measured in one run.
 
 Run from the repository root (needs the ``cluster`` extra for Ray):
-``python benchmarks/fault_throughput.py [--seeds 1] [--objects mug] [--json F]``.
+``python benchmarks/fault_throughput.py [--seeds 1] [--categories mug] [--json F]``.
 
 The campaign is every fault kind (the whole catalogue plus the no-fault ``none``) over
 ``--seeds`` seeds, each episode a whole simulated session, run three ways in turn on this
@@ -62,12 +62,12 @@ def measure(name: str, backend: Backend, episodes: list[EpisodeSpec],
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, default=1, help="seeds per fault kind")
-    parser.add_argument("--objects", default="mug", help="comma-separated, taken by seed")
+    parser.add_argument("--categories", default="mug", help="comma-separated, taken by seed")
     parser.add_argument("--no-ray", action="store_true", help="the local pool only")
     parser.add_argument("--timeout", type=float, default=600.0, help="s per episode")
     parser.add_argument("--json", type=Path, help="write the figures here")
     args = parser.parse_args()
-    objects = [o for o in args.objects.split(",") if o]
+    objects = [o for o in args.categories.split(",") if o]
     kinds = [NO_FAULT, *sorted(CATALOGUE)]
     episodes = [EpisodeSpec(kind, seed, object=objects[seed % len(objects)])
                 for kind in kinds for seed in range(args.seeds)]

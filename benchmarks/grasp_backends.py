@@ -2,7 +2,7 @@
 (``perception.contact_graspnet``) and the antipodal sampler (``perception.grasp_sampling``).
 
     python benchmarks/grasp_backends.py                    # all categories, instance 0, seed 0
-    python benchmarks/grasp_backends.py --seeds 0,1,2 --objects mug,bottle
+    python benchmarks/grasp_backends.py --seeds 0,1,2 --categories mug,bottle
     python benchmarks/grasp_backends.py --radius-order nearest --support-share 0
 
 Per category and seed: wall time per call, grasps returned, and two shares of the grasp points
@@ -46,14 +46,14 @@ def main() -> None:
     from perception.grasp_sampling import SamplerOptions, sample_grasps
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--objects", default=",".join(CATEGORIES))
+    parser.add_argument("--categories", default=",".join(CATEGORIES))
     parser.add_argument("--seeds", default="0", help="comma-separated scene and back-end seeds")
     parser.add_argument("--radius-order", default="index", choices=["index", "nearest"],
                         help="ContactGraspNetOptions.radius_order")
     parser.add_argument("--support-share", type=float, default=0.8,
                         help="ContactGraspNetOptions.support_share (0: the object alone)")
     a = parser.parse_args()
-    objects = a.objects.split(",")
+    objects = a.categories.split(",")
     seeds = [int(s) for s in a.seeds.split(",")]
 
     try:

@@ -32,12 +32,12 @@ def main() -> None:
     from perception.visual_prompt import draw_visual_prompt
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--objects", default=",".join(CATEGORIES))
+    parser.add_argument("--categories", default=",".join(CATEGORIES))
     parser.add_argument("--seeds", default="0")
     parser.add_argument("--backends", default="sampler")
     parser.add_argument("--modes", default="A1,A2,A3,B1")
     a = parser.parse_args()
-    objects, backends, modes = a.objects.split(","), a.backends.split(","), a.modes.split(",")
+    objects, backends, modes = a.categories.split(","), a.backends.split(","), a.modes.split(",")
     seeds = [int(s) for s in a.seeds.split(",")]
 
     wins: dict[tuple[str, str, str], int] = defaultdict(int)

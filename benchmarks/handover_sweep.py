@@ -42,14 +42,14 @@ def main() -> None:
     from executive.sim.object_library import CATEGORIES
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--objects", default=",".join(CATEGORIES))
+    parser.add_argument("--categories", default=",".join(CATEGORIES))
     parser.add_argument("--seeds", default="0")
     parser.add_argument("--grounders", default="oracle,geometric")
     parser.add_argument("--grasps", default="sampler", help="grasp back end: sampler | cgn")
     parser.add_argument("--person", default="cooperative", help="simulated person behaviour")
     parser.add_argument("--jobs", type=int, default=2)
     a = parser.parse_args()
-    objects = a.objects.split(",")
+    objects = a.categories.split(",")
     seeds = [int(s) for s in a.seeds.split(",")]
     grounders = a.grounders.split(",")
     runs = [(o, s, g, a.grasps, a.person) for o in objects for s in seeds for g in grounders]

@@ -146,6 +146,69 @@ def test_results_default_next_to_json(stand_in: None, tmp_path: Path) -> None:
     assert record["peak_rss_mib"] > 0 and record["result"]["digest"].startswith("estop-")
 
 
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "objects"
+
+
+def test_faults_takes_categories_and_object_sets_as_run_and_bench_do(stand_in: None,
+                                                                     tmp_path: Path) -> None:
+    """`--categories` names categories, `--objects` is a folder (as in `run` and `bench`);
+    `--instances` takes each category's next instance after the categories."""
+    code, output = _invoke("faults", "--kinds", "estop", "--seeds", "5", "--workers", "1",
+                           "--categories", "mug,knife", "--instances", "2",
+                           "--json", str(tmp_path / "c.json"))
+    assert code == 0, output
+    log = read_results(tmp_path / "c.results.jsonl", "faults")
+    assert [r["key"] for r in log.ordered()] == [
+        "estop/seed=0/object=mug/params={}", "estop/seed=1/object=knife/params={}",
+        "estop/seed=2/object=mug/instance=1/params={}",
+        "estop/seed=3/object=knife/instance=1/params={}", "estop/seed=4/object=mug/params={}"]
+    config = log.headers[-1]["config"]
+    assert config["categories"] == ["mug", "knife"] and config["instances"] == 2
+    assert config["objects_dir"] is None
+    # an object set: every category of the set by default, its folder in each episode
+    code, output = _invoke("faults", "--kinds", "estop", "--seeds", "3", "--workers", "1",
+                           "--objects", str(EXAMPLES), "--json", str(tmp_path / "x.json"))
+    assert code == 0, output
+    log = read_results(tmp_path / "x.results.jsonl", "faults")
+    folder = str(EXAMPLES.resolve())
+    specs = [r["spec"] for r in log.ordered()]
+    assert [s["object"] for s in specs] == ["spatula", "hammer", "mug"]
+    assert all(s["objects_dir"] == folder for s in specs)
+    assert log.headers[-1]["config"]["objects_dir"] == folder
+    # resumed with nothing given again: the same set and categories
+    code, output = _invoke("faults", "--workers", "1", "--resume",
+                           str(tmp_path / "x.results.jsonl"))
+    assert code == 0 and "every episode is in" in output, output
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (("--objects", "mug,knife"), "is not an object set folder (library categories are "
+                                 "--categories)"),
+    (("--categories", "mug,nope"), "unknown object 'nope'"),
+    (("--instances", "2"), "needs --categories (or --objects)"),
+    (("--objects", str(EXAMPLES), "--categories", "kettle"), "kettle"),
+])
+def test_faults_object_choice_refusals(args: tuple[str, ...], message: str) -> None:
+    code, output = _invoke("faults", "--kinds", "estop", "--seeds", "1", *args)
+    assert code == 2 and message in " ".join(output.split()), output
+    assert "Traceback" not in output
+
+
+def test_an_episode_spec_keeps_its_instance_and_object_set() -> None:
+    from executive.faults.campaign import spec_from_json, spec_json
+    from executive.faults.episode import episode_config
+
+    spec = EpisodeSpec("none", 4, object="hammer", instance=0, objects_dir=str(EXAMPLES))
+    assert spec_from_json(json.loads(json.dumps(spec_json(spec)))) == spec
+    assert spec_json(EpisodeSpec("none", 4, object="mug")) == {
+        "kind": "none", "seed": 4, "params": {}, "object": "mug"}  # as older files have it
+    config, faults = episode_config(spec)
+    assert config.sim.objects_dir == EXAMPLES and config.object == "hammer" and not faults
+    config, _ = episode_config(EpisodeSpec("estop", 2, object="mug", instance=1))
+    assert config.instance == 1 and config.sim.objects_dir is None
+    assert EpisodeSpec("estop", 2, object="mug", instance=1).object_label == "mug#1"
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (("--backend", "nope"), "unknown back end 'nope'"),
     (("--ray-address", "auto"), "--ray-address needs --backend ray"),

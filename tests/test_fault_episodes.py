@@ -133,3 +133,24 @@ def test_a_person_who_takes_hold_early_gets_the_object() -> None:
     assert result.delivery is not None and result.delivery.taken_early
     assert "took hold" in result.steps["Deliver"].message
     assert not monitor.violations
+
+
+def test_an_episode_on_an_external_object_set_runs_that_object() -> None:
+    """`faults --objects DIR`: the episode's session hands over the set's object (the mallet,
+    not the library's hammer), under the same monitor and injector as the library's."""
+    from executive.faults.episode import run_episode
+
+    folder = Path(__file__).resolve().parent.parent / "examples" / "objects"
+    spec = EpisodeSpec("estop", 0, object="hammer", objects_dir=str(folder))
+    config, faults = episode_config(spec)
+    session, injector, _ = faulty_session(config, faults)
+    try:
+        spawned = session.platform.inner.object  # type: ignore[attr-defined]
+        assert spawned.model is None and spawned.settle_time is not None  # an external one
+    finally:
+        session.platform.close()
+    assert injector is not None
+    result = run_episode(spec)
+    assert result.object == "hammer" and result.outcome == "safe_abort", result.reason
+    assert "emergency stop" in result.reason and not result.violations
+    assert [f.kind for f in result.faults_fired] == ["estop"]

@@ -42,13 +42,25 @@ class EpisodeSpec:
     params
         The fault's parameters (JSON-able).
     object
-        The object to hand over; empty for the campaign's choice for the seed.
+        The object's category to hand over; empty for the campaign's choice for the seed.
+    instance
+        Which instance of the category.
+    objects_dir
+        The external object set the category is from (an absolute folder); empty for the
+        built-in library.
     """
 
     kind: str
     seed: int
     params: dict[str, Any] = field(default_factory=dict)
     object: str = ""  # the object handed over ("": the campaign's choice for the seed)
+    instance: int = 0
+    objects_dir: str = ""
+
+    @property
+    def object_label(self) -> str:
+        """The object as tables name it: the category, then ``#instance`` past the first."""
+        return self.object if self.instance == 0 else f"{self.object}#{self.instance}"
 
 
 @dataclass
@@ -117,20 +129,33 @@ def _crash(spec: EpisodeSpec, reason: str, wall_time: float = 0.0,
 
 
 def episode_key(spec: EpisodeSpec) -> str:
-    """The episode's identity in a results file: kind, seed, object and parameters."""
+    """The episode's identity in a results file: kind, seed, object and parameters (and the
+    instance and object set where they are not the library's first)."""
     params = json.dumps(spec.params, sort_keys=True, separators=(",", ":"), default=str)
-    return f"{spec.kind}/seed={spec.seed}/object={spec.object}/params={params}"
+    key = f"{spec.kind}/seed={spec.seed}/object={spec.object}"
+    if spec.instance:
+        key += f"/instance={spec.instance}"
+    if spec.objects_dir:
+        key += f"/set={spec.objects_dir}"
+    return f"{key}/params={params}"
 
 
 def spec_json(spec: EpisodeSpec) -> dict[str, Any]:
     """The spec as a plain dict (`spec_from_json` reads it back)."""
-    return {"kind": spec.kind, "seed": spec.seed, "params": spec.params, "object": spec.object}
+    data: dict[str, Any] = {"kind": spec.kind, "seed": spec.seed, "params": spec.params,
+                            "object": spec.object}
+    if spec.instance:
+        data["instance"] = spec.instance
+    if spec.objects_dir:
+        data["objects_dir"] = spec.objects_dir
+    return data
 
 
 def spec_from_json(data: dict[str, Any]) -> EpisodeSpec:
     """Rebuild a spec from `spec_json`'s dict."""
     return EpisodeSpec(str(data["kind"]), int(data["seed"]), dict(data.get("params") or {}),
-                       str(data.get("object", "")))
+                       str(data.get("object", "")), int(data.get("instance", 0)),
+                       str(data.get("objects_dir", "")))
 
 
 def checked_episode(run: Callable[[EpisodeSpec], EpisodeResult],

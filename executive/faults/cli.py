@@ -75,9 +75,15 @@ def faults(
     workers: Annotated[int | None, typer.Option(
         min=1, help="parallel worker processes (default: the number of cores; with --backend "
                     "ray, the most episodes in flight, default the cluster's CPUs)")] = None,
-    objects: Annotated[str | None, typer.Option(
-        help="comma-separated objects, taken in turn by seed (default: mug, flashlight, "
-             "wrench)")] = None,
+    categories: Annotated[str | None, typer.Option(
+        help="comma-separated object categories, taken in turn by seed (default: mug, "
+             "flashlight, wrench; with --objects, every category of the set)")] = None,
+    objects: Annotated[Path | None, typer.Option(
+        help="an external object set folder (URDF + JSON per object, as `handover run "
+             "--objects`); default: the built-in library")] = None,
+    instances: Annotated[int | None, typer.Option(
+        min=1, max=1000, help="instances per category, taken in turn after the categories "
+                              "(default 1: each category's first)")] = None,
     json_path: Annotated[Path | None, typer.Option(
         "--json", help="write every episode and the summary here")] = None,
     report: Annotated[Path | None, typer.Option(help="write a Markdown report here")] = None,
@@ -98,14 +104,14 @@ def faults(
     Every fault kind over seeds, in parallel (here or on Ray), with the safety invariants
     checked on every control step. Every episode is appended to a results file as it ends:
     `faults report FILE` rebuilds the tables from it, `--resume FILE` continues it (with its
-    kinds, seeds and objects unless given again). Exits 1 when an episode is unsafe or
-    crashes."""
+    kinds, seeds, categories and object set unless given again). Exits 1 when an episode is
+    unsafe or crashes."""
     if ctx.invoked_subcommand is not None:
         return
     if list_kinds:
         _list_kinds()
         raise typer.Exit(0)
-    from executive.cli import _check_out_dir, _check_out_path, _check_scene
+    from executive.cli import _check_out_dir, _check_out_path
     from executive.faults.catalogue import CATALOGUE
     from executive.faults.episode import NO_FAULT  # imports the whole simulation
     from executive.runner import options as runner_options
@@ -121,8 +127,14 @@ def faults(
             kinds = ",".join(map(str, before["kinds"]))
         if seeds is None and isinstance(before.get("seeds"), int):
             seeds = before["seeds"]
-        if objects is None and before.get("objects"):
-            objects = ",".join(map(str, before["objects"]))
+        # "objects" is what older campaigns called the categories
+        named = before.get("categories") or before.get("objects")
+        if categories is None and named:
+            categories = ",".join(map(str, named))
+        if objects is None and before.get("objects_dir"):
+            objects = Path(str(before["objects_dir"]))
+        if instances is None and isinstance(before.get("instances"), int):
+            instances = before["instances"]
     names = list(CATALOGUE) if kinds is None else [k.strip() for k in kinds.split(",")
                                                    if k.strip()]
     unknown = [k for k in names if k not in CATALOGUE and k != NO_FAULT]
@@ -130,32 +142,76 @@ def faults(
         raise typer.BadParameter(f"unknown fault kind(s) {', '.join(unknown) or '(none given)'}"
                                  f"; known: {', '.join(CATALOGUE)} (and {NO_FAULT}: no fault)",
                                  param_hint="--kinds")
-    object_list: list[str] = []
-    if objects is not None:
-        object_list = [o.strip() for o in objects.split(",") if o.strip()]
-        for o in object_list:
-            _check_scene(o, 0)
-    _campaign(names, seeds or 5, object_list, workers, timeout, backend, ray_address, ray_memory,
-              max_retries, shared_dir, path, log, json_path, report)
+    category_list = [] if categories is None else [c.strip() for c in categories.split(",")
+                                                   if c.strip()]
+    scenes = _scenes(category_list, objects, instances or 1)
+    objects_dir = "" if objects is None else str(objects.resolve())
+    config = {"kinds": names, "seeds": seeds or 5, "categories": category_list,
+              "objects_dir": objects_dir or None, "instances": instances or 1,
+              "timeout": timeout, "backend": backend}
+    _campaign(names, seeds or 5, scenes, objects_dir, config, workers, timeout, backend,
+              ray_address, ray_memory, max_retries, shared_dir, path, log, json_path, report)
 
 
-def _campaign(names: list[str], seeds: int, object_list: list[str], workers: int | None,
-              timeout: float, backend_name: str, ray_address: str | None, ray_memory: int,
-              max_retries: int, shared_dir: Path | None, path: Path, log: Any,
-              json_path: Path | None, report: Path | None) -> None:
+def _scenes(categories: list[str], objects: Path | None, instances: int
+            ) -> list[tuple[str, int]]:
+    """The (category, instance) pairs the seeds take in turn: each category's first instance,
+    then each one's second, and so on (a category with fewer instances drops out); empty for
+    the campaign's own choice. Unknown categories, instances or object sets are usage
+    errors."""
+    from executive.cli import _check_scene, _load_objects
+
+    if objects is None:
+        from executive.sim.object_library import instances_of
+
+        def count(category: str) -> int:
+            return instances_of(category)
+
+        for c in categories:
+            _check_scene(c, 0)
+        if not categories:
+            if instances > 1:
+                raise typer.BadParameter("needs --categories (or --objects)",
+                                         param_hint="--instances")
+            return []
+    else:
+        if not objects.is_dir():
+            hint = " (library categories are --categories)" if "," in str(objects) or \
+                not objects.suffix else ""
+            raise typer.BadParameter(f"{objects} is not an object set folder{hint}",
+                                     param_hint="--objects")
+        found = _load_objects(objects)
+        categories = categories or list(found.categories)
+        for c in categories:
+            _check_scene(c, 0, objects)
+
+        def count(category: str) -> int:
+            return len(found.instances(category))
+
+    return [(c, i) for i in range(instances) for c in categories if i < count(c)]
+
+
+def _campaign(names: list[str], seeds: int, scenes: list[tuple[str, int]], objects_dir: str,
+              config: dict[str, Any], workers: int | None, timeout: float, backend_name: str,
+              ray_address: str | None, ray_memory: int, max_retries: int,
+              shared_dir: Path | None, path: Path, log: Any, json_path: Path | None,
+              report: Path | None) -> None:
     from executive.faults.campaign import EpisodeSpec, episode_key, results_from_log
     from executive.runner import options as runner_options
     from executive.runner.results import read_results
 
-    episodes = [EpisodeSpec(kind, seed, object=object_list[seed % len(object_list)]
-                            if object_list else "")
-                for kind in names for seed in range(seeds)]
+    def spec(kind: str, seed: int) -> EpisodeSpec:
+        if not scenes:
+            return EpisodeSpec(kind, seed)
+        category, instance = scenes[seed % len(scenes)]
+        return EpisodeSpec(kind, seed, object=category, instance=instance,
+                           objects_dir=objects_dir)
+
+    episodes = [spec(kind, seed) for kind in names for seed in range(seeds)]
     skip = runner_options.skipped(episodes, episode_key, log)
     if len(skip) < len(episodes):
         _run(episodes, skip, workers, timeout, backend_name, ray_address, ray_memory,
-             max_retries, shared_dir, path, log,
-             {"kinds": names, "seeds": seeds, "objects": object_list, "timeout": timeout,
-              "backend": backend_name})
+             max_retries, shared_dir, path, log, config)
     else:
         err.print(f"every episode is in {path} already", soft_wrap=True, highlight=False)
     err.print(f"results in {path} (handover faults report {path} rebuilds the tables)",

@@ -73,11 +73,15 @@ def classify(result: SessionResult, monitor: SafetyMonitor) -> tuple[str, str]:
 def episode_config(spec: EpisodeSpec) -> tuple[SessionConfig, list[FaultSpec]]:
     """The session configuration and faults of a campaign episode."""
     obj = spec.object or DEFAULT_OBJECTS[spec.seed % len(DEFAULT_OBJECTS)]
+    base = SessionConfig(object=obj, seed=spec.seed, instance=spec.instance)
+    if spec.objects_dir:
+        base = base.model_copy(update={"sim": base.sim.model_copy(
+            update={"objects_dir": Path(spec.objects_dir)})})
     if spec.kind == NO_FAULT:
-        return SessionConfig(object=obj, seed=spec.seed), []
+        return base, []
     kind = CATALOGUE[spec.kind]
     fault = FaultSpec(kind=spec.kind, when=kind.when, params=spec.params, seed=spec.seed)
-    return configure(SessionConfig(object=obj, seed=spec.seed), [fault]), [fault]
+    return configure(base, [fault]), [fault]
 
 
 def episode_folder(root: Path, spec: EpisodeSpec) -> Path:
@@ -86,6 +90,8 @@ def episode_folder(root: Path, spec: EpisodeSpec) -> Path:
     name = f"{spec.kind}-seed{spec.seed}"
     if spec.object:
         name += f"-{spec.object}"
+    if spec.instance:
+        name += f"-{spec.instance}"
     if spec.params:
         params = json.dumps(spec.params, sort_keys=True, default=str).encode()
         name += f"-{zlib.crc32(params):08x}"
@@ -132,7 +138,9 @@ def run_episode(spec: EpisodeSpec, record_dir: str | None = None) -> EpisodeResu
                  for f in fired if not f.fired]
     episode = EpisodeResult(
         kind=spec.kind, seed=spec.seed, outcome=outcome, reason=reason,
-        session_outcome=result.outcome, object=config.object,
+        session_outcome=result.outcome,
+        object=EpisodeSpec(spec.kind, spec.seed, object=config.object,
+                           instance=config.instance).object_label,
         violations=tuple(monitor.violations), findings=tuple(findings),
         faults_fired=tuple(fired), sim_time=result.sim_time,
         wall_time=time.perf_counter() - t0, digest=result.digest)
