@@ -20,6 +20,10 @@ view of an object on a table. All inputs and outputs are in the world frame (z u
    ``|x| <= stroke/2, |y| <= finger_width/2, palm_z <= z <= finger_tip``; its points give the
    extent ``[xmin, xmax]`` along x; the grasp is re-centred on its middle and
    ``width = xmax - xmin``.
+   A grasp whose fingers would then reach below ``support_z + table_clearance`` (a thin part
+   lying on the table: a blade, a plate, a key) is backed off along its approach until they
+   clear it, as long as the fingertips still reach ``min_contact`` past the first surface; the
+   pads then close on the part's edge just above the table top.
    A candidate is rejected when: the region holds fewer than ``min_points`` points; ``width + 2 *
    clearance > stroke``; a finger box or the palm box (extended ``palm_check_depth`` behind the
    palm face) has a corner below ``support_z + table_clearance``; a cloud point lies in the palm
@@ -32,9 +36,12 @@ view of an object on a table. All inputs and outputs are in the world frame (z u
    object (e.g. pinching the edge of a slab). It is conservative for overhangs (the space under a
    handle or a raised plate counts as occupied).
 4. Antipodality and quality. Per side, the contact patch is the region points within ~4.5 mm of
-   the extreme; its alignment is the mean of the normals' components along the outward closing
-   direction. A side whose alignment is under 0.3 is *unseen* (its bounding surface is on the
-   hidden side of the view) unless the visible surface goes on under the fingertip; an unseen
+   the extreme, less those whose normal lies within 60 deg of the approach (the surface the
+   pads slide down, such as the top of a thin part near its edge, where the PCA normals blend
+   with the top's); its alignment is the mean of the normals' components along the outward
+   closing direction. A side whose alignment is under 0.3 is *unseen* (its bounding surface is
+   on the hidden side of the view) unless the visible surface goes on outwards under the
+   fingertip (by more than half a voxel: a wall going straight down does not count); an unseen
    side is assumed to be a wall along the visible boundary, parallel to the approach, whose
    inclination comes from the boundary profile across the pad. A candidate is rejected as not
    antipodal when a seen side, or an unseen side's assumed wall, is further than
@@ -57,7 +64,7 @@ pinches win; the quality is a geometric heuristic, not a learned or force-closur
 object is assumed to rest on (or above) the support plane.
 
 One module over 500 lines: one sampler, whose steps (normals, approaches, closing-region
-and collision tests, edge and rim grasps) share the options object and the cloud's KD-tree;
+and collision tests, the back-off from the table) share the options object and the cloud's KD-tree;
 each step is a function of its own below.
 """
 
@@ -83,6 +90,7 @@ MIN_CLOUD_POINTS = 30
 _CLOSING_AXIS_RADIUS = 0.03  # neighbourhood for the closing-axis PCA, m
 _MAX_NORMAL_NEIGHBOURS = 30
 _SEEN_ALIGNMENT = 0.3  # below this the side's bounding surface is taken as unseen
+_FACING_APPROACH = 0.5  # |normal . approach| above this (within 60 deg): not a side surface
 _UNSEEN_SIDE = 0.36  # score of an unseen side: one perfect visible side gives 0.6
 _N_REF = 40  # region points for a full point score
 _PROFILE_BINS = 4  # bins across the pad width for the boundary profile of an unseen side
@@ -123,6 +131,8 @@ class SamplerOptions:
     clearance : free space per side between the object extent and each open finger.
     min_points : fewest cloud points in the closing region.
     table_clearance : lowest allowed height of any finger or palm corner above the support plane.
+    min_contact : how far past the first surface the fingertips must still reach when a grasp
+        is backed off along its approach to clear the table (a thin part lying on it).
     max_grasps : most grasps returned.
     seed : seed of the random generator (seeds and approach perturbations).
     gripper : the gripper's geometry.
@@ -146,6 +156,7 @@ class SamplerOptions:
     clearance: float = 0.008
     min_points: int = 8
     table_clearance: float = 0.002
+    min_contact: float = 0.0005
     max_grasps: int = 300
     seed: int = 0
     gripper: GripperGeometry = field(default=GEN3_GRIPPER)
@@ -167,6 +178,7 @@ class SamplerOptions:
         _check_float("clearance", self.clearance, 0.0, 1.0)
         _check_int("min_points", self.min_points, 1)
         _check_float("table_clearance", self.table_clearance, -1.0, 1.0)
+        _check_float("min_contact", self.min_contact, 0.0, 1.0)
         _check_int("max_grasps", self.max_grasps, 1)
         _check_int("seed", self.seed, 0)
         _check_int("n_perturbations", self.n_perturbations, 0)
@@ -432,9 +444,63 @@ def _frame_coords(points: FloatArray, origin: FloatArray, rot: FloatArray,
     return out
 
 
+def _closing_region(x: Float32Array, zp: Float32Array, strip: BoolArray, in_x: BoolArray,
+                    pz: float, tip: float
+                    ) -> tuple[BoolArray, BoolArray, IntArray, FloatArray, FloatArray]:
+    """The finger band (strip points between the palm face and the tips, ``zp`` along the
+    approach from the tool point), the closing region (the band within the stroke), its point
+    count and its extent [xmin, xmax] along the closing axis."""
+    band = strip & (zp >= pz)
+    band &= zp <= tip
+    region = band & in_x
+    n_region = np.count_nonzero(region, axis=1)
+    xmin = np.min(x, axis=1, where=region, initial=np.inf).astype(np.float64)
+    xmax = np.max(x, axis=1, where=region, initial=-np.inf).astype(np.float64)
+    return band, region, n_region, xmin, xmax
+
+
+def _gripper_boxes(inner: FloatArray, outer: FloatArray, opts: SamplerOptions
+                   ) -> list[tuple[FloatArray, FloatArray]]:
+    """The two finger boxes at the opening and the (extended) palm box, tool frame, (c, 3)
+    lower and upper corners each."""
+    g = opts.gripper
+    c = len(inner)
+    hfw = 0.5 * g.finger_width
+    pz, tip = g.palm_z, g.finger_tip
+    ones = np.ones(c)
+    return [
+        (np.stack([inner, -hfw * ones, pz * ones], 1),
+         np.stack([outer, hfw * ones, tip * ones], 1)),
+        (np.stack([-outer, -hfw * ones, pz * ones], 1),
+         np.stack([-inner, hfw * ones, tip * ones], 1)),
+        (np.tile([-0.5 * g.palm_width, -0.5 * g.palm_depth, pz - opts.palm_check_depth], (c, 1)),
+         np.tile([0.5 * g.palm_width, 0.5 * g.palm_depth, pz], (c, 1))),
+    ]
+
+
+def _gripper_place(xmin: FloatArray, xmax: FloatArray, n_region: IntArray, z_tool: FloatArray,
+                   origin: FloatArray, rot: FloatArray, opts: SamplerOptions
+                   ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray,
+                              FloatArray]:
+    """Where the gripper goes for a closing region: (width, shift along the closing axis, the
+    pads' and the fingers' outer x at the opening, the world tool point, the world z of the
+    gripper's lowest corner)."""
+    has = n_region > 0
+    width = np.where(has, xmax - xmin, 0.0)
+    shift = np.where(has, 0.5 * (xmin + xmax), 0.0)
+    inner = 0.5 * width + opts.clearance  # finger pads at the opening
+    outer = inner + opts.gripper.finger_thickness
+    row = rot[:, 2, :]
+    tool_local = np.stack([shift, np.zeros(len(shift)), z_tool], axis=1)
+    tool = origin + np.einsum("cij,cj->ci", rot, tool_local)
+    lowest = tool[:, 2] + np.minimum.reduce(
+        [_box_min_world_z(row, lo, hi) for lo, hi in _gripper_boxes(inner, outer, opts)])
+    return width, shift, inner, outer, tool, lowest
+
+
 def _evaluate(points: FloatArray, normals: FloatArray, columns: FloatArray | None,
               origin: FloatArray, rot: FloatArray, support_z: float,
-              opts: SamplerOptions) -> dict[str, FloatArray]:
+              opts: SamplerOptions) -> dict[str, np.ndarray]:
     """Test candidates (frames ``rot`` at seed points ``origin``) against the cloud.
 
     Stages run on the candidates still alive, cheapest first, so each rejection is counted under
@@ -461,38 +527,34 @@ def _evaluate(points: FloatArray, normals: FloatArray, columns: FloatArray | Non
     z_tool = z_first + np.minimum(opts.depth, 0.5 * extent)
     zp = z
     zp -= z_tool.astype(np.float32)[:, None]  # z is not needed any more
-    band = strip & (zp >= pz)
-    band &= zp <= tip
-    region = band & in_x
-    n_region = np.count_nonzero(region, axis=1)
-    has = n_region > 0
-    xmin = np.min(x, axis=1, where=region, initial=np.inf).astype(np.float64)
-    xmax = np.max(x, axis=1, where=region, initial=-np.inf).astype(np.float64)
-    width = np.where(has, xmax - xmin, 0.0)
-    shift = np.where(has, 0.5 * (xmin + xmax), 0.0)
+    band, region, n_region, xmin, xmax = _closing_region(x, zp, strip, in_x, pz, tip)
+
+    # Stage 2: lowest corner of the finger boxes and the (extended) palm box above the table.
+    row = rot[:, 2, :]  # world z of the frame axes
+    width, shift, inner, outer, tool, lowest = _gripper_place(
+        xmin, xmax, n_region, z_tool, origin, rot, opts)
+    # A thin part lying on the table (a blade, a plate): back the grasp off along its approach
+    # until the fingertips clear the table, while they still reach ``min_contact`` past the
+    # first surface. The pads then close on the part's edge just above the table top.
+    down = -row[:, 2]
+    back = (support_z + opts.table_clearance - lowest) / np.maximum(down, 1e-9) + 1e-6
+    room = z_tool - z_first + tip - opts.min_contact
+    lift = np.flatnonzero((lowest < support_z + opts.table_clearance) & (down > 1e-3)
+                          & (back <= room) & (n_region > 0))
+    if lift.size:
+        z_tool[lift] -= back[lift]
+        zp[lift] += back[lift].astype(np.float32)[:, None]
+        sub = _closing_region(x[lift], zp[lift], strip[lift], in_x[lift], pz, tip)
+        band[lift], region[lift], n_region[lift], xmin[lift], xmax[lift] = sub
+        width, shift, inner, outer, tool, lowest = _gripper_place(
+            xmin, xmax, n_region, z_tool, origin, rot, opts)
     half_w = 0.5 * width
-    inner = half_w + opts.clearance  # finger pads at the opening
-    outer = inner + g.finger_thickness
+    boxes = _gripper_boxes(inner, outer, opts)
 
     reason = np.zeros(c, dtype=np.int64)
     reason[n_region < opts.min_points] = 1
     reason[(reason == 0) & (width + 2.0 * opts.clearance > g.stroke + 1e-12)] = 2
-
-    # Stage 2: lowest corner of the finger boxes and the (extended) palm box above the table.
-    ones = np.ones(c)
-    boxes = [
-        (np.stack([inner, -hfw * ones, pz * ones], 1),
-         np.stack([outer, hfw * ones, tip * ones], 1)),
-        (np.stack([-outer, -hfw * ones, pz * ones], 1),
-         np.stack([-inner, hfw * ones, tip * ones], 1)),
-        (np.tile([-0.5 * g.palm_width, -0.5 * g.palm_depth, pz - opts.palm_check_depth], (c, 1)),
-         np.tile([0.5 * g.palm_width, 0.5 * g.palm_depth, pz], (c, 1))),
-    ]
-    row = rot[:, 2, :]  # world z of the frame axes
-    tool_local = np.stack([shift, np.zeros(c), z_tool], axis=1)
-    tool = origin + np.einsum("cij,cj->ci", rot, tool_local)
-    lowest = tool[:, 2] + np.minimum.reduce([_box_min_world_z(row, lo, hi) for lo, hi in boxes])
-    reason[(reason == 0) & (lowest < support_z + opts.table_clearance)] = 3
+    reason[(reason == 0) & (lowest < support_z + opts.table_clearance - 1e-9)] = 3
 
     # Stage 3: cloud points in the palm box or the finger boxes (clearance gap included).
     alive = np.nonzero(reason == 0)[0]
@@ -535,11 +597,12 @@ def _antipodality(normals: FloatArray, rot: FloatArray, region: BoolArray, strip
                   opts: SamplerOptions) -> tuple[FloatArray, BoolArray]:
     """Antipodal score in [0, 1] and the not-antipodal mask of valid candidates.
 
-    Per side the contact patch is the region points within ``_PATCH`` of the extreme; its
-    alignment is the mean of the normals' components along the outward closing direction. A side
-    with alignment below ``_SEEN_ALIGNMENT`` is unseen (the object's bounding surface there is on
-    the hidden side of the view) unless the visible surface goes on under the fingertip (then the
-    finger would meet that surface, badly aligned). A seen side further than the friction cone
+    Per side the contact patch is the region points within ``patch_tol`` of the extreme, less
+    those facing along the approach (``_FACING_APPROACH``); its alignment is the mean of the
+    normals' components along the outward closing direction. A side with alignment below
+    ``_SEEN_ALIGNMENT`` is unseen (the object's bounding surface there is on the hidden side of
+    the view) unless the visible surface goes on outwards under the fingertip (then the finger
+    would meet that surface, badly aligned). A seen side further than the friction cone
     from the closing axis makes the grasp not antipodal. An unseen side is assumed to be a wall
     along the visible boundary, parallel to the approach: the boundary profile across the pad
     (the outermost point in each of ``_PROFILE_BINS`` bins along y) gives its inclination, and
@@ -548,10 +611,16 @@ def _antipodality(normals: FloatArray, rot: FloatArray, region: BoolArray, strip
     """
     g = opts.gripper
     patch_tol = max(1.5 * opts.voxel, 0.003)
+    jitter = max(0.5 * opts.voxel, 1e-6)
     reach = opts.clearance + g.finger_thickness
     hw = half_w[:, None].astype(np.float32)
-    nx = np.ascontiguousarray(rot[:, :, 0], dtype=np.float32) @ np.ascontiguousarray(
-        normals.T, dtype=np.float32)  # normal . closing axis, (c, m)
+    normals_t = np.ascontiguousarray(normals.T, dtype=np.float32)
+    nx = np.ascontiguousarray(rot[:, :, 0], dtype=np.float32) @ normals_t  # . closing axis
+    # Points whose normal faces along the approach lie on the surface the pads slide down, not
+    # on the side they press on (the top of a thin part near its edge, whose PCA normals blend
+    # with the top's): they do not count in a side's alignment.
+    facing = np.abs(np.ascontiguousarray(rot[:, :, 2], dtype=np.float32) @ normals_t) \
+        > _FACING_APPROACH
     under_tip = strip & (zp > g.finger_tip) & (zp <= g.finger_tip + reach)
     min_align = math.cos(math.radians(opts.friction_cone_deg))
     scores = []
@@ -572,10 +641,12 @@ def _antipodality(normals: FloatArray, rot: FloatArray, region: BoolArray, strip
         ok = (dist >= 1) & np.isfinite(profile)
         slope = np.max(np.where(ok, (drop - slack) / np.maximum(dist, 1) / bin_w, 0.0), axis=1)
         wall_align = 1.0 / np.sqrt(1.0 + np.maximum(slope, 0.0) ** 2)
-        patch = region & (sx >= hw - patch_tol)
+        patch = region & (sx >= hw - patch_tol) & ~facing
         align = (np.sum(sign * nx, axis=1, where=patch, dtype=np.float64)
                  / np.maximum(np.count_nonzero(patch, axis=1), 1))
-        continues = np.any(under_tip & (sx > hw + 1e-6) & (sx <= hw + reach), axis=1)
+        # outwards by more than the voxel's jitter: a wall going straight down under the tip
+        # (the edge of a thin part on the table) is not a surface the finger would land on
+        continues = np.any(under_tip & (sx > hw + jitter) & (sx <= hw + reach), axis=1)
         seen = (align >= _SEEN_ALIGNMENT) | continues
         bad |= seen & (align < min_align)
         bad |= ~seen & (wall_align < min_align)

@@ -278,6 +278,29 @@ def test_thin_raised_plate():
     assert_no_penetration_of_box(grasps, size, centre, margin=VOXEL)
 
 
+@pytest.mark.parametrize("thickness", [0.003, 0.005])
+def test_a_thin_blade_lying_on_the_table_is_pinched_at_its_edges(thickness):
+    """A 3-5 mm blade on the table: the tool point 5 mm short of the fingertips would put the
+    tips into the table, so the grasp backs off along its approach until they clear it, still
+    reaching past the blade's top; the pads close across the blade's 3 cm."""
+    size = (0.12, 0.03, thickness)
+    cloud, centre = box_view(size)
+    grasps = sample_grasps(cloud, CAM_FRONT, 0.0)
+    check_grasp_invariants(grasps)  # every finger and palm corner above the table clearance
+    across = np.array([abs(g.T_world_grasp[:3, 0] @ [0.0, 1.0, 0.0]) for g in grasps[:10]])
+    assert np.all(across > 0.6)  # across the blade (within ~50 deg), never along it
+    for g in grasps:  # the pads reach down to the blade's edge (a tilted closing axis
+        # leaves the open upper finger up to ~1 mm higher; it comes down as it closes)
+        lowest = [box_samples_world(g, *box, n=2)[:, 2].min()
+                  for box in finger_and_palm_boxes(g)[:2]]
+        assert min(lowest) < thickness - OPTS.min_contact + 1e-6
+        assert max(lowest) < thickness + 0.001
+    assert_no_penetration_of_box(grasps, size, centre, margin=VOXEL)
+    # without the room to back off (the tips must reach 6 mm past the top), nothing is left
+    with pytest.raises(NoGraspError, match=r"table_collision=\d+"):
+        sample_grasps(cloud, CAM_FRONT, 0.0, SamplerOptions(min_contact=0.006))
+
+
 @pytest.mark.parametrize("cam", [CENTRE + np.array([0.0, 0.0, 0.5]), CAM_FRONT])
 def test_slab_wider_than_the_stroke_has_no_grasp(cam):
     """20 x 20 x 5 cm on the table: every horizontal extent exceeds the stroke; the 5 cm thickness
