@@ -31,8 +31,11 @@ class SelectGrasp(AsyncLeaf):
         missed = [m.placed(obs.cloud_world)
                   for m in (self.bb.missed_grasps if self.bb.exists("missed_grasps") else ())]
 
+        # the middle of the person's part: the sampler leans approaches towards it
+        lean = regions.pc_human.mean(axis=0) if len(regions.pc_human) else None
+
         def work() -> tuple[GraspProposal, GraspRanking, list[Grasp]]:
-            proposal = propose_grasps(obs, backend, seed)
+            proposal = propose_grasps(obs, backend, seed, lean)
             load = None if options.load is None else estimate_load(obs, options.load)
             ranking, ranked_from = handover_ranking(proposal.grasps, regions, seed, options,
                                                     source_note=proposal.note, load=load,

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import httpx
 import numpy as np
@@ -17,14 +18,18 @@ from numpy.typing import NDArray
 
 from perception.grasp_proposals import GraspProposal, propose_grasps
 from perception.sim_detection import detect_by_segmentation
-from perception.types import ObjectObservation, RGBDFrame
+from perception.types import FloatArray, ObjectObservation, RGBDFrame
 
 Detect = Callable[[RGBDFrame, str], NDArray[np.bool_]]
 """(frame, object class name) -> the object's pixel mask, (H, W) bool; raises
 ObjectNotFoundError."""
 
-Propose = Callable[[ObjectObservation, str, int], GraspProposal]
-"""(observation, back end name, seed) -> grasp candidates in the world frame."""
+class Propose(Protocol):
+    """(observation, back end name, seed, lean_towards) -> grasp candidates in the world
+    frame (`perception.grasp_proposals.propose_grasps`)."""
+
+    def __call__(self, observation: ObjectObservation, backend: str, seed: int,
+                 lean_towards: FloatArray | None = None) -> GraspProposal: ...
 
 
 @dataclass(frozen=True)

@@ -105,6 +105,9 @@ class TreeConfig(_Model):
         True, description="rank last the grasps a person's pull would jam in the open fingers")
     approach_side_first: bool = Field(
         False, description="rank behind the grasps that approach from the person's side")
+    widen_ranking: bool = Field(
+        False, description="after the robot region's grasps, rank every other grasp outside "
+                           "the person's region (A3 only)")
     second_look: bool = Field(
         False, description="look again from further back at an object the view cuts at the "
                            "image border (off: it helped the library's large objects, not the "
@@ -270,7 +273,8 @@ class SessionConfig(_Model):
 
         return HandoverChoiceOptions(
             mode=self.selection, min_quality=self.tree.min_grasp_quality,
-            approach_side=self.tree.approach_side_first, releasable=self.tree.releasable_first,
+            approach_side=self.tree.approach_side_first, widen=self.tree.widen_ranking,
+            releasable=self.tree.releasable_first,
             load=self.grip.load_options() if self.grip.enabled else None)
 
     @property

@@ -3,7 +3,10 @@ worth trying, then the tree's preferences, each a stable reordering.
 
 1. Candidates below a quality floor are left out (the paper's score ignores grasp quality),
    unless that leaves no grasp in the robot's region; then all are ranked.
-2. `perception.grasp_selection.rank_grasps` in the configured mode (the paper's A3 by default).
+2. `perception.grasp_selection.rank_grasps` in the configured mode (the paper's A3 by default);
+   optionally widened (A3 only): after G_robot, every other grasp outside G_human in the
+   same score's order (the paper's A2 set), so a part the coarse grounding named neither the
+   person's nor the robot's still offers its grasps.
 3. Optionally, grasps that approach from the person's side are moved behind the others
    (`perception.approach_side`).
 4. Optionally, grasps whose open fingers a person's pull would jam against are moved last
@@ -17,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -36,6 +39,7 @@ class HandoverChoiceOptions:
     mode : the selection rule (paper's "A3" by default; see `rank_grasps`)
     min_quality : quality floor in [0, 1] of the candidates ranked first
     approach_side : move grasps approaching from the person's side behind the others
+    widen : (mode A3) rank the grasps outside both regions after G_robot's, as A2 would
     releasable : move grasps a pull would jam in the open fingers last
     load : the gripper and friction model for grip forces; None: no forces, no reordering
     twin_distance : a grasp whose point is this close to a missed one's, m, ...
@@ -46,6 +50,7 @@ class HandoverChoiceOptions:
     mode: SelectionMode = "A3"
     min_quality: float = 0.4
     approach_side: bool = False
+    widen: bool = False
     releasable: bool = True
     load: LoadOptions | None = None
     twin_distance: float = 0.02
@@ -77,17 +82,35 @@ def handover_ranking(grasps: Sequence[Grasp], regions: Regions, seed: int,
     good = [g for g in grasps if g.quality >= opts.min_quality]
     notes: list[str] = [source_note] if source_note else []
     ranked_from = good
+    widen = opts.widen and opts.mode in ("A3", "B2")
+
+    def rank(candidates: list[Grasp]) -> GraspRanking:
+        if not widen:
+            return rank_grasps(candidates, regions.pc_human, regions.pc_robot, mode=opts.mode,
+                               rng=seed)
+        wide = rank_grasps(candidates, regions.pc_human, regions.pc_robot, mode="A2", rng=seed)
+        robot = set(wide.robot_indices)
+        outside = np.array([i not in robot for i in wide.ranked_indices], dtype=bool)
+        if outside.all() and wide.grasps:
+            notes.append(f"no robot-region grasp: the {len(wide.grasps)} grasps outside the "
+                         "person's region ranked")
+        elif outside.any():
+            notes.append(f"{int(outside.sum())} grasps outside both regions ranked after the "
+                         "robot region's")
+        ranked = wide.moved_behind(outside)
+        # A3's reading of the fields: G_robot ranked, best first
+        return replace(ranked, mode=opts.mode, robot_indices=tuple(
+            i for i in ranked.ranked_indices if i in robot))
+
     try:
-        ranking = rank_grasps(good, regions.pc_human, regions.pc_robot, mode=opts.mode,
-                              rng=seed)
+        ranking = rank(good)
     except NoGraspError as exc:
         if len(good) == len(grasps):
             raise
         low = (f"no robot-region grasp of quality >= {opts.min_quality:.2f} ({exc}): all "
                "ranked")
         ranked_from = list(grasps)
-        ranking = rank_grasps(ranked_from, regions.pc_human, regions.pc_robot, mode=opts.mode,
-                              rng=seed)
+        ranking = rank(ranked_from)
         notes.append(low)
     if opts.approach_side:
         ranking, moved = approach_side_first(ranking, regions.pc_human)

@@ -12,7 +12,7 @@ import time
 from dataclasses import dataclass, field
 
 from perception.grasp_sampling import SamplerOptions, sample_grasps
-from perception.types import Grasp, ObjectObservation
+from perception.types import FloatArray, Grasp, ObjectObservation
 
 BACKENDS = ("sampler", "cgn")
 
@@ -32,8 +32,12 @@ class GraspProposal:
 
 
 def propose_grasps(observation: ObjectObservation, backend: str = "sampler",
-                   seed: int = 0) -> GraspProposal:
+                   seed: int = 0, lean_towards: FloatArray | None = None) -> GraspProposal:
     """Grasp candidates on ``observation``'s cloud from ``backend`` (``sampler`` or ``cgn``).
+
+    ``lean_towards`` (world frame, m), the middle of the part a person will hold when the
+    regions are known: the sampler also tries approaches leaning towards it
+    (`perception.grasp_sampling.sample_grasps`). Contact-GraspNet does not use it.
 
     Raises
     ------
@@ -60,6 +64,6 @@ def propose_grasps(observation: ObjectObservation, backend: str = "sampler",
         note = "Contact-GraspNet proposed no usable grasp: the sampler's grasps are used"
     t0 = time.perf_counter()
     grasps = sample_grasps(observation.cloud_world, viewpoint, observation.support_height,
-                           SamplerOptions(seed=seed))
+                           SamplerOptions(seed=seed), lean_towards=lean_towards)
     wall["sampler"] = time.perf_counter() - t0
     return GraspProposal(grasps, "sampler", note, wall)

@@ -53,7 +53,8 @@ view of an object on a table. All inputs and outputs are in the world frame (z u
    grasp centre along x and y).
 5. Candidates are sorted by quality (stable), near-duplicates (tool point within
    ``dedup_distance`` and approach and closing axis, sign-free, within ``dedup_angle_deg``) are
-   dropped, and at most ``max_grasps`` are returned.
+   dropped, and at most ``max_grasps`` are returned (and ``max_lean_grasps`` of the leaning
+   approaches, `sample_grasps`'s ``lean_towards``, beside them).
 
 Every returned ``Grasp.T_world_grasp`` is a proper rotation: x the closing axis, z the approach
 (gripper towards object), y = z x x, origin at the tool point between the finger tips.
@@ -138,6 +139,9 @@ class SamplerOptions:
     gripper : the gripper's geometry.
     n_perturbations : tilted copies of the inverted normal per seed.
     perturbation_deg : tilt of those copies.
+    lean_deg : tilts from straight down of the approaches leaning towards ``lean_towards``
+        (`sample_grasps`), deg.
+    max_lean_grasps : most leaning grasps returned, beyond ``max_grasps`` of the others.
     palm_check_depth : length of the palm box behind the palm face checked for points.
     fill_below : treat the volume below each observed point down to the support as occupied.
     dedup_distance : tool points closer than this may be duplicates.
@@ -162,6 +166,8 @@ class SamplerOptions:
     gripper: GripperGeometry = field(default=GEN3_GRIPPER)
     n_perturbations: int = 2
     perturbation_deg: float = 20.0
+    lean_deg: tuple[float, ...] = (30.0, 50.0)
+    max_lean_grasps: int = 100
     palm_check_depth: float = 0.08
     fill_below: bool = True
     dedup_distance: float = 0.005
@@ -180,9 +186,14 @@ class SamplerOptions:
         _check_float("table_clearance", self.table_clearance, -1.0, 1.0)
         _check_float("min_contact", self.min_contact, 0.0, 1.0)
         _check_int("max_grasps", self.max_grasps, 1)
+        _check_int("max_lean_grasps", self.max_lean_grasps, 0)
         _check_int("seed", self.seed, 0)
         _check_int("n_perturbations", self.n_perturbations, 0)
         _check_float("perturbation_deg", self.perturbation_deg, 0.0, 90.0)
+        if not isinstance(self.lean_deg, tuple):
+            raise ValueError(f"SamplerOptions.lean_deg must be a tuple, got {self.lean_deg!r}")
+        for deg in self.lean_deg:
+            _check_float("lean_deg", deg, 0.0, 90.0)
         _check_float("palm_check_depth", self.palm_check_depth, 0.0, 1.0)
         _check_float("dedup_distance", self.dedup_distance, 0.0, 1.0)
         _check_float("dedup_angle_deg", self.dedup_angle_deg, 0.0, 90.0)
@@ -326,9 +337,11 @@ def estimate_normals(points: FloatArray, viewpoint: FloatArray, radius: float,
 # ----------------------------------------------------------------------------- candidates
 
 
-def _approaches(normals: FloatArray, opts: SamplerOptions,
-                rng: np.random.Generator) -> tuple[FloatArray, BoolArray, int]:
-    """Approaches per seed: (S, A, 3) unit vectors, (S, A) keep mask, number outside the cone."""
+def _approaches(normals: FloatArray, opts: SamplerOptions, rng: np.random.Generator,
+                lean: FloatArray | None = None) -> tuple[FloatArray, BoolArray, int]:
+    """Approaches per seed: (S, A, 3) unit vectors, (S, A) keep mask, number outside the cone.
+    ``lean`` (S, 3), unit horizontal directions or zero: approaches also come down tilted by
+    each of ``lean_deg`` towards them."""
     s = normals.shape[0]
     down = np.array([0.0, 0.0, -1.0])
     a0 = -normals
@@ -345,6 +358,10 @@ def _approaches(normals: FloatArray, opts: SamplerOptions,
             side[ok] = _unit(towards[ok])
         candidates.append(math.cos(tilt) * a0 + math.sin(tilt) * side)
     candidates.append(np.broadcast_to(down, (s, 3)))
+    if lean is not None:  # last: a leaning one that repeats another approach is the one merged
+        for deg in opts.lean_deg:
+            t = math.radians(deg)
+            candidates.append(math.cos(t) * down + math.sin(t) * lean)
     app = _unit(np.stack(candidates, axis=1))
     in_cone = app @ down >= math.cos(math.radians(opts.approach_cone_deg)) - 1e-12
     # Merge near-identical approaches of one seed (e.g. a top-face normal and straight down).
@@ -368,10 +385,18 @@ def _local_covariances(points: FloatArray, tree: cKDTree, seeds: FloatArray) -> 
 
 
 def _candidate_frames(points: FloatArray, normals: FloatArray, tree: cKDTree, seed_idx: IntArray,
-                      opts: SamplerOptions, rng: np.random.Generator
-                      ) -> tuple[FloatArray, IntArray, int]:
-    """Rotations (C, 3, 3) (columns x, y, z) and seed index per candidate; approaches dropped."""
-    app, keep, n_out = _approaches(normals[seed_idx], opts, rng)
+                      opts: SamplerOptions, rng: np.random.Generator,
+                      lean_towards: FloatArray | None = None
+                      ) -> tuple[FloatArray, IntArray, int, BoolArray]:
+    """Rotations (C, 3, 3) (columns x, y, z), seed index per candidate, approaches dropped, and
+    which candidates lean towards ``lean_towards``."""
+    lean = None
+    if lean_towards is not None:
+        flat = lean_towards[None, :2] - points[seed_idx, :2]
+        norm = np.linalg.norm(flat, axis=1, keepdims=True)
+        lean = np.zeros((len(seed_idx), 3))
+        lean[:, :2] = np.where(norm > 1e-3, flat / np.maximum(norm, 1e-12), 0.0)
+    app, keep, n_out = _approaches(normals[seed_idx], opts, rng, lean)
     s_i, a_i = np.nonzero(keep)
     a = app[s_i, a_i]
     cov3 = _local_covariances(points, tree, points[seed_idx])[s_i]
@@ -387,7 +412,9 @@ def _candidate_frames(points: FloatArray, normals: FloatArray, tree: cKDTree, se
     z = np.broadcast_to(a[:, None, :], x.shape)
     y = np.cross(z, x)
     rot = np.stack([x, y, z], axis=-1).reshape(-1, 3, 3)
-    return rot, np.repeat(seed_idx[s_i], opts.n_rotations), n_out
+    leaning = a_i >= 2 + opts.n_perturbations  # after the normal, its tilts and straight down
+    return (rot, np.repeat(seed_idx[s_i], opts.n_rotations), n_out,
+            np.repeat(leaning, opts.n_rotations))
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -666,11 +693,15 @@ def _support_score(region: BoolArray, xs: Float32Array, y: Float32Array, half_w:
     return 0.6 + 0.2 * point_score + 0.2 * centring
 
 
-def _deduplicate(tool: FloatArray, rot: FloatArray, opts: SamplerOptions) -> IntArray:
-    """Indices (into quality-sorted arrays) kept by greedy duplicate suppression."""
+def _deduplicate(tool: FloatArray, rot: FloatArray, opts: SamplerOptions,
+                 budget: int) -> IntArray:
+    """Indices (into quality-sorted arrays) kept by greedy duplicate suppression, at most
+    ``budget``."""
     n = tool.shape[0]
+    if budget <= 0 or n == 0:
+        return np.zeros(0, dtype=np.int64)
     if opts.dedup_distance <= 0.0 or n < 2:
-        return np.arange(min(n, opts.max_grasps))
+        return np.arange(min(n, budget))
     pairs = cKDTree(tool).query_pairs(opts.dedup_distance, output_type="ndarray")
     cos_a = math.cos(math.radians(opts.dedup_angle_deg))
     if pairs.size:
@@ -689,7 +720,7 @@ def _deduplicate(tool: FloatArray, rot: FloatArray, opts: SamplerOptions) -> Int
         if suppressed[a]:
             continue
         kept.append(a)
-        if len(kept) == opts.max_grasps:
+        if len(kept) == budget:
             break
         suppressed[hi[starts[a]:starts[a + 1]]] = True
     return np.asarray(kept, dtype=np.int64)
@@ -699,7 +730,8 @@ def _deduplicate(tool: FloatArray, rot: FloatArray, opts: SamplerOptions) -> Int
 
 
 def sample_grasps_with_stats(cloud_world: FloatArray, viewpoint_world: FloatArray,
-                             support_z: float, options: SamplerOptions | None = None
+                             support_z: float, options: SamplerOptions | None = None,
+                             lean_towards: FloatArray | None = None
                              ) -> tuple[list[Grasp], SamplingStats]:
     """:func:`sample_grasps` that also returns what happened to the candidates.
 
@@ -716,6 +748,7 @@ def sample_grasps_with_stats(cloud_world: FloatArray, viewpoint_world: FloatArra
     cloud = _as_points(cloud_world, "cloud_world", MIN_CLOUD_POINTS)
     viewpoint = _as_vec3(viewpoint_world, "viewpoint_world")
     support_z = check_finite("support_z", support_z)
+    lean = None if lean_towards is None else _as_vec3(lean_towards, "lean_towards")
 
     stats = SamplingStats(n_input_points=cloud.shape[0])
     points = voxel_downsample(cloud, opts.voxel)
@@ -732,8 +765,8 @@ def sample_grasps_with_stats(cloud_world: FloatArray, viewpoint_world: FloatArra
     seed_idx = (np.arange(m) if opts.n_seeds >= m
                 else np.sort(rng.choice(m, size=opts.n_seeds, replace=False)))
     stats.n_seeds = int(seed_idx.size)
-    rot, cand_seed, stats.n_approaches_outside_cone = _candidate_frames(
-        points, normals, tree, seed_idx, opts, rng)
+    rot, cand_seed, stats.n_approaches_outside_cone, leaning = _candidate_frames(
+        points, normals, tree, seed_idx, opts, rng, lean)
     n_cand = rot.shape[0]
     stats.n_candidates = n_cand
 
@@ -758,8 +791,15 @@ def sample_grasps_with_stats(cloud_world: FloatArray, viewpoint_world: FloatArra
     if valid.size == 0:
         raise NoGraspError(f"no grasp candidate survived: {stats.summary()}")
 
-    order = valid[np.argsort(-quality[valid], kind="stable")]
-    keep = order[_deduplicate(tool[order], rot[order], opts)]
+    # The leaning grasps have a budget of their own: they add to the others, never crowd out
+    # the best of them (a handle's grasps tilted towards it may all score higher).
+    kept = []
+    for group, budget in ((~leaning, opts.max_grasps), (leaning, opts.max_lean_grasps)):
+        order = valid[group[valid]]
+        order = order[np.argsort(-quality[order], kind="stable")]
+        kept.append(order[_deduplicate(tool[order], rot[order], opts, budget)])
+    keep = np.concatenate(kept)
+    keep = keep[np.argsort(-quality[keep], kind="stable")]
     stats.n_duplicates = int(valid.size - keep.size)
     grasps = []
     for i in keep:
@@ -772,7 +812,8 @@ def sample_grasps_with_stats(cloud_world: FloatArray, viewpoint_world: FloatArra
 
 
 def sample_grasps(cloud_world: FloatArray, viewpoint_world: FloatArray, support_z: float,
-                  options: SamplerOptions | None = None) -> list[Grasp]:
+                  options: SamplerOptions | None = None,
+                  lean_towards: FloatArray | None = None) -> list[Grasp]:
     """Parallel-jaw grasp candidates on a single-view object cloud, best first.
 
     Parameters
@@ -781,11 +822,16 @@ def sample_grasps(cloud_world: FloatArray, viewpoint_world: FloatArray, support_
     viewpoint_world : (3,) camera position in the world frame, m (normals face it).
     support_z : height of the supporting table plane, world frame, m.
     options : sampler parameters; defaults to ``SamplerOptions()``.
+    lean_towards : (3,) a point in the world frame, m, or None. Each seed also gets approaches
+        coming down tilted by ``options.lean_deg`` towards it (horizontally): given the middle
+        of the part a person will hold, grasps that leave that part beyond the grasp plane, as
+        a handover wants, even where no surface normal points that way.
 
     Returns
     -------
     Grasps in the world frame sorted by quality (descending), de-duplicated, at most
-    ``options.max_grasps``. Deterministic for a given ``options.seed``.
+    ``options.max_grasps`` (plus ``options.max_lean_grasps`` leaning ones). Deterministic for
+    a given ``options.seed``.
 
     Raises
     ------
@@ -794,4 +840,5 @@ def sample_grasps(cloud_world: FloatArray, viewpoint_world: FloatArray, support_
     NoGraspError
         No candidate survived; the message gives how many were rejected for which reason.
     """
-    return sample_grasps_with_stats(cloud_world, viewpoint_world, support_z, options)[0]
+    return sample_grasps_with_stats(cloud_world, viewpoint_world, support_z, options,
+                                    lean_towards)[0]

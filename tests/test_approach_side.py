@@ -427,9 +427,36 @@ def test_no_robot_region_grasp_raises():
         rank([])
 
 
+def test_widened_ranks_grasps_outside_both_regions_after_the_robot_regions():
+    robot = grasp([-0.15, 0.0, 0.0])
+    stray = grasp([0.0, 0.5, 0.0])  # in neither region, far from the person's part
+    ranking, ranked_from = rank([*HUMAN_GRASPS, stray, robot], widen=True)
+    assert [id(g) for g in ranking.grasps] == [id(robot), id(stray)]
+    assert ranking.mode == "A3" and ranking.robot_indices == (3,)
+    assert "1 grasps outside both regions ranked after the robot region's" in ranking.fallback
+    # with no robot-region grasp at all: the others, where plain A3 has nothing
+    ranking, _ = rank([*HUMAN_GRASPS, stray], widen=True)
+    assert ranking.grasps == [stray] and ranking.robot_indices == ()
+    assert "no robot-region grasp: the 1 grasps outside the person's region ranked" in \
+        ranking.fallback
+    with pytest.raises(NoGraspError):
+        rank([*HUMAN_GRASPS, stray])
+    with pytest.raises(NoGraspError):  # only the person's grasps: nothing either way
+        rank(list(HUMAN_GRASPS), widen=True)
+    # the widened grasps still go behind when they approach from the person's side: straight
+    # down level with the person's bar leaves none of it beyond (share 0), leaning towards it
+    # all of it
+    towards = grasp([0.0, 0.3, 0.0], [0.0, -0.7, -0.7])
+    assert share(stray.T_world_grasp, PC_HUMAN) == 0.0
+    assert share(towards.T_world_grasp, PC_HUMAN) == 1.0
+    ranking, _ = rank([*HUMAN_GRASPS, stray, towards], widen=True, approach_side=True)
+    assert [id(g) for g in ranking.grasps] == [id(towards), id(stray)]
+
+
 @pytest.mark.parametrize("options", [
     {}, {"approach_side": True}, {"releasable": False}, {"min_quality": 0.0},
-    {"approach_side": True, "min_quality": 0.95},
+    {"approach_side": True, "min_quality": 0.95}, {"widen": True},
+    {"widen": True, "approach_side": True, "min_quality": 0.0},
 ])
 def test_ranked_from_is_what_the_indices_refer_to(options):
     rng = np.random.default_rng(5)

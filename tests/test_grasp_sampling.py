@@ -133,7 +133,7 @@ def check_grasp_invariants(grasps, support_z=0.0, opts=OPTS):
     assert grasps, "expected grasps"
     q = [g.quality for g in grasps]
     assert q == sorted(q, reverse=True)
-    assert len(grasps) <= opts.max_grasps
+    assert len(grasps) <= opts.max_grasps + opts.max_lean_grasps
     cos_cone = math.cos(math.radians(opts.approach_cone_deg))
     for g in grasps:
         t = g.T_world_grasp
@@ -299,6 +299,39 @@ def test_a_thin_blade_lying_on_the_table_is_pinched_at_its_edges(thickness):
     # without the room to back off (the tips must reach 6 mm past the top), nothing is left
     with pytest.raises(NoGraspError, match=r"table_collision=\d+"):
         sample_grasps(cloud, CAM_FRONT, 0.0, SamplerOptions(min_contact=0.006))
+
+
+def test_approaches_lean_towards_the_persons_part_when_told():
+    """With ``lean_towards`` (the middle of the part a person holds) approaches also come down
+    tilted 30 and 50 deg towards it: more grasps leave that part beyond their grasp plane,
+    as the paper's metric asks, and the leaning ones are there."""
+    from perception.handover_metric import handover_grasp_success
+
+    cloud, _ = box_view((0.20, 0.03, 0.03))
+    human = cloud[cloud[:, 0] > 0.55]  # the bar's far 5 cm
+    plain = sample_grasps(cloud, CAM_FRONT, 0.0)
+    leaning = sample_grasps(cloud, CAM_FRONT, 0.0, lean_towards=human.mean(axis=0))
+    check_grasp_invariants(leaning)
+
+    def passing(grasps: list[Grasp]) -> int:
+        return sum(handover_grasp_success(g, human).success for g in grasps)
+
+    assert passing(leaning) > 1.5 * passing(plain)
+    # they come beside the others, which are all still there
+    poses = {tuple(np.round(g.T_world_grasp.ravel(), 9)) for g in leaning}
+    assert all(tuple(np.round(g.T_world_grasp.ravel(), 9)) in poses for g in plain)
+    tilts = []
+    for g in leaning:
+        z = g.T_world_grasp[:3, 2]
+        towards = human.mean(axis=0)[:2] - g.T_world_grasp[:2, 3]
+        if np.linalg.norm(z[:2]) > 1e-6 and z[:2] @ towards > 0.99 * np.linalg.norm(
+                z[:2]) * np.linalg.norm(towards):
+            tilts.append(math.degrees(math.acos(-z[2])))
+    assert any(abs(t - 30.0) < 1.0 for t in tilts) and any(abs(t - 50.0) < 1.0 for t in tilts)
+    with pytest.raises(ValueError, match="lean_towards"):
+        sample_grasps(cloud, CAM_FRONT, 0.0, lean_towards=np.array([np.nan, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="lean_deg"):
+        SamplerOptions(lean_deg=(30.0, 95.0))
 
 
 @pytest.mark.parametrize("cam", [CENTRE + np.array([0.0, 0.0, 0.5]), CAM_FRONT])

@@ -355,7 +355,9 @@ def run_trial(spec: TrialSpec) -> TrialResult:
         else:
             cells, out.grounder = _vlm_cells(prompt, obs, spec.category, opts.vlm, spec.seed)
         regions = region_masks(prompt, obs, cells)
-        proposal = propose_grasps(obs, opts.grasps, spec.seed)
+        # as the tree proposes: leaning towards the middle of the grounded person's part
+        lean = regions.pc_human.mean(axis=0) if len(regions.pc_human) else None
+        proposal = propose_grasps(obs, opts.grasps, spec.seed, lean)
         out.backend, out.n_candidates = proposal.backend, len(proposal.grasps)
         if not proposal.grasps:
             raise RuntimeError(f"{proposal.backend} proposed no grasp")

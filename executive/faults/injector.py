@@ -213,12 +213,12 @@ class FaultInjector:
                 raise ObjectNotFoundError(f"the detector sees no {name!r} (missed)")
         return self._base.detect(frame, name)
 
-    def _propose(self, observation: ObjectObservation, backend: str,
-                 seed: int) -> GraspProposal:
+    def _propose(self, observation: ObjectObservation, backend: str, seed: int,
+                 lean_towards: FloatArray | None = None) -> GraspProposal:
         for a in self._on("no_grasp_candidates"):
             if a.use():
                 return GraspProposal(grasps=[], backend=backend, note="no candidates")
-        proposal = self._base.propose(observation, backend, seed)
+        proposal = self._base.propose(observation, backend, seed, lean_towards)
         for a in self._on("grasps_unreachable"):
             a.occurrences += 1
             proposal = dataclasses.replace(
