@@ -32,7 +32,8 @@ class SelectGrasp(AsyncLeaf):
                   for m in (self.bb.missed_grasps if self.bb.exists("missed_grasps") else ())]
 
         # the middle of the person's part: the sampler leans approaches towards it
-        lean = regions.pc_human.mean(axis=0) if len(regions.pc_human) else None
+        lean = regions.pc_human.mean(axis=0) \
+            if len(regions.pc_human) and self.config.tree.lean_grasps else None
 
         def work() -> tuple[GraspProposal, GraspRanking, list[Grasp]]:
             proposal = propose_grasps(obs, backend, seed, lean)

@@ -105,6 +105,9 @@ class TreeConfig(_Model):
         True, description="rank last the grasps a person's pull would jam in the open fingers")
     approach_side_first: bool = Field(
         False, description="rank behind the grasps that approach from the person's side")
+    lean_grasps: bool = Field(
+        True, description="the sampler also tries approaches leaning towards the middle of the "
+                          "person's region")
     widen_ranking: bool = Field(
         False, description="after the robot region's grasps, rank every other grasp outside "
                            "the person's region (A3 only)")

@@ -320,7 +320,7 @@ def _vlm_cells(prompt: Any, observation: Any, category: str, vlm: dict[str, Any]
 
 def run_trial(spec: TrialSpec) -> TrialResult:
     """Build the trial's scene, observe, ground, propose once and score every method."""
-    from executive.config import SimConfig
+    from executive.config import SimConfig, TreeConfig
     from executive.sim.snapshot import observe_scene_with_truth
     from perception.grasp_proposals import propose_grasps
     from perception.grounding import OracleGrounder, region_masks
@@ -356,7 +356,8 @@ def run_trial(spec: TrialSpec) -> TrialResult:
             cells, out.grounder = _vlm_cells(prompt, obs, spec.category, opts.vlm, spec.seed)
         regions = region_masks(prompt, obs, cells)
         # as the tree proposes: leaning towards the middle of the grounded person's part
-        lean = regions.pc_human.mean(axis=0) if len(regions.pc_human) else None
+        lean = regions.pc_human.mean(axis=0) \
+            if len(regions.pc_human) and TreeConfig().lean_grasps else None
         proposal = propose_grasps(obs, opts.grasps, spec.seed, lean)
         out.backend, out.n_candidates = proposal.backend, len(proposal.grasps)
         if not proposal.grasps:
