@@ -166,7 +166,7 @@ class SamplerOptions:
     gripper: GripperGeometry = field(default=GEN3_GRIPPER)
     n_perturbations: int = 2
     perturbation_deg: float = 20.0
-    lean_deg: tuple[float, ...] = (30.0, 50.0)
+    lean_deg: tuple[float, ...] = (40.0,)
     max_lean_grasps: int = 100
     palm_check_depth: float = 0.08
     fill_below: bool = True

@@ -303,7 +303,7 @@ def test_a_thin_blade_lying_on_the_table_is_pinched_at_its_edges(thickness):
 
 def test_approaches_lean_towards_the_persons_part_when_told():
     """With ``lean_towards`` (the middle of the part a person holds) approaches also come down
-    tilted 30 and 50 deg towards it: more grasps leave that part beyond their grasp plane,
+    tilted 40 deg towards it: more grasps leave that part beyond their grasp plane,
     as the paper's metric asks, and the leaning ones are there."""
     from perception.handover_metric import handover_grasp_success
 
@@ -327,7 +327,11 @@ def test_approaches_lean_towards_the_persons_part_when_told():
         if np.linalg.norm(z[:2]) > 1e-6 and z[:2] @ towards > 0.99 * np.linalg.norm(
                 z[:2]) * np.linalg.norm(towards):
             tilts.append(math.degrees(math.acos(-z[2])))
-    assert any(abs(t - 30.0) < 1.0 for t in tilts) and any(abs(t - 50.0) < 1.0 for t in tilts)
+    assert any(abs(t - 40.0) < 1.0 for t in tilts)
+    assert not any(abs(t - 30.0) < 1.0 for t in tilts)  # one tilt by default
+    tilted = sample_grasps(cloud, CAM_FRONT, 0.0, SamplerOptions(lean_deg=(30.0, 50.0)),
+                           lean_towards=human.mean(axis=0))
+    assert len(tilted) > len(plain)
     with pytest.raises(ValueError, match="lean_towards"):
         sample_grasps(cloud, CAM_FRONT, 0.0, lean_towards=np.array([np.nan, 0.0, 0.0]))
     with pytest.raises(ValueError, match="lean_deg"):
