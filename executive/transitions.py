@@ -15,7 +15,7 @@ Formats (one object per line, ``transitions.jsonl``)::
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -98,11 +98,41 @@ def read_transitions(path: Path) -> list[Transition]:
     return out
 
 
+HALTED_HERE = "halted here"
+
+
 def statuses_at(transitions: Iterable[Transition], t: float) -> dict[str, tuple[str, str]]:
-    """Each node's (status, message) after the last transition at or before ``t`` [s]."""
+    """Each node's (status, message) after the last transition at or before ``t`` [s], as a
+    reader wants it: a tick that halts the whole tree (an e-stop, an operator's abort, the
+    episode's bound: the root going from RUNNING to INVALID) leaves every node as it was just
+    before, and marks the running nodes below which nothing ran ``HALTED_HERE``.
+    Transitions in time order, as a session logs them."""
     state: dict[str, tuple[str, str]] = {}
+    tick: list[Transition] = []
     for tr in transitions:
         if tr.t > t:
             break
-        state[tr.path] = (tr.new, tr.message)
+        if tick and tr.tick != tick[0].tick:
+            apply_tick(state, tick)
+            tick = []
+        tick.append(tr)
+    apply_tick(state, tick)
     return state
+
+
+def apply_tick(state: dict[str, tuple[str, str]], tick: Sequence[Transition]) -> None:
+    """Update ``state`` (path -> (status, message)) with one tick's transitions (see
+    `statuses_at` for a tick that halts the tree)."""
+    halted = [tr for tr in tick if tr.old == "RUNNING" and tr.new == "INVALID"]
+    if not any("/" not in tr.path for tr in halted):
+        for tr in tick:
+            state[tr.path] = (tr.new, tr.message)
+        return
+    for tr in tick:  # the halt resets every node: what it reset is what a reader wants
+        if tr.new != "INVALID":
+            state[tr.path] = (tr.new, tr.message)
+    paths = [tr.path for tr in halted]
+    for tr in halted:
+        if not any(p.startswith(tr.path + "/") for p in paths):
+            status, message = state.get(tr.path, ("RUNNING", ""))
+            state[tr.path] = (status, f"{HALTED_HERE}: {message}" if message else HALTED_HERE)

@@ -21,7 +21,7 @@ from typing import Any
 
 import py_trees
 
-from executive.transitions import Transition, statuses_at
+from executive.transitions import Transition, apply_tick, statuses_at
 from executive.tree_shape import TreeNode, TreeShape, node_path, tree_shape
 
 FORMATS = ("unicode", "dot", "svg", "png", "xml")
@@ -336,7 +336,8 @@ def replay_frames(shape: TreeShape,
                   transitions: Iterable[Transition]) -> list[tuple[float, int, str]]:
     """One frame per tick that had transitions, in time order: (platform time [s], tick,
     the unicode tree with every node's status after that tick, and how often each node had
-    run by then and for how long)."""
+    run by then and for how long). A tick that halts the whole tree (an e-stop) shows the
+    statuses it halted, the nodes that were running marked (`statuses_at`)."""
     by_tick: dict[int, list[Transition]] = {}
     for tr in transitions:
         by_tick.setdefault(tr.tick, []).append(tr)
@@ -345,8 +346,7 @@ def replay_frames(shape: TreeShape,
     counter = ActivityCounter()
     frames = []
     for tick in ticks:
-        for tr in by_tick[tick]:
-            state[tr.path] = (tr.new, tr.message)
+        apply_tick(state, by_tick[tick])  # a halt of the whole tree keeps what it halted
         counter.extend(by_tick[tick])
         t = min(tr.t for tr in by_tick[tick])
         frames.append((t, tick, render_structure(shape, state, "unicode", counter.at(t))))

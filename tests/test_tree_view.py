@@ -16,7 +16,7 @@ from py_trees.common import Status
 
 from executive import tree_view
 from executive.config import SessionConfig
-from executive.transitions import Transition, TransitionLog
+from executive.transitions import Transition, TransitionLog, statuses_at
 from executive.tree_shape import TreeShape, TreeShapeError, tree_shape
 from executive.tree_view import (
     FORMATS,
@@ -302,6 +302,42 @@ def test_replay_frames_one_per_tick_in_time_order(recorded):
     frames = replay_frames(structure, [late, *reversed(transitions)])
     assert [tick for _, tick, _ in frames] == [1, 2, 3, 9]
     assert "* RUNNING — again" in frames[-1][2]
+
+
+def test_a_halted_tree_replays_as_it_was_at_the_halt():
+    """An e-stop halts the whole tree (every node to INVALID in one tick): the replay keeps
+    the statuses it halted, and marks the node that was running."""
+    a = py_trees.behaviours.Success("A")
+    b = py_trees.behaviours.Running("B")
+    root = py_trees.composites.Sequence("Root", memory=True, children=[a, b])
+    now = [0.0]
+    log = TransitionLog(lambda: now[0])
+    for i in range(2):
+        now[0] = 0.5 * i
+        root.tick_once()
+        log.record(root)
+    now[0] = 0.7
+    root.stop(Status.INVALID)  # as the session's e-stop does
+    log.record(root)
+    structure, transitions = tree_shape(root), log.transitions
+    assert {(tr.path, tr.new) for tr in transitions if tr.t == 0.7} >= {
+        ("Root", "INVALID"), ("Root/B", "INVALID")}
+    after = replay_at(structure, transitions, 1.0)
+
+    def status(name: str) -> str:
+        line = next(ln for ln in after.splitlines() if f"{name} (" in ln)
+        found = re.search(r" [✓✕*-] (SUCCESS|FAILURE|RUNNING|INVALID)", line)
+        assert found, line
+        return found.group(1)
+
+    assert [status(n) for n in "Root A B".split()] == ["RUNNING", "SUCCESS", "RUNNING"]
+    line = next(ln for ln in after.splitlines() if "B (Running)" in ln)
+    assert "halted here" in line
+    assert "halted here" not in next(ln for ln in after.splitlines() if "Root (" in ln)
+    assert replay_frames(structure, transitions)[-1][2] == after.split("\n", 1)[1]
+    # a node a parent halts in an ordinary tick still goes INVALID
+    assert statuses_at([Transition(1, 0.0, "Root/B", "B", "Running", "RUNNING", "INVALID",
+                                   "")], 1.0) == {"Root/B": ("INVALID", "")}
 
 
 def test_replay_of_the_handover_tree_shape(root):
