@@ -23,7 +23,9 @@ view of an object on a table. All inputs and outputs are in the world frame (z u
    A grasp whose fingers would then reach below ``support_z + table_clearance`` (a thin part
    lying on the table: a blade, a plate, a key) is backed off along its approach until they
    clear it, as long as the fingertips still reach ``min_contact`` past the first surface; the
-   pads then close on the part's edge just above the table top.
+   pads then close on the part's edge just above the table top. Its quality (step 4) is scaled
+   by how far the fingertips reach past the first surface over the fingertip's 5 mm, so such a
+   shallow pinch is taken where nothing deeper is.
    A candidate is rejected when: the region holds fewer than ``min_points`` points; ``width + 2 *
    clearance > stroke``; a finger box or the palm box (extended ``palm_check_depth`` behind the
    palm face) has a corner below ``support_z + table_clearance``; a cloud point lies in the palm
@@ -615,6 +617,11 @@ def _evaluate(points: FloatArray, normals: FloatArray, columns: FloatArray | Non
         quality[alive] = antipodal * _support_score(region[alive], xs, y[alive], half_w[alive],
                                                     n_region[alive], hfw, opts.voxel)
         reason[alive[bad]] = 7
+        # A grasp backed off from the table holds the part by a shallow edge only: its quality
+        # falls with how far the pads reach past the first surface (the full fingertip, 5 mm,
+        # for every other grasp), so it is taken where nothing deeper is.
+        reach_past = z_tool[alive] - z_first[alive] + tip
+        quality[alive] *= np.clip(reach_past / max(tip, 1e-9), 0.0, 1.0)
         quality[reason != 0] = 0.0
     return {"reason": reason, "quality": quality, "width": width, "tool": tool}
 
