@@ -35,8 +35,10 @@ class SelectGrasp(AsyncLeaf):
         lean = regions.pc_human.mean(axis=0) \
             if len(regions.pc_human) and self.config.tree.lean_grasps else None
 
+        thin = self.config.tree.thin_part_grasps
+
         def work() -> tuple[GraspProposal, GraspRanking, list[Grasp]]:
-            proposal = propose_grasps(obs, backend, seed, lean)
+            proposal = propose_grasps(obs, backend, seed, lean, thin)
             load = None if options.load is None else estimate_load(obs, options.load)
             ranking, ranked_from = handover_ranking(proposal.grasps, regions, seed, options,
                                                     source_note=proposal.note, load=load,

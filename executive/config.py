@@ -106,8 +106,12 @@ class TreeConfig(_Model):
     approach_side_first: bool = Field(
         False, description="rank behind the grasps that approach from the person's side")
     lean_grasps: bool = Field(
-        True, description="the sampler also tries approaches leaning towards the middle of the "
-                          "person's region")
+        False, description="the sampler also tries approaches leaning towards the middle of "
+                           "the person's region (off: whole library handovers went down with "
+                           "it and thin_part_grasps; docs/benchmarks.md)")
+    thin_part_grasps: bool = Field(
+        False, description="the sampler also pinches thin parts lying on the table at their "
+                           "edges")
     widen_ranking: bool = Field(
         False, description="after the robot region's grasps, rank every other grasp outside "
                            "the person's region (A3 only)")

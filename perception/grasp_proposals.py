@@ -32,12 +32,15 @@ class GraspProposal:
 
 
 def propose_grasps(observation: ObjectObservation, backend: str = "sampler",
-                   seed: int = 0, lean_towards: FloatArray | None = None) -> GraspProposal:
+                   seed: int = 0, lean_towards: FloatArray | None = None,
+                   thin_parts: bool = False) -> GraspProposal:
     """Grasp candidates on ``observation``'s cloud from ``backend`` (``sampler`` or ``cgn``).
 
     ``lean_towards`` (world frame, m), the middle of the part a person will hold when the
     regions are known: the sampler also tries approaches leaning towards it
-    (`perception.grasp_sampling.sample_grasps`). Contact-GraspNet does not use it.
+    (`perception.grasp_sampling.sample_grasps`). ``thin_parts``: the sampler also pinches
+    thin parts lying on the table at their edges (`SamplerOptions.thin_parts`). Contact-
+    GraspNet uses neither.
 
     Raises
     ------
@@ -64,6 +67,7 @@ def propose_grasps(observation: ObjectObservation, backend: str = "sampler",
         note = "Contact-GraspNet proposed no usable grasp: the sampler's grasps are used"
     t0 = time.perf_counter()
     grasps = sample_grasps(observation.cloud_world, viewpoint, observation.support_height,
-                           SamplerOptions(seed=seed), lean_towards=lean_towards)
+                           SamplerOptions(seed=seed, thin_parts=thin_parts),
+                           lean_towards=lean_towards)
     wall["sampler"] = time.perf_counter() - t0
     return GraspProposal(grasps, "sampler", note, wall)

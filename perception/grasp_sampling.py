@@ -20,10 +20,11 @@ view of an object on a table. All inputs and outputs are in the world frame (z u
    ``|x| <= stroke/2, |y| <= finger_width/2, palm_z <= z <= finger_tip``; its points give the
    extent ``[xmin, xmax]`` along x; the grasp is re-centred on its middle and
    ``width = xmax - xmin``.
-   A grasp whose fingers would then reach below ``support_z + table_clearance`` (a thin part
-   lying on the table: a blade, a plate, a key) is backed off along its approach until they
-   clear it, as long as the fingertips still reach ``min_contact`` past the first surface; the
-   pads then close on the part's edge just above the table top. Its quality (step 4) is scaled
+   With ``thin_parts``, a grasp whose fingers would then reach below ``support_z +
+   table_clearance`` (a thin part lying on the table: a blade, a plate, a key) is backed off
+   along its approach until they clear it, as long as the fingertips still reach
+   ``min_contact`` past the first surface; the pads then close on the part's edge just above
+   the table top. Its quality (step 4) is scaled
    by how far the fingertips reach past the first surface over the fingertip's 5 mm, so such a
    shallow pinch is taken where nothing deeper is.
    A candidate is rejected when: the region holds fewer than ``min_points`` points; ``width + 2 *
@@ -38,21 +39,21 @@ view of an object on a table. All inputs and outputs are in the world frame (z u
    object (e.g. pinching the edge of a slab). It is conservative for overhangs (the space under a
    handle or a raised plate counts as occupied).
 4. Antipodality and quality. Per side, the contact patch is the region points within ~4.5 mm of
-   the extreme, less those whose normal lies within 60 deg of the approach (the surface the
-   pads slide down, such as the top of a thin part near its edge, where the PCA normals blend
-   with the top's); its alignment is the mean of the normals' components along the outward
-   closing direction. A side whose alignment is under 0.3 is *unseen* (its bounding surface is
-   on the hidden side of the view) unless the visible surface goes on outwards under the
-   fingertip (by more than half a voxel: a wall going straight down does not count); an unseen
-   side is assumed to be a wall along the visible boundary, parallel to the approach, whose
-   inclination comes from the boundary profile across the pad. A candidate is rejected as not
-   antipodal when a seen side, or an unseen side's assumed wall, is further than
-   ``friction_cone_deg`` (40 deg) from the closing axis: below 45 deg, so no pinch across a
-   right-angled edge or corner passes. Quality in [0, 1] is the geometric mean of the two side
-   scores (a seen side: its alignment; an unseen side: 0.36 x its wall alignment, so one perfect
-   visible side gives at most 0.6 and two give 1.0), times ``0.6 + 0.2 * point score + 0.2 *
-   centring`` (region points / 40, capped at 1; how close the region points' centroid is to the
-   grasp centre along x and y).
+   the extreme, less (with ``thin_parts``) those whose normal lies within 60 deg of the approach
+   (the surface the pads slide down, such as the top of a thin part near its edge, where the PCA
+   normals blend with the top's); its alignment is the mean of the normals' components along the
+   outward closing direction. A side whose alignment is under 0.3 is *unseen* (its bounding
+   surface is on the hidden side of the view) unless the visible surface goes on outwards under
+   the fingertip (with ``thin_parts``, by more than half a voxel: a wall going straight down
+   does not count); an unseen side is assumed to be a wall along the visible boundary, parallel
+   to the approach, whose inclination comes from the boundary profile across the pad. A
+   candidate is rejected as not antipodal when a seen side, or an unseen side's assumed wall, is
+   further than ``friction_cone_deg`` (40 deg) from the closing axis: below 45 deg, so no pinch
+   across a right-angled edge or corner passes. Quality in [0, 1] is the geometric mean of the
+   two side scores (a seen side: its alignment; an unseen side: 0.36 x its wall alignment, so
+   one perfect visible side gives at most 0.6 and two give 1.0), times ``0.6 + 0.2 * point score
+   + 0.2 * centring`` (region points / 40, capped at 1; how close the region points' centroid is
+   to the grasp centre along x and y).
 5. Candidates are sorted by quality (stable), near-duplicates (tool point within
    ``dedup_distance`` and approach and closing axis, sign-free, within ``dedup_angle_deg``) are
    dropped, and at most ``max_grasps`` are returned (and ``max_lean_grasps`` of the leaning
@@ -134,6 +135,11 @@ class SamplerOptions:
     clearance : free space per side between the object extent and each open finger.
     min_points : fewest cloud points in the closing region.
     table_clearance : lowest allowed height of any finger or palm corner above the support plane.
+    thin_parts : grasp thin parts lying on the table at their edges (the back-off from the
+        table, the facing points left out of a side's alignment, a wall straight down under
+        the tip no surface; module docstring, steps 3 and 4). Off by default: it offers
+        candidates on blades and keys where there were none, but whole library handovers
+        went down with it (docs/benchmarks.md).
     min_contact : how far past the first surface the fingertips must still reach when a grasp
         is backed off along its approach to clear the table (a thin part lying on it).
     max_grasps : most grasps returned.
@@ -162,6 +168,7 @@ class SamplerOptions:
     clearance: float = 0.008
     min_points: int = 8
     table_clearance: float = 0.002
+    thin_parts: bool = False
     min_contact: float = 0.0005
     max_grasps: int = 300
     seed: int = 0
@@ -187,6 +194,8 @@ class SamplerOptions:
         _check_int("min_points", self.min_points, 1)
         _check_float("table_clearance", self.table_clearance, -1.0, 1.0)
         _check_float("min_contact", self.min_contact, 0.0, 1.0)
+        if not isinstance(self.thin_parts, bool):
+            raise ValueError(f"SamplerOptions.thin_parts must be a bool, got {self.thin_parts!r}")
         _check_int("max_grasps", self.max_grasps, 1)
         _check_int("max_lean_grasps", self.max_lean_grasps, 0)
         _check_int("seed", self.seed, 0)
@@ -569,7 +578,7 @@ def _evaluate(points: FloatArray, normals: FloatArray, columns: FloatArray | Non
     back = (support_z + opts.table_clearance - lowest) / np.maximum(down, 1e-9) + 1e-6
     room = z_tool - z_first + tip - opts.min_contact
     lift = np.flatnonzero((lowest < support_z + opts.table_clearance) & (down > 1e-3)
-                          & (back <= room) & (n_region > 0))
+                          & (back <= room) & (n_region > 0) & opts.thin_parts)
     if lift.size:
         z_tool[lift] -= back[lift]
         zp[lift] += back[lift].astype(np.float32)[:, None]
@@ -620,8 +629,9 @@ def _evaluate(points: FloatArray, normals: FloatArray, columns: FloatArray | Non
         # A grasp backed off from the table holds the part by a shallow edge only: its quality
         # falls with how far the pads reach past the first surface (the full fingertip, 5 mm,
         # for every other grasp), so it is taken where nothing deeper is.
-        reach_past = z_tool[alive] - z_first[alive] + tip
-        quality[alive] *= np.clip(reach_past / max(tip, 1e-9), 0.0, 1.0)
+        if opts.thin_parts:
+            reach_past = z_tool[alive] - z_first[alive] + tip
+            quality[alive] *= np.clip(reach_past / max(tip, 1e-9), 0.0, 1.0)
         quality[reason != 0] = 0.0
     return {"reason": reason, "quality": quality, "width": width, "tool": tool}
 
@@ -645,7 +655,7 @@ def _antipodality(normals: FloatArray, rot: FloatArray, region: BoolArray, strip
     """
     g = opts.gripper
     patch_tol = max(1.5 * opts.voxel, 0.003)
-    jitter = max(0.5 * opts.voxel, 1e-6)
+    jitter = max(0.5 * opts.voxel, 1e-6) if opts.thin_parts else 1e-6
     reach = opts.clearance + g.finger_thickness
     hw = half_w[:, None].astype(np.float32)
     normals_t = np.ascontiguousarray(normals.T, dtype=np.float32)
@@ -654,7 +664,7 @@ def _antipodality(normals: FloatArray, rot: FloatArray, region: BoolArray, strip
     # on the side they press on (the top of a thin part near its edge, whose PCA normals blend
     # with the top's): they do not count in a side's alignment.
     facing = np.abs(np.ascontiguousarray(rot[:, :, 2], dtype=np.float32) @ normals_t) \
-        > _FACING_APPROACH
+        > (_FACING_APPROACH if opts.thin_parts else np.inf)
     under_tip = strip & (zp > g.finger_tip) & (zp <= g.finger_tip + reach)
     min_align = math.cos(math.radians(opts.friction_cone_deg))
     scores = []

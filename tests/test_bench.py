@@ -88,10 +88,29 @@ def test_trial_seeds_differ_across_category_instance_trial_and_base() -> None:
     ({"grasps": "nope"}, "unknown grasp back end 'nope'"),
     ({"grounder": "vlm"}, "grounder 'vlm' needs a VLM base URL"),
     ({"grounder": "vlm", "vlm": {"base_url": ""}}, "needs a VLM base URL"),
+    ({"tree": ("lean_grasps", "nope")}, "unknown tree switch\\(es\\) nope; known: "),
+    ({"tree": ("grid",)}, "unknown tree switch"),  # a number, not a switch
 ])
 def test_ablation_options_refusals(kwargs: dict[str, Any], message: str) -> None:
     with pytest.raises(AblationError, match=message):
         AblationOptions(**kwargs)
+
+
+def test_ablation_tree_switches_reach_the_tree_and_its_resume_check() -> None:
+    from executive.bench.ablation import check_resumable, config_json, options_from_config
+
+    opts = AblationOptions(tree=("lean_grasps", "thin_part_grasps"))
+    tree = opts.tree_config()
+    assert tree.lean_grasps and tree.thin_part_grasps and not tree.approach_side_first
+    assert not AblationOptions().tree_config().lean_grasps  # the defaults
+    config = config_json(opts)
+    assert config["tree"] == ["lean_grasps", "thin_part_grasps"]
+    assert options_from_config(config) == opts
+    check_resumable(opts, config)
+    old = {k: v for k, v in config_json(AblationOptions()).items() if k != "tree"}
+    check_resumable(AblationOptions(), old)  # a results file from before the switches
+    with pytest.raises(AblationError, match="tree"):
+        check_resumable(opts, old)
 
 
 def test_ablation_options_accepted() -> None:

@@ -285,7 +285,10 @@ def test_a_thin_blade_lying_on_the_table_is_pinched_at_its_edges(thickness):
     reaching past the blade's top; the pads close across the blade's 3 cm."""
     size = (0.12, 0.03, thickness)
     cloud, centre = box_view(size)
-    grasps = sample_grasps(cloud, CAM_FRONT, 0.0)
+    with pytest.raises(NoGraspError, match=r"table_collision=\d+"):  # off by default
+        sample_grasps(cloud, CAM_FRONT, 0.0)
+    thin = SamplerOptions(thin_parts=True)
+    grasps = sample_grasps(cloud, CAM_FRONT, 0.0, thin)
     check_grasp_invariants(grasps)  # every finger and palm corner above the table clearance
     across = np.array([abs(g.T_world_grasp[:3, 0] @ [0.0, 1.0, 0.0]) for g in grasps[:10]])
     assert np.all(across > 0.6)  # across the blade (within ~50 deg), never along it
@@ -298,7 +301,7 @@ def test_a_thin_blade_lying_on_the_table_is_pinched_at_its_edges(thickness):
     assert_no_penetration_of_box(grasps, size, centre, margin=VOXEL)
     # without the room to back off (the tips must reach 6 mm past the top), nothing is left
     with pytest.raises(NoGraspError, match=r"table_collision=\d+"):
-        sample_grasps(cloud, CAM_FRONT, 0.0, SamplerOptions(min_contact=0.006))
+        sample_grasps(cloud, CAM_FRONT, 0.0, SamplerOptions(thin_parts=True, min_contact=0.006))
 
 
 def test_approaches_lean_towards_the_persons_part_when_told():

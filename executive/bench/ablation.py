@@ -99,6 +99,8 @@ class AblationOptions:
     seed : base seed; trial seeds derive from it, the category, instance and trial
     grid : visual prompt cells per side
     vlm : `executive.config.VLMConfig` as a dict, for grounder "vlm"
+    tree : switches of `executive.config.TreeConfig` turned on, for the tree's own proposal
+        and ranking (the ``tree`` row and the physical sessions), e.g. ``("lean_grasps",)``
     """
 
     trials: int = 10
@@ -112,8 +114,16 @@ class AblationOptions:
     seed: int = 0
     grid: int = 5
     vlm: dict[str, Any] = field(default_factory=dict)
+    tree: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        from executive.config import TreeConfig
+
+        switches = [n for n, f in TreeConfig.model_fields.items() if f.annotation is bool]
+        unknown = [n for n in self.tree if n not in switches]
+        if unknown:
+            raise AblationError(f"unknown tree switch(es) {', '.join(unknown)}; known: "
+                                f"{', '.join(switches)}")
         for name in ("trials", "instances", "workers"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -128,6 +138,13 @@ class AblationOptions:
             raise AblationError(f"unknown grasp back end {self.grasps!r}; known: sampler, cgn")
         if self.grounder == "vlm" and not self.vlm.get("base_url"):
             raise AblationError("grounder 'vlm' needs a VLM base URL")
+
+    def tree_config(self) -> Any:
+        """The `executive.config.TreeConfig` the tree runs with: the default, with ``tree``'s
+        switches on."""
+        from executive.config import TreeConfig
+
+        return TreeConfig(**dict.fromkeys(self.tree, True))
 
 
 @dataclass(frozen=True)
@@ -254,8 +271,10 @@ def lan_box_choice(grasps: Sequence[Grasp], mask_robot: np.ndarray, T_world_came
 
 
 def choose(method: str, grasps: Sequence[Grasp], regions: Any, frame: Any,
-           seed: int) -> Grasp | None:
-    """Method ``method``'s grasp among ``grasps`` (None when it has none to choose)."""
+           seed: int, tree: Any = None) -> Grasp | None:
+    """Method ``method``'s grasp among ``grasps`` (None when it has none to choose); the
+    ``tree`` row ranks with ``tree`` (an `executive.config.TreeConfig`, default the
+    default's)."""
     from perception.exceptions import PerceptionError
     from perception.grasp_selection import rank_grasps
 
@@ -269,7 +288,8 @@ def choose(method: str, grasps: Sequence[Grasp], regions: Any, frame: Any,
 
         options = HandoverChoiceOptions(mode="A3", min_quality=0.0, approach_side=True,
                                         releasable=False) if method == "A3+side" else \
-            SessionConfig(selection="A3").choice_options()
+            SessionConfig(selection="A3",
+                          **({} if tree is None else {"tree": tree})).choice_options()
         try:
             ranking, _ = handover_ranking(grasps, regions, seed, options)
         except PerceptionError:
@@ -320,7 +340,7 @@ def _vlm_cells(prompt: Any, observation: Any, category: str, vlm: dict[str, Any]
 
 def run_trial(spec: TrialSpec) -> TrialResult:
     """Build the trial's scene, observe, ground, propose once and score every method."""
-    from executive.config import SimConfig, TreeConfig
+    from executive.config import SimConfig
     from executive.sim.snapshot import observe_scene_with_truth
     from perception.grasp_proposals import propose_grasps
     from perception.grounding import OracleGrounder, region_masks
@@ -355,10 +375,11 @@ def run_trial(spec: TrialSpec) -> TrialResult:
         else:
             cells, out.grounder = _vlm_cells(prompt, obs, spec.category, opts.vlm, spec.seed)
         regions = region_masks(prompt, obs, cells)
-        # as the tree proposes: leaning towards the middle of the grounded person's part
+        # as the tree proposes (with its switches): one candidate set for every method
+        tree = opts.tree_config()
         lean = regions.pc_human.mean(axis=0) \
-            if len(regions.pc_human) and TreeConfig().lean_grasps else None
-        proposal = propose_grasps(obs, opts.grasps, spec.seed, lean)
+            if len(regions.pc_human) and tree.lean_grasps else None
+        proposal = propose_grasps(obs, opts.grasps, spec.seed, lean, tree.thin_part_grasps)
         out.backend, out.n_candidates = proposal.backend, len(proposal.grasps)
         if not proposal.grasps:
             raise RuntimeError(f"{proposal.backend} proposed no grasp")
@@ -366,7 +387,7 @@ def run_trial(spec: TrialSpec) -> TrialResult:
             handover_grasp_success(g, visible_human, rng=spec.seed).success
             for g in proposal.grasps)
         for method in METHODS:
-            grasp = choose(method, proposal.grasps, regions, frame, spec.seed)
+            grasp = choose(method, proposal.grasps, regions, frame, spec.seed, tree)
             if grasp is None:
                 out.success[method], out.p[method] = False, None
                 out.success_surface[method] = False
@@ -397,7 +418,7 @@ def run_physical(spec: TrialSpec, record: Path | None = None) -> PhysicalResult:
                         grounder=grounder,  # type: ignore[arg-type]
                         grasps=opts.grasps,  # type: ignore[arg-type]
                         selection="A3", vlm=VLMConfig(**opts.vlm),
-                        sim=SimConfig(objects_dir=opts.objects_dir))
+                        sim=SimConfig(objects_dir=opts.objects_dir), tree=opts.tree_config())
     t0 = time.perf_counter()
     result = run_simulated(cfg, record=record)
     facts = result.facts
@@ -560,7 +581,7 @@ def results_from_log(log: ResultsLog, order: Sequence[BenchJob] = ()
 
 # What a trial's result depends on besides its key (category, instance, trial and seed): a
 # resumed campaign must have been run with the same
-_IDENTITY = ("grounder", "grasps", "objects_dir", "grid", "vlm")
+_IDENTITY = ("grounder", "grasps", "objects_dir", "grid", "vlm", "tree")
 
 
 def check_resumable(options: AblationOptions, config: dict[str, Any]) -> None:
@@ -573,8 +594,9 @@ def check_resumable(options: AblationOptions, config: dict[str, Any]) -> None:
     """
     mine = config_json(options)
     for name in _IDENTITY:
-        if mine.get(name) != config.get(name):
-            raise AblationError(f"the results were run with {name} {config.get(name)!r}, not "
+        theirs = config.get(name, [] if name == "tree" else None)  # older files: no switches
+        if mine.get(name) != theirs:
+            raise AblationError(f"the results were run with {name} {theirs!r}, not "
                                 f"{mine.get(name)!r}")
 
 
@@ -592,6 +614,8 @@ def options_from_config(config: dict[str, Any]) -> AblationOptions:
         data["objects_dir"] = Path(data["objects_dir"])
     if data.get("categories") is not None:
         data["categories"] = tuple(data["categories"])
+    if data.get("tree") is not None:
+        data["tree"] = tuple(data["tree"])
     try:
         return AblationOptions(**data)
     except TypeError as exc:
@@ -667,6 +691,7 @@ def config_json(options: AblationOptions) -> dict[str, Any]:
     config = asdict(options)
     config["objects_dir"] = str(options.objects_dir) if options.objects_dir else None
     config["categories"] = list(options.categories) if options.categories else None
+    config["tree"] = list(options.tree)
     config["vlm"] = {k: redact_url(v) if k == "base_url" and isinstance(v, str) else v
                      for k, v in options.vlm.items() if k != "api_key"}
     return config

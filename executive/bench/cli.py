@@ -179,6 +179,10 @@ def ablation(
              "default: the built-in library")] = None,
     categories: Annotated[str | None, typer.Option(
         help="comma-separated categories (default: all)")] = None,
+    tree: Annotated[str | None, typer.Option(
+        help="comma-separated tree switches to turn on for the tree's row and the physical "
+             "sessions, e.g. lean_grasps,thin_part_grasps,approach_side_first,widen_ranking "
+             "(default: none)")] = None,
     physical: Annotated[int, typer.Option(
         min=0, help="trials per category and instance also carried out as whole A3 handover "
                     "sessions in pybullet (0: none)")] = 1,
@@ -253,7 +257,8 @@ def ablation(
             objects_dir=objects, physical=min(physical, trials),
             categories=tuple(c.strip() for c in categories.split(",") if c.strip())
             if categories else None,
-            workers=workers or os.cpu_count() or 1, seed=seed, vlm=vlm)
+            workers=workers or os.cpu_count() or 1, seed=seed, vlm=vlm,
+            tree=tuple(t.strip() for t in tree.split(",") if t.strip()) if tree else ())
         specs = plan(options)
     except (AblationError, ObjectSetError) as exc:
         raise typer.BadParameter(str(exc)) from None
