@@ -247,6 +247,18 @@ def test_bad_structures():
 
 # --------------------------------------------------------------------------- replay
 
+def _ticked(root: py_trees.behaviour.Behaviour, ticks: int) -> tuple[TransitionLog, list[float]]:
+    """``root`` ticked at t = 0, 0.5, 1, ... s, every tick's transitions logged; the clock's
+    cell, to go on with."""
+    now = [0.0]
+    log = TransitionLog(lambda: now[0])
+    for i in range(ticks):
+        now[0] = 0.5 * i
+        root.tick_once()
+        log.record(root)
+    return log, now
+
+
 @pytest.fixture
 def recorded() -> tuple[TreeShape, list[Transition]]:
     """Root (sequence) over A (RUNNING, then SUCCESS) and B (RUNNING, then FAILURE), ticked
@@ -254,12 +266,7 @@ def recorded() -> tuple[TreeShape, list[Transition]]:
     a = py_trees.behaviours.StatusQueue("A", [Status.RUNNING, Status.SUCCESS], None)
     b = py_trees.behaviours.StatusQueue("B", [Status.RUNNING, Status.FAILURE], None)
     root = py_trees.composites.Sequence("Root", memory=True, children=[a, b])
-    now = [0.0]
-    log = TransitionLog(lambda: now[0])
-    for i in range(3):
-        now[0] = 0.5 * i
-        root.tick_once()
-        log.record(root)
+    log, _ = _ticked(root, 3)
     return tree_shape(root), log.transitions
 
 
@@ -310,12 +317,7 @@ def test_a_halted_tree_replays_as_it_was_at_the_halt():
     a = py_trees.behaviours.Success("A")
     b = py_trees.behaviours.Running("B")
     root = py_trees.composites.Sequence("Root", memory=True, children=[a, b])
-    now = [0.0]
-    log = TransitionLog(lambda: now[0])
-    for i in range(2):
-        now[0] = 0.5 * i
-        root.tick_once()
-        log.record(root)
+    log, now = _ticked(root, 2)
     now[0] = 0.7
     root.stop(Status.INVALID)  # as the session's e-stop does
     log.record(root)
