@@ -277,6 +277,23 @@ def test_camera_cell_and_tree_drawn_side_by_side_and_changing(
     _until("the stop", lambda: manager.get(sid)["status"] == "ended", 10)
 
 
+def _shot_of_a_busy_renderer(browser: Any, element_id: str, tries: int = 5) -> bytes:
+    """The element's screenshot; the viewer draws every frame in software, and on a loaded
+    2-core machine a capture can miss chromedriver's 10 s for the renderer's answer: ask
+    again."""
+    from selenium.common.exceptions import TimeoutException
+    from selenium.webdriver.common.by import By
+
+    for attempt in range(tries):
+        try:
+            return bytes(browser.find_element(By.ID, element_id).screenshot_as_png)
+        except TimeoutException:
+            if attempt == tries - 1:
+                raise
+            time.sleep(2.0)
+    raise AssertionError("unreachable")
+
+
 def test_rerun_viewer_on_the_page_draws_the_running_session(tmp_path: Path) -> None:
     """`serve --rerun-viewer`: the page embeds Rerun's own web viewer (bundled with the SDK),
     connected to the running session's recording; drawn in software (SwiftShader's WebGL, no
@@ -308,7 +325,7 @@ def test_rerun_viewer_on_the_page_draws_the_running_session(tmp_path: Path) -> N
             _until(f"sim time {at} s", lambda at=at: manager.get(sid)["sim_time"] >= at or
                    manager.get(sid)["status"] == "ended", 120)
             time.sleep(3.0)  # the viewer streams what the session logged meanwhile
-            png = browser.find_element(By.ID, "rerun").screenshot_as_png
+            png = _shot_of_a_busy_renderer(browser, "rerun")
             (tmp_path / f"rerun-{i}.png").write_bytes(png)
             shots.append(_png(png))
         browser.find_element(By.ID, "stop").click()
