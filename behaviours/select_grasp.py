@@ -11,7 +11,7 @@ from behaviours.common import AsyncLeaf
 from behaviours.records import GraspSource
 from perception.grasp_choice import handover_ranking
 from perception.grasp_load import estimate_load
-from perception.grasp_proposals import GraspProposal
+from perception.grasp_proposals import GraspProposal, lean_point
 from perception.types import Grasp, GraspRanking
 
 
@@ -31,11 +31,9 @@ class SelectGrasp(AsyncLeaf):
         missed = [m.placed(obs.cloud_world)
                   for m in (self.bb.missed_grasps if self.bb.exists("missed_grasps") else ())]
 
-        # the middle of the person's part: the sampler leans approaches towards it
-        lean = regions.pc_human.mean(axis=0) \
-            if len(regions.pc_human) and self.config.tree.lean_grasps else None
-
-        thin = self.config.tree.thin_part_grasps
+        tree = self.config.tree
+        lean = lean_point(regions.pc_human) if tree.lean_grasps else None
+        thin = tree.thin_part_grasps
 
         def work() -> tuple[GraspProposal, GraspRanking, list[Grasp]]:
             proposal = propose_grasps(obs, backend, seed, lean, thin)

@@ -31,6 +31,12 @@ class GraspProposal:
     wall_s: dict[str, float] = field(default_factory=dict)
 
 
+def lean_point(pc_human: FloatArray) -> FloatArray | None:
+    """Where the sampler's approaches lean (``propose_grasps``' ``lean_towards``): the middle
+    of the person's region (world frame, m), or None when the region holds no point."""
+    return pc_human.mean(axis=0) if len(pc_human) else None
+
+
 def propose_grasps(observation: ObjectObservation, backend: str = "sampler",
                    seed: int = 0, lean_towards: FloatArray | None = None,
                    thin_parts: bool = False) -> GraspProposal:

@@ -574,18 +574,19 @@ def _evaluate(points: FloatArray, normals: FloatArray, columns: FloatArray | Non
     # A thin part lying on the table (a blade, a plate): back the grasp off along its approach
     # until the fingertips clear the table, while they still reach ``min_contact`` past the
     # first surface. The pads then close on the part's edge just above the table top.
-    down = -row[:, 2]
-    back = (support_z + opts.table_clearance - lowest) / np.maximum(down, 1e-9) + 1e-6
-    room = z_tool - z_first + tip - opts.min_contact
-    lift = np.flatnonzero((lowest < support_z + opts.table_clearance) & (down > 1e-3)
-                          & (back <= room) & (n_region > 0) & opts.thin_parts)
-    if lift.size:
-        z_tool[lift] -= back[lift]
-        zp[lift] += back[lift].astype(np.float32)[:, None]
-        sub = _closing_region(x[lift], zp[lift], strip[lift], in_x[lift], pz, tip)
-        band[lift], region[lift], n_region[lift], xmin[lift], xmax[lift] = sub
-        width, shift, inner, outer, tool, lowest = _gripper_place(
-            xmin, xmax, n_region, z_tool, origin, rot, opts)
+    if opts.thin_parts:
+        down = -row[:, 2]
+        back = (support_z + opts.table_clearance - lowest) / np.maximum(down, 1e-9) + 1e-6
+        room = z_tool - z_first + tip - opts.min_contact
+        lift = np.flatnonzero((lowest < support_z + opts.table_clearance) & (down > 1e-3)
+                              & (back <= room) & (n_region > 0))
+        if lift.size:
+            z_tool[lift] -= back[lift]
+            zp[lift] += back[lift].astype(np.float32)[:, None]
+            sub = _closing_region(x[lift], zp[lift], strip[lift], in_x[lift], pz, tip)
+            band[lift], region[lift], n_region[lift], xmin[lift], xmax[lift] = sub
+            width, shift, inner, outer, tool, lowest = _gripper_place(
+                xmin, xmax, n_region, z_tool, origin, rot, opts)
     half_w = 0.5 * width
     boxes = _gripper_boxes(inner, outer, opts)
 
@@ -662,9 +663,11 @@ def _antipodality(normals: FloatArray, rot: FloatArray, region: BoolArray, strip
     nx = np.ascontiguousarray(rot[:, :, 0], dtype=np.float32) @ normals_t  # . closing axis
     # Points whose normal faces along the approach lie on the surface the pads slide down, not
     # on the side they press on (the top of a thin part near its edge, whose PCA normals blend
-    # with the top's): they do not count in a side's alignment.
-    facing = np.abs(np.ascontiguousarray(rot[:, :, 2], dtype=np.float32) @ normals_t) \
-        > (_FACING_APPROACH if opts.thin_parts else np.inf)
+    # with the top's): with thin_parts, they do not count in a side's alignment.
+    sides = region
+    if opts.thin_parts:
+        sides = region & (np.abs(np.ascontiguousarray(rot[:, :, 2], dtype=np.float32)
+                                 @ normals_t) <= _FACING_APPROACH)
     under_tip = strip & (zp > g.finger_tip) & (zp <= g.finger_tip + reach)
     min_align = math.cos(math.radians(opts.friction_cone_deg))
     scores = []
@@ -685,7 +688,7 @@ def _antipodality(normals: FloatArray, rot: FloatArray, region: BoolArray, strip
         ok = (dist >= 1) & np.isfinite(profile)
         slope = np.max(np.where(ok, (drop - slack) / np.maximum(dist, 1) / bin_w, 0.0), axis=1)
         wall_align = 1.0 / np.sqrt(1.0 + np.maximum(slope, 0.0) ** 2)
-        patch = region & (sx >= hw - patch_tol) & ~facing
+        patch = sides & (sx >= hw - patch_tol)
         align = (np.sum(sign * nx, axis=1, where=patch, dtype=np.float64)
                  / np.maximum(np.count_nonzero(patch, axis=1), 1))
         # outwards by more than the voxel's jitter: a wall going straight down under the tip

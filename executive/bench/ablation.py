@@ -273,8 +273,7 @@ def lan_box_choice(grasps: Sequence[Grasp], mask_robot: np.ndarray, T_world_came
 def choose(method: str, grasps: Sequence[Grasp], regions: Any, frame: Any,
            seed: int, tree: Any = None) -> Grasp | None:
     """Method ``method``'s grasp among ``grasps`` (None when it has none to choose); the
-    ``tree`` row ranks with ``tree`` (an `executive.config.TreeConfig`, default the
-    default's)."""
+    ``tree`` row ranks with ``tree`` (an `executive.config.TreeConfig`; None: the default)."""
     from perception.exceptions import PerceptionError
     from perception.grasp_selection import rank_grasps
 
@@ -283,13 +282,12 @@ def choose(method: str, grasps: Sequence[Grasp], regions: Any, frame: Any,
         return lan_box_choice(grasps, regions.mask_robot, frame.T_world_camera,
                               frame.intrinsics.K, rng)
     if method in ("A3+side", "tree"):
-        from executive.config import SessionConfig
+        from executive.config import SessionConfig, TreeConfig
         from perception.grasp_choice import HandoverChoiceOptions, handover_ranking
 
         options = HandoverChoiceOptions(mode="A3", min_quality=0.0, approach_side=True,
                                         releasable=False) if method == "A3+side" else \
-            SessionConfig(selection="A3",
-                          **({} if tree is None else {"tree": tree})).choice_options()
+            SessionConfig(selection="A3", tree=tree or TreeConfig()).choice_options()
         try:
             ranking, _ = handover_ranking(grasps, regions, seed, options)
         except PerceptionError:
@@ -342,7 +340,7 @@ def run_trial(spec: TrialSpec) -> TrialResult:
     """Build the trial's scene, observe, ground, propose once and score every method."""
     from executive.config import SimConfig
     from executive.sim.snapshot import observe_scene_with_truth
-    from perception.grasp_proposals import propose_grasps
+    from perception.grasp_proposals import lean_point, propose_grasps
     from perception.grounding import OracleGrounder, region_masks
     from perception.handover_metric import handover_grasp_success
     from perception.types import LABEL_HUMAN
@@ -377,8 +375,7 @@ def run_trial(spec: TrialSpec) -> TrialResult:
         regions = region_masks(prompt, obs, cells)
         # as the tree proposes (with its switches): one candidate set for every method
         tree = opts.tree_config()
-        lean = regions.pc_human.mean(axis=0) \
-            if len(regions.pc_human) and tree.lean_grasps else None
+        lean = lean_point(regions.pc_human) if tree.lean_grasps else None
         proposal = propose_grasps(obs, opts.grasps, spec.seed, lean, tree.thin_part_grasps)
         out.backend, out.n_candidates = proposal.backend, len(proposal.grasps)
         if not proposal.grasps:

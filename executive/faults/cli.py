@@ -164,16 +164,12 @@ def _scenes(categories: list[str], objects: Path | None, instances: int
     if objects is None:
         from executive.sim.object_library import instances_of
 
-        def count(category: str) -> int:
-            return instances_of(category)
-
+        if not categories and instances > 1:
+            raise typer.BadParameter("needs --categories (or --objects)",
+                                     param_hint="--instances")
         for c in categories:
             _check_scene(c, 0)
-        if not categories:
-            if instances > 1:
-                raise typer.BadParameter("needs --categories (or --objects)",
-                                         param_hint="--instances")
-            return []
+        count = {c: instances_of(c) for c in categories}
     else:
         if not objects.is_dir():
             hint = " (library categories are --categories)" if "," in str(objects) or \
@@ -184,11 +180,8 @@ def _scenes(categories: list[str], objects: Path | None, instances: int
         categories = categories or list(found.categories)
         for c in categories:
             _check_scene(c, 0, objects)
-
-        def count(category: str) -> int:
-            return len(found.instances(category))
-
-    return [(c, i) for i in range(instances) for c in categories if i < count(c)]
+        count = {c: len(found.instances(c)) for c in categories}
+    return [(c, i) for i in range(instances) for c in categories if i < count[c]]
 
 
 def _campaign(names: list[str], seeds: int, scenes: list[tuple[str, int]], objects_dir: str,

@@ -4,6 +4,7 @@ crash."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 import zlib
@@ -11,7 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from executive.config import SessionConfig
+from executive.config import SessionConfig, SimConfig
 from executive.faults.campaign import EpisodeResult, EpisodeSpec
 from executive.faults.catalogue import CATALOGUE
 from executive.faults.injector import FaultInjector
@@ -73,10 +74,9 @@ def classify(result: SessionResult, monitor: SafetyMonitor) -> tuple[str, str]:
 def episode_config(spec: EpisodeSpec) -> tuple[SessionConfig, list[FaultSpec]]:
     """The session configuration and faults of a campaign episode."""
     obj = spec.object or DEFAULT_OBJECTS[spec.seed % len(DEFAULT_OBJECTS)]
-    base = SessionConfig(object=obj, seed=spec.seed, instance=spec.instance)
-    if spec.objects_dir:
-        base = base.model_copy(update={"sim": base.sim.model_copy(
-            update={"objects_dir": Path(spec.objects_dir)})})
+    base = SessionConfig(object=obj, seed=spec.seed, instance=spec.instance,
+                         sim=SimConfig(objects_dir=Path(spec.objects_dir) if spec.objects_dir
+                                       else None))
     if spec.kind == NO_FAULT:
         return base, []
     kind = CATALOGUE[spec.kind]
@@ -139,8 +139,7 @@ def run_episode(spec: EpisodeSpec, record_dir: str | None = None) -> EpisodeResu
     episode = EpisodeResult(
         kind=spec.kind, seed=spec.seed, outcome=outcome, reason=reason,
         session_outcome=result.outcome,
-        object=EpisodeSpec(spec.kind, spec.seed, object=config.object,
-                           instance=config.instance).object_label,
+        object=dataclasses.replace(spec, object=config.object).object_label,
         violations=tuple(monitor.violations), findings=tuple(findings),
         faults_fired=tuple(fired), sim_time=result.sim_time,
         wall_time=time.perf_counter() - t0, digest=result.digest)
