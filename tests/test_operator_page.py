@@ -277,21 +277,53 @@ def test_camera_cell_and_tree_drawn_side_by_side_and_changing(
     _until("the stop", lambda: manager.get(sid)["status"] == "ended", 10)
 
 
-def _shot_of_a_busy_renderer(browser: Any, element_id: str, tries: int = 5) -> bytes:
-    """The element's screenshot; the viewer draws every frame in software, and on a loaded
-    2-core machine a capture can miss chromedriver's 10 s for the renderer's answer: ask
-    again."""
-    from selenium.common.exceptions import TimeoutException
-    from selenium.webdriver.common.by import By
+def _shot_of_a_busy_renderer(browser: Any, element_id: str, timeout: float = 120.0) -> bytes:
+    """The element's screenshot, asked of Chromium's DevTools directly.
 
-    for attempt in range(tries):
-        try:
-            return bytes(browser.find_element(By.ID, element_id).screenshot_as_png)
-        except TimeoutException:
-            if attempt == tries - 1:
-                raise
-            time.sleep(2.0)
-    raise AssertionError("unreachable")
+    The viewer draws every frame in software; on a loaded 2-core machine the renderer can take
+    longer than chromedriver's fixed 10 s to answer a screenshot (it did, five times running, in
+    CI). A second DevTools client on the same page waits as long as ``timeout`` instead.
+    """
+    import base64
+    import json
+    import urllib.request
+
+    import websocket  # websocket-client, which selenium depends on
+
+    address = browser.capabilities["goog:chromeOptions"]["debuggerAddress"]
+    with urllib.request.urlopen(f"http://{address}/json/list", timeout=10) as r:
+        pages = [t for t in json.load(r) if t.get("type") == "page"]
+    handle = browser.current_window_handle
+    page = next((t for t in pages if handle.endswith(t["id"])), pages[0])
+    ws = websocket.create_connection(page["webSocketDebuggerUrl"], timeout=timeout,
+                                     suppress_origin=True)
+    counter = iter(range(1, 1 << 30))
+
+    def call(method: str, **params: Any) -> Any:
+        ident = next(counter)
+        ws.send(json.dumps({"id": ident, "method": method, "params": params}))
+        while True:  # skip events; an answer carries our id
+            message = json.loads(ws.recv())
+            if message.get("id") == ident:
+                assert "error" not in message, (method, message["error"])
+                return message["result"]
+
+    try:
+        # in view first, as chromedriver's own element screenshot does (a clip outside the
+        # viewport comes back blank); the clip is in page coordinates
+        rect = call("Runtime.evaluate", returnByValue=True, expression=(
+            f"(() => {{ const e = document.getElementById({element_id!r});"
+            " e.scrollIntoView({block: 'center', behavior: 'instant'});"
+            " const r = e.getBoundingClientRect(); return [r.left, r.top, r.width, r.height]; })()"
+        ))["result"]["value"]
+        page_view = call("Page.getLayoutMetrics")["cssVisualViewport"]
+        x, y, w, h = (float(v) for v in rect)
+        shot = call("Page.captureScreenshot", format="png", clip={
+            "x": x + page_view["pageX"], "y": y + page_view["pageY"], "width": w, "height": h,
+            "scale": 1})
+    finally:
+        ws.close()
+    return base64.b64decode(shot["data"])
 
 
 def test_rerun_viewer_on_the_page_draws_the_running_session(tmp_path: Path) -> None:
@@ -325,7 +357,12 @@ def test_rerun_viewer_on_the_page_draws_the_running_session(tmp_path: Path) -> N
             _until(f"sim time {at} s", lambda at=at: manager.get(sid)["sim_time"] >= at or
                    manager.get(sid)["status"] == "ended", 120)
             time.sleep(3.0)  # the viewer streams what the session logged meanwhile
-            png = _shot_of_a_busy_renderer(browser, "rerun")
+            deadline = time.monotonic() + 60.0
+            while True:  # the viewer's first frames are its loading screen
+                png = _shot_of_a_busy_renderer(browser, "rerun")
+                if float(np.std(_png(png))) > 12.0 or time.monotonic() > deadline:
+                    break
+                time.sleep(2.0)
             (tmp_path / f"rerun-{i}.png").write_bytes(png)
             shots.append(_png(png))
         browser.find_element(By.ID, "stop").click()
