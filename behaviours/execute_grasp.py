@@ -32,8 +32,8 @@ class ExecuteGrasp(HandoverLeaf):
 
     def _start(self, phase: str) -> None:
         plan = self.bb.grasp_plan
-        if phase == "open":
-            self.platform.gripper_open()
+        if phase == "open":  # fully, or pre-shaped where open fingers would meet the table
+            self.platform.gripper_open(plan.open_width)
         elif phase == "close":
             self.platform.gripper_close(plan.grip_force)
         elif phase == "lift":

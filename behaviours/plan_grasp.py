@@ -18,6 +18,8 @@ from behaviours.common import AsyncLeaf
 from behaviours.records import GraspAttempt
 from motion.exceptions import MotionError
 from motion.grasp_plan import GraspPlan, GraspPlanOptions, plan_grasp
+from perception.grasp_sampling import SamplerOptions
+from perception.gripper import preshape_opening
 
 
 class PlanGrasp(AsyncLeaf):
@@ -26,7 +28,7 @@ class PlanGrasp(AsyncLeaf):
     A grasp that cannot be planned is recorded and the next one is tried.
     """
 
-    reads = ("ranking",)
+    reads = ("ranking", "observation")
     writes = ("grasp_plan", "grasp_cursor", "grasp_attempts")
 
     def step(self) -> Status:
@@ -55,10 +57,15 @@ class PlanGrasp(AsyncLeaf):
         robot, q0, scene, zone = self.robot, self.platform.joint_positions(), self.scene, self.zone
         self.feedback_message = f"planning grasp {cursor}"
         force = self.bb.ranking.grip_force(cursor)
+        sampler = SamplerOptions()
+        opening = preshape_opening(grasp.T_world_grasp, grasp.width,
+                                   self.bb.observation.support_height, sampler.clearance,
+                                   sampler.table_clearance, sampler.gripper)
 
         def work() -> GraspPlan:
             plan = plan_grasp(robot, q0, grasp.T_world_grasp, scene, opts, speed_limit=zone)
             plan.grip_force = force
+            plan.open_width = opening
             return plan
 
         return work

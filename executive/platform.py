@@ -175,7 +175,9 @@ class Platform(ABC):
 
     # --- gripper -----------------------------------------------------------------------------
     @abstractmethod
-    def gripper_open(self) -> None: ...
+    def gripper_open(self, width: float | None = None) -> None:
+        """Open the fingers fully, or to ``width`` between the pads (m): a pre-shape for a
+        grasp whose fully open fingers would meet the table."""
 
     @abstractmethod
     def gripper_close(self, force: float | None = None) -> None:

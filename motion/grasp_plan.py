@@ -73,6 +73,8 @@ class GraspPlan:
     approach: JointTrajectory
     lift: JointTrajectory
     grip_force: float | None = None  # pad force to close with, N; None: the gripper's default
+    # how far to open before the approach, m; None: fully (`perception.gripper.preshape_opening`)
+    open_width: float | None = None
 
 
 def _pre_pose(T_world_grasp: FloatArray, distance: float) -> FloatArray:

@@ -122,7 +122,7 @@ class FakePlatform(Platform):
     def stop(self) -> None:
         pass
 
-    def gripper_open(self) -> None:
+    def gripper_open(self, width: float | None = None) -> None:
         pass
 
     def gripper_close(self, force: float | None = None) -> None:

@@ -583,6 +583,15 @@ def test_gripper_position_commands_and_state() -> None:
         p.step(0.05)
     assert p.gripper_state().width == pytest.approx(GRIPPER_STROKE)
     assert not p.gripper_state().closing
+    # a pre-shape: open only so far (a grasp whose fully open fingers would meet the table)
+    p.gripper_open(0.05)
+    value = k.payloads("SendGripperCommand")[-1].gripper.finger[0].value
+    assert value == pytest.approx(1.0 - 0.05 / GRIPPER_STROKE)
+    for _ in range(20):
+        p.step(0.05)
+    assert p.gripper_state().width == pytest.approx(0.05, abs=1e-3)
+    with pytest.raises(PlatformError, match="gripper width"):
+        p.gripper_open(0.2)
 
 
 # ==================================================================== wrench

@@ -56,7 +56,7 @@ class _Platform:
             width = 0.08
         return GripperState(width=width, closing=self.opened_at is None, moving=False)
 
-    def gripper_open(self) -> None:
+    def gripper_open(self, width: float | None = None) -> None:
         self.opened_at = self.t
 
 

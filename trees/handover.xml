@@ -54,7 +54,8 @@
             <RetryUntilSuccessful name="Grasp and lift" num_attempts="$(tree.grasp_attempts)">
               <Sequence name="Try grasp">
                 <PlanGrasp name="Plan grasp"
-                           ranking="{ranking}" grasp_plan="{grasp_plan}"
+                           ranking="{ranking}" observation="{observation}"
+                           grasp_plan="{grasp_plan}"
                            grasp_cursor="{grasp_cursor}" grasp_attempts="{grasp_attempts}"/>
                 <ExecuteGrasp name="Execute grasp"
                               grasp_plan="{grasp_plan}" grasp_attempts="{grasp_attempts}"/>
@@ -173,6 +174,7 @@
     </Action>
     <Action ID="PlanGrasp">
       <input_port name="ranking" type="GraspRanking">robot-region grasps, best first</input_port>
+      <input_port name="observation" type="ObjectObservation">mask, box and world-frame cloud of the object</input_port>
       <output_port name="grasp_plan" type="GraspPlan">the chosen grasp and its three trajectories</output_port>
       <output_port name="grasp_cursor" type="int">next index into the ranking for plan-grasp</output_port>
       <output_port name="grasp_attempts" type="tuple[GraspAttempt, ...]">every grasp tried, with why it failed</output_port>

@@ -403,8 +403,8 @@ class FaultyPlatform(Platform):
         self.inner.stop()
 
     # --- gripper -----------------------------------------------------------------------------
-    def gripper_open(self) -> None:
-        self.inner.gripper_open()
+    def gripper_open(self, width: float | None = None) -> None:
+        self.inner.gripper_open(width)
 
     def gripper_close(self, force: float | None = None) -> None:
         self.inner.gripper_close(force)

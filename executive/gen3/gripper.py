@@ -11,7 +11,11 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
-from executive.gen3.conversion import gripper_percent_to_width, gripper_position_to_width
+from executive.gen3.conversion import (
+    gripper_percent_to_width,
+    gripper_position_to_width,
+    gripper_width_to_position,
+)
 from executive.gen3.feedback import GRIPPER_WINDOW, Measured
 from executive.gen3.kortex import KortexModules
 from executive.gen3.link import KortexLink
@@ -60,9 +64,16 @@ class Gripper:
         self._link.call(what, "SendGripperCommand", cmd)
         self.command_at = self._clock()
 
-    def open(self) -> None:
-        """Command the open position."""
-        self._command(0.0, "opening the gripper")
+    def open(self, width: float | None = None) -> None:
+        """Command the open position, or the one ``width`` apart (m).
+
+        Raises
+        ------
+        ConversionError
+            On a width outside the stroke.
+        """
+        position = 0.0 if width is None else gripper_width_to_position(width)
+        self._command(position, "opening the gripper")
         self.closing = False
 
     def close(self) -> None:

@@ -426,10 +426,10 @@ class Gen3Platform(Platform):
         return self._paused
 
     # --- gripper ---------------------------------------------------------------------------
-    def gripper_open(self) -> None:
+    def gripper_open(self, width: float | None = None) -> None:
         with self._lock:
             self._refuse_if_estopped("opening the gripper")
-            self._gripper.open()
+            self._gripper.open(width)
 
     def gripper_close(self, force: float | None = None) -> None:
         """Close to the fully closed position. ``force`` is not sent: the Kortex high-level

@@ -470,11 +470,11 @@ class PyBulletPlatform(Platform):
         self._command_arm(self._hold_q, np.zeros(7))
 
     # --- gripper -------------------------------------------------------------------------------
-    def _open_fingers(self) -> None:
+    def _open_fingers(self, per_finger: float = FINGER_OPEN) -> None:
         self._pressing = False
         self._finger_push = 0.0
         p.setJointMotorControl2(self.robot, self._fingers[0], p.POSITION_CONTROL,
-                                targetPosition=FINGER_OPEN, force=self.config.grip_force,
+                                targetPosition=per_finger, force=self.config.grip_force,
                                 maxVelocity=FINGER_SPEED, physicsClientId=self.client)
 
     def _close_fingers(self, pad_force: float) -> None:
@@ -515,10 +515,12 @@ class PyBulletPlatform(Platform):
                                 force=-self._finger_push, physicsClientId=self.client)
 
     @_locked
-    def gripper_open(self) -> None:
+    def gripper_open(self, width: float | None = None) -> None:
         self._refuse_if_estopped("opening the gripper")
         self._gripper_closing = False
-        self._open_fingers()
+        if width is not None and not (math.isfinite(width) and 0.0 < width):
+            raise PlatformError(f"gripper opening must be a positive width in m, got {width}")
+        self._open_fingers(FINGER_OPEN if width is None else min(FINGER_OPEN, 0.5 * width))
 
     @_locked
     def gripper_close(self, force: float | None = None) -> None:
