@@ -7,8 +7,8 @@ from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
 from behaviours.records import GraspAttempt, MissedGrasp
-from motion.exceptions import TrackingError
-from motion.grasp_plan import GraspPlanOptions, plan_lift
+from motion.exceptions import MotionError, TrackingError
+from motion.grasp_plan import GraspPlanOptions, plan_backout, plan_lift
 from motion.planning_scene import TARGET
 from motion.trajectory import JointTrajectory
 
@@ -16,7 +16,12 @@ _PHASES = ("open", "to_pre", "approach", "close", "lift")
 
 
 class ExecuteGrasp(HandoverLeaf):
-    """Runs the planned grasp: open, approach, close and lift, each move within its deadline."""
+    """Runs the planned grasp: open, approach, close and lift, each move within its deadline.
+
+    An approach blocked short of the grasp (a finger on the table or the object) leaves the arm
+    touching it: the leaf first backs the arm out along the approach axis, then fails, so the
+    next grasp is planned from free space.
+    """
 
     reads = ("grasp_plan", "grasp_attempts")
     writes = ("grasp_attempts",)
@@ -29,6 +34,8 @@ class ExecuteGrasp(HandoverLeaf):
         self._phase = 0
         self._started = False
         self._t0 = 0.0
+        self._backout: JointTrajectory | None = None
+        self._blocked = ""  # why the approach stopped, while backing out
 
     def _start(self, phase: str) -> None:
         plan = self.bb.grasp_plan
@@ -60,17 +67,51 @@ class ExecuteGrasp(HandoverLeaf):
         return self.platform.trajectory_done()
 
     def step(self) -> Status:
+        if self._backout is not None:
+            return self._backing_out()
         while self._phase < len(_PHASES):
             phase = _PHASES[self._phase]
             if not self._started:
                 self._start(phase)
                 self._started = True
-            if not self._finished(phase):
+            try:
+                finished = self._finished(phase)
+            except TrackingError as exc:
+                if phase != "approach":
+                    raise
+                return self._start_backout(f"{type(exc).__name__}: {exc}")
+            if not finished:
                 self.feedback_message = phase
                 return Status.RUNNING
             self._phase += 1
             self._started = False
         return Status.SUCCESS
+
+    def _start_backout(self, blocked: str) -> Status:
+        """Back out of a blocked approach (RUNNING), or fail when no back-out can be planned."""
+        self.platform.stop()
+        opts = GraspPlanOptions(velocity_scale=self.config.tree.speed_scale)
+        try:
+            backout = plan_backout(self.robot, self.platform.joint_positions(), self.scene, opts,
+                                   speed_limit=self.zone)
+        except MotionError as exc:
+            return self.fail(f"{blocked}; no back-out: {exc}")
+        self._backout, self._blocked = backout, blocked
+        self.platform.execute(backout)
+        self._t0 = self.platform.motion_time()
+        self.feedback_message = "backing out of the blocked approach"
+        return Status.RUNNING
+
+    def _backing_out(self) -> Status:
+        assert self._backout is not None
+        elapsed = self.platform.motion_time() - self._t0
+        if self.platform.trajectory_done():
+            return self.fail(f"{self._blocked}; backed out along the approach")
+        if elapsed > self._backout.duration + self.config.tree.tracking_margin:
+            return self.fail(f"{self._blocked}; the back-out did not finish within "
+                             f"{self._backout.duration + self.config.tree.tracking_margin:.1f} s")
+        self.feedback_message = "backing out of the blocked approach"
+        return Status.RUNNING
 
     def fail(self, reason: str) -> Status:
         phase = _PHASES[min(self._phase, len(_PHASES) - 1)]

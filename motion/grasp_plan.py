@@ -200,6 +200,48 @@ def plan_lift(
                         speed_limit=speed_limit)
 
 
+def plan_backout(
+    model: RobotModel,
+    q_now: FloatArray,
+    scene: CollisionScene,
+    options: GraspPlanOptions | None = None,
+    speed_limit: ToolSpeedLimit | None = None,
+    fractions: tuple[float, ...] = (1.0, 0.5, 0.25),
+) -> JointTrajectory:
+    """A straight move back along the tool's approach axis from where the arm is now, by
+    ``options.pre_grasp_distance`` (m) or, where that cannot be followed, by each of the
+    shorter ``fractions`` of it in turn.
+
+    Used when an approach was blocked short of the grasp (a finger on the table or the
+    object): the arm is left touching something, so a plan from there would collide at its
+    first configuration; backing out the way it came frees it. Checked as the approach is,
+    the fingers against the object and the table left out (they start touching one).
+
+    Raises
+    ------
+    PlanningError
+        When no distance can be followed in a straight line.
+    CollisionError
+        When the back-out collides (the message names the pair).
+    """
+    opts = options or GraspPlanOptions()
+    T_now = model.fk(q_now)
+    errors: list[str] = []
+    for fraction in fractions:
+        try:
+            path = cartesian_line(model, q_now, T_now,
+                                  _pre_pose(T_now, fraction * opts.pre_grasp_distance),
+                                  opts.line_steps)
+        except PlanningError as exc:
+            errors.append(f"{fraction * opts.pre_grasp_distance:.3f} m: {exc}")
+            continue
+        scene.check_path(path, "the back-out", ignore=_APPROACH_IGNORE)
+        return time_optimal(path, model.v_max, model.a_max,
+                            TrajectoryOptions(velocity_scale=opts.approach_velocity_scale),
+                            speed_limit=speed_limit)
+    raise PlanningError("no straight back-out: " + "; ".join(errors))
+
+
 def plan_carry(
     model: RobotModel,
     q_start: FloatArray,

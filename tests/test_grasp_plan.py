@@ -6,7 +6,7 @@ import pytest
 
 from motion.collision import CollisionScene
 from motion.exceptions import PlanningError
-from motion.grasp_plan import GraspPlanOptions, plan_carry, plan_grasp
+from motion.grasp_plan import GraspPlanOptions, plan_backout, plan_carry, plan_grasp
 from motion.ik import solve_ik
 from motion.planning_scene import TARGET
 from motion.robot import RobotModel
@@ -123,3 +123,35 @@ def test_carry_keeps_the_held_object_off_the_table_and_avoids_obstacles() -> Non
     scene.set_cloud("other objects", _block((0.45, 0.0, 0.25), (0.01, 0.5, 0.25), 0.01))
     with pytest.raises(PlanningError, match="no collision-free carry.*against other objects"):
         plan_carry(MODEL, plan.lift.positions[-1], q_goal, scene)
+
+
+def test_a_blocked_approach_backs_out_along_the_approach_axis_from_where_the_arm_stopped() -> None:
+    T = _top_down_grasp(0.5, -0.1, 0.065, yaw=0.4)
+    scene = _scene((0.5, -0.1))
+    plan = plan_grasp(MODEL, MODEL.observe, T, scene)
+    stopped = plan.approach.positions[-1]  # fingers at the object, whose cloud they touch
+    backout = plan_backout(MODEL, stopped, scene, GraspPlanOptions(pre_grasp_distance=0.08))
+    assert np.allclose(backout.positions[0], stopped)
+    T_from, T_to = MODEL.fk(backout.positions[0]), MODEL.fk(backout.positions[-1])
+    assert np.allclose(T_to[:3, 3], T_from[:3, 3] - 0.08 * T_from[:3, 2], atol=1e-3)
+    assert np.allclose(T_to[:3, :3], T_from[:3, :3], atol=1e-3)
+
+
+def test_a_back_out_that_cannot_be_followed_that_far_takes_a_shorter_one() -> None:
+    T = _top_down_grasp(0.5, -0.1, 0.065)
+    q = plan_grasp(MODEL, MODEL.observe, T, _scene((0.5, -0.1))).approach.positions[-1]
+    far = GraspPlanOptions(pre_grasp_distance=5.0)  # 5 m back: out of reach
+    backout = plan_backout(MODEL, q, CollisionScene(MODEL), far, fractions=(1.0, 0.01))
+    moved = MODEL.fk(backout.positions[0])[:3, 3] - MODEL.fk(backout.positions[-1])[:3, 3]
+    assert np.linalg.norm(moved) == pytest.approx(0.05, abs=1e-3)
+    with pytest.raises(PlanningError, match="no straight back-out"):
+        plan_backout(MODEL, q, CollisionScene(MODEL), far, fractions=(1.0,))
+
+
+def test_a_back_out_into_an_obstacle_is_refused_naming_the_pair() -> None:
+    T = _top_down_grasp(0.5, -0.1, 0.065)
+    scene = _scene((0.5, -0.1))
+    q = plan_grasp(MODEL, MODEL.observe, T, scene).approach.positions[-1]
+    scene.set_cloud("other objects", _block((0.5, -0.1, 0.16), (0.04, 0.04, 0.02)))
+    with pytest.raises(PlanningError, match="the back-out collides.*other objects"):
+        plan_backout(MODEL, q, scene)

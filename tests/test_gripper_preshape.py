@@ -101,3 +101,21 @@ def test_a_blade_pinched_with_a_leaning_closing_axis_is_approached_preshaped() -
     assert result.T_world_grasp is not None
     T = np.asarray(result.T_world_grasp)
     assert preshape_opening(T, 0.005, 0.0, 0.008, 0.002) is not None  # a grasp that needs it
+
+
+@pytest.mark.integration
+def test_a_blocked_approach_backs_out_and_a_later_grasp_is_planned(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The same knife without the pre-shape: the approach is blocked by the finger on the
+    table; Execute grasp backs out along the approach, so the next grasps are planned from free
+    space (before, all 108 left collided at their first configuration)."""
+    import behaviours.plan_grasp
+    from executive.config import SessionConfig, TreeConfig
+    from executive.sim.session import run_simulated
+
+    monkeypatch.setattr(behaviours.plan_grasp, "preshape_opening", lambda *a, **k: None)
+    tree = TreeConfig(lean_grasps=True, thin_part_grasps=True, widen_ranking=True)
+    result = run_simulated(SessionConfig(object="knife", seed=0, grounder="oracle", tree=tree))
+    blocked = [a for a in result.grasp_attempts if a.stage == "execute"]
+    assert blocked and "backed out along the approach" in blocked[0].reason, blocked
+    assert result.outcome == "success", result.reason
