@@ -90,6 +90,7 @@ def test_trial_seeds_differ_across_category_instance_trial_and_base() -> None:
     ({"grounder": "vlm", "vlm": {"base_url": ""}}, "needs a VLM base URL"),
     ({"tree": ("lean_grasps", "nope")}, "unknown tree switch\\(es\\) nope; known: "),
     ({"tree": ("grid",)}, "unknown tree switch"),  # a number, not a switch
+    ({"tree": ("no-nope",)}, "unknown tree switch\\(es\\) no-nope"),
 ])
 def test_ablation_options_refusals(kwargs: dict[str, Any], message: str) -> None:
     with pytest.raises(AblationError, match=message):
@@ -103,6 +104,8 @@ def test_ablation_tree_switches_reach_the_tree_and_its_resume_check() -> None:
     tree = opts.tree_config()
     assert tree.lean_grasps and tree.thin_part_grasps and not tree.approach_side_first
     assert not AblationOptions().tree_config().lean_grasps  # the defaults
+    off = AblationOptions(tree=("no-releasable_first", "widen_ranking")).tree_config()
+    assert not off.releasable_first and off.widen_ranking
     config = config_json(opts)
     assert config["tree"] == ["lean_grasps", "thin_part_grasps"]
     assert options_from_config(config) == opts

@@ -120,7 +120,7 @@ class AblationOptions:
         from executive.config import TreeConfig
 
         switches = [n for n, f in TreeConfig.model_fields.items() if f.annotation is bool]
-        unknown = [n for n in self.tree if n not in switches]
+        unknown = [n for n in self.tree if n.removeprefix("no-") not in switches]
         if unknown:
             raise AblationError(f"unknown tree switch(es) {', '.join(unknown)}; known: "
                                 f"{', '.join(switches)}")
@@ -141,10 +141,10 @@ class AblationOptions:
 
     def tree_config(self) -> Any:
         """The `executive.config.TreeConfig` the tree runs with: the default, with ``tree``'s
-        switches on."""
+        switches on, and those named ``no-<switch>`` off."""
         from executive.config import TreeConfig
 
-        return TreeConfig(**dict.fromkeys(self.tree, True))
+        return TreeConfig(**{n.removeprefix("no-"): not n.startswith("no-") for n in self.tree})
 
 
 @dataclass(frozen=True)

@@ -181,8 +181,8 @@ def ablation(
         help="comma-separated categories (default: all)")] = None,
     tree: Annotated[str | None, typer.Option(
         help="comma-separated tree switches to turn on for the tree's row and the physical "
-             "sessions, e.g. lean_grasps,thin_part_grasps,approach_side_first,widen_ranking "
-             "(default: none)")] = None,
+             "sessions, e.g. lean_grasps,thin_part_grasps,approach_side_first,widen_ranking; "
+             "no-<switch> turns one off (default: the configuration's own)")] = None,
     physical: Annotated[int, typer.Option(
         min=0, help="trials per category and instance also carried out as whole A3 handover "
                     "sessions in pybullet (0: none)")] = 1,
