@@ -50,12 +50,13 @@ def test_crashes_are_contained() -> None:
 
 
 def test_episode_timeout() -> None:
+    # the bound counts the worker's start-up too: 1 s missed it on a loaded 2-core machine
     start = time.monotonic()
-    hung, ok = run_campaign([EpisodeSpec("hang", 0, {"sleep": 30.0}), EpisodeSpec("ok", 1)],
-                            episode, workers=2, episode_timeout=1.0)
-    assert time.monotonic() - start < 10.0
-    assert hung.outcome == "crash" and hung.reason == "no end within 1 s (wall)"
-    assert hung.wall_time >= 1.0
+    hung, ok = run_campaign([EpisodeSpec("hang", 0, {"sleep": 60.0}), EpisodeSpec("ok", 1)],
+                            episode, workers=2, episode_timeout=4.0)
+    assert time.monotonic() - start < 20.0
+    assert hung.outcome == "crash" and hung.reason == "no end within 4 s (wall)"
+    assert hung.wall_time >= 4.0
     assert ok.outcome == "success"
 
 
