@@ -4,6 +4,7 @@ recording read back, and the terminal replay."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -76,8 +77,10 @@ def test_replay_shows_the_tree_at_a_time(recorded: tuple[Path, SessionResult]) -
     assert "RUNNING" in deliver or "*" in deliver
     perceive = next(line for line in lines if "Perceive" in line)
     assert "SUCCESS" in perceive or "✓" in perceive
+    # wide enough that rich does not wrap the message with the temporary folder's long path
     bad = subprocess.run([sys.executable, "-m", "executive.cli", "replay", str(folder / "x")],
-                         capture_output=True, text=True, timeout=120)
+                         capture_output=True, text=True, timeout=120,
+                         env={**os.environ, "COLUMNS": "400"})
     assert bad.returncode != 0 and "not a session folder" in bad.stderr
 
 
