@@ -104,17 +104,17 @@ class TreeConfig(_Model):
     releasable_first: bool = Field(
         True, description="rank last the grasps a person's pull would jam in the open fingers")
     approach_side_first: bool = Field(
-        False, description="rank behind the grasps that approach from the person's side")
+        True, description="rank behind the grasps that approach from the person's side")
     lean_grasps: bool = Field(
-        False, description="the sampler also tries approaches leaning towards the middle of "
-                           "the person's region (off: whole library handovers went down with "
-                           "it and thin_part_grasps; docs/benchmarks.md)")
+        True, description="the sampler also tries approaches leaning towards the middle of "
+                          "the person's region (docs/benchmarks.md, \"Candidates on new "
+                          "shapes\")")
     thin_part_grasps: bool = Field(
-        False, description="the sampler also pinches thin parts lying on the table at their "
-                           "edges")
+        True, description="the sampler also pinches thin parts lying on the table at their "
+                          "edges")
     widen_ranking: bool = Field(
-        False, description="after the robot region's grasps, rank every other grasp outside "
-                           "the person's region (A3 only)")
+        True, description="after the robot region's grasps, rank every other grasp outside "
+                          "the person's region (A3 only)")
     second_look: bool = Field(
         False, description="look again from further back at an object the view cuts at the "
                            "image border (off: it helped the library's large objects, not the "

@@ -100,20 +100,31 @@ def test_ablation_options_refusals(kwargs: dict[str, Any], message: str) -> None
 def test_ablation_tree_switches_reach_the_tree_and_its_resume_check() -> None:
     from executive.bench.ablation import check_resumable, config_json, options_from_config
 
-    opts = AblationOptions(tree=("lean_grasps", "thin_part_grasps"))
+    opts = AblationOptions(tree=("no-lean_grasps", "thin_part_grasps"))
     tree = opts.tree_config()
-    assert tree.lean_grasps and tree.thin_part_grasps and not tree.approach_side_first
-    assert not AblationOptions().tree_config().lean_grasps  # the defaults
+    assert not tree.lean_grasps and tree.thin_part_grasps and tree.approach_side_first
+    assert AblationOptions().tree_config().lean_grasps  # the defaults
     off = AblationOptions(tree=("no-releasable_first", "widen_ranking")).tree_config()
     assert not off.releasable_first and off.widen_ranking
     config = config_json(opts)
-    assert config["tree"] == ["lean_grasps", "thin_part_grasps"]
+    assert config["tree"] == ["no-lean_grasps", "thin_part_grasps"]
     assert options_from_config(config) == opts
     check_resumable(opts, config)
-    old = {k: v for k, v in config_json(AblationOptions()).items() if k != "tree"}
-    check_resumable(AblationOptions(), old)  # a results file from before the switches
-    with pytest.raises(AblationError, match="tree"):
-        check_resumable(opts, old)
+    with pytest.raises(AblationError, match="lean_grasps off"):
+        check_resumable(AblationOptions(), config)
+    # a results file from before the switches: run with the four zero-shot ones off
+    old = {k: v for k, v in config_json(AblationOptions()).items()
+           if k not in ("tree", "tree_switches")}
+    all_off = ("no-approach_side_first", "no-lean_grasps", "no-thin_part_grasps",
+               "no-widen_ranking")
+    check_resumable(AblationOptions(tree=all_off), old)
+    with pytest.raises(AblationError, match="other tree switches: approach_side_first off"):
+        check_resumable(AblationOptions(), old)
+    # ... and one from before they were on by default, with two turned on
+    old["tree"] = ["lean_grasps", "thin_part_grasps"]
+    check_resumable(AblationOptions(tree=("no-approach_side_first", "no-widen_ranking")), old)
+    with pytest.raises(AblationError, match="widen_ranking off"):
+        check_resumable(AblationOptions(), old)
 
 
 def test_ablation_options_accepted() -> None:

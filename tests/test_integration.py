@@ -14,12 +14,11 @@ pytestmark = pytest.mark.integration
 
 # categories that succeed with seed 0 (the closing notes keep the full table)
 CATEGORIES = ["mug", "knife", "hammer", "spatula", "toothbrush"]
-# the handover pose's weight check (perception/handover_pose.py) dips this hammer, held by its
-# handle 9 cm from the estimated centre of mass, 30 deg: it slips out in the carry, where the
-# level hold it had before was handed over (docs/benchmarks.md). With the second look
-# (tree.second_look) it is handed over.
+# the handover pose's weight check (perception/handover_pose.py) dips this hammer, picked
+# by its handle 4 cm above the table with a 20-degree lean, 30 deg for its estimated weight: it
+# slips out in the carry (docs/benchmarks.md). The geometric grounder's grasp is handed over.
 DIPPED_HAMMER = pytest.mark.xfail(strict=True, reason="dipped for its weight, it slips")
-CASES = [pytest.param(c, g, marks=DIPPED_HAMMER) if (c, g) == ("hammer", "geometric") else (c, g)
+CASES = [pytest.param(c, g, marks=DIPPED_HAMMER) if (c, g) == ("hammer", "oracle") else (c, g)
          for c in CATEGORIES for g in ("oracle", "geometric")]
 
 

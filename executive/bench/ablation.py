@@ -578,7 +578,25 @@ def results_from_log(log: ResultsLog, order: Sequence[BenchJob] = ()
 
 # What a trial's result depends on besides its key (category, instance, trial and seed): a
 # resumed campaign must have been run with the same
-_IDENTITY = ("grounder", "grasps", "objects_dir", "grid", "vlm", "tree")
+_IDENTITY = ("grounder", "grasps", "objects_dir", "grid", "vlm")
+# the tree's switches before the zero-shot ones were turned on by default: a results file
+# without ``tree_switches`` was run with these, then its ``tree`` list
+_SWITCHES_BEFORE = {"approach_side_first": False, "lean_grasps": False,
+                    "thin_part_grasps": False, "widen_ranking": False}
+
+
+def _switches_of(config: dict[str, Any]) -> dict[str, bool]:
+    """The tree switches a results file's header says it ran with."""
+    if "tree_switches" in config:
+        return {str(k): bool(v) for k, v in dict(config["tree_switches"]).items()}
+    from executive.config import TreeConfig
+
+    switches = {n: bool(getattr(TreeConfig(), n)) for n, f in TreeConfig.model_fields.items()
+                if f.annotation is bool}
+    switches.update(_SWITCHES_BEFORE)
+    for name in config.get("tree") or []:
+        switches[name.removeprefix("no-")] = not name.startswith("no-")
+    return switches
 
 
 def check_resumable(options: AblationOptions, config: dict[str, Any]) -> None:
@@ -591,10 +609,15 @@ def check_resumable(options: AblationOptions, config: dict[str, Any]) -> None:
     """
     mine = config_json(options)
     for name in _IDENTITY:
-        theirs = config.get(name, [] if name == "tree" else None)  # older files: no switches
+        theirs = config.get(name)
         if mine.get(name) != theirs:
             raise AblationError(f"the results were run with {name} {theirs!r}, not "
                                 f"{mine.get(name)!r}")
+    differ = sorted(n for n, v in _switches_of(mine).items() if _switches_of(config).get(n) != v)
+    if differ:
+        theirs = _switches_of(config)
+        raise AblationError("the results were run with other tree switches: " + ", ".join(
+            f"{n} {'on' if theirs.get(n) else 'off'}" for n in differ))
 
 
 def options_from_config(config: dict[str, Any]) -> AblationOptions:
@@ -689,6 +712,9 @@ def config_json(options: AblationOptions) -> dict[str, Any]:
     config["objects_dir"] = str(options.objects_dir) if options.objects_dir else None
     config["categories"] = list(options.categories) if options.categories else None
     config["tree"] = list(options.tree)
+    tree = options.tree_config()  # every switch as it ran, whatever the defaults were then
+    config["tree_switches"] = {n: bool(getattr(tree, n)) for n, f in type(tree).model_fields.items()
+                               if f.annotation is bool}
     config["vlm"] = {k: redact_url(v) if k == "base_url" and isinstance(v, str) else v
                      for k, v in options.vlm.items() if k != "api_key"}
     return config
