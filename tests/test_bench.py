@@ -623,7 +623,8 @@ def test_bench_runs_as_a_module() -> None:
     assert "ablation" in proc.stdout and "perf" in proc.stdout
 
 
-PERF_FIGURES = ("tree_tick", "grounding_postprocess", "grasps_sampler", "selection_500x500",
+PERF_FIGURES = ("tree_tick", "grounding_postprocess", "grasps_sampler", "grasps_sampler_tree",
+                "selection_500x500",
                 "ik_ours", "ik_pybullet", "toppra", "ruckig_update", "decision_latency",
                 "episode_wall", "handover_pose_search")
 

@@ -9,7 +9,8 @@ within a run; absolute figures move with the machine's load (the load average is
 * ``grounding_postprocess``: the numbered grid drawn over the detector's box, the region masks
   and the region clouds from a grounder's cells.
 * ``grasps_sampler``, ``grasps_cgn`` (when Contact-GraspNet is installed): candidates for one
-  observation.
+  observation; ``grasps_sampler_tree``: the sampler as the tree asks it by default, thin parts
+  pinched and approaches leaning towards the person's region.
 * ``selection_2000x2000``: the paper's score and ranking with 2,000 robot-region grasps
   against 2,000 person's-region grasps.
 * ``ik_ours``, ``ik_pybullet``, ``ik_pybullet_null_space``: one solve per target, 1,000
@@ -179,7 +180,7 @@ def _episode_figures(opts: PerfOptions, figures: dict[str, Any]) -> None:
 
 def _perception_figures(opts: PerfOptions, figures: dict[str, Any]) -> None:
     from executive.sim.snapshot import observe_scene
-    from perception.grasp_proposals import propose_grasps
+    from perception.grasp_proposals import lean_point, propose_grasps
     from perception.grounding import OracleGrounder, region_masks
     from perception.visual_prompt import draw_visual_prompt
 
@@ -198,6 +199,16 @@ def _perception_figures(opts: PerfOptions, figures: dict[str, Any]) -> None:
 
     figures["grasps_sampler"] = figure(timed(sampler, opts.repeats),
                                        median_grasps=float(np.median(counts)))
+    # as the tree asks by default: thin parts pinched, approaches leaning to the person's part
+    lean = lean_point(region_masks(prompt, obs, cells).pc_human)
+    counts.clear()
+
+    def sampler_tree() -> None:
+        counts.append(len(propose_grasps(obs, "sampler", 0, lean_towards=lean,
+                                         thin_parts=True).grasps))
+
+    figures["grasps_sampler_tree"] = figure(timed(sampler_tree, opts.repeats),
+                                            median_grasps=float(np.median(counts)))
     if not opts.cgn:
         opts.notes["grasps_cgn"] = "not timed in a quick run"
     elif all(importlib.util.find_spec(m) is not None
