@@ -49,8 +49,8 @@ KEYS: dict[str, str] = {
     "grasp_cursor": "int: next index into the ranking for plan-grasp",
     "grasp_plan": "GraspPlan: the chosen grasp and its three trajectories",
     "grasp_attempts": "tuple[GraspAttempt, ...]: every grasp tried, with why it failed",
-    "missed_grasps": "tuple[MissedGrasp, ...]: grasps that closed on nothing, skipped (with "
-                     "their near twins) by every later look",
+    "missed_grasps": "tuple[MissedGrasp, ...]: grasps that closed on nothing or whose approach "
+                     "was blocked, skipped (with their near twins) by every later look",
     "person": "HumanKeypoints: the latest tracked person",
     "target": "HandoverTarget: the handover pose (moved with the hand during deliver)",
     "carry": "JointTrajectory: the delivery's latest plan (the carry, then each re-target)",

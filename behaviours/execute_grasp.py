@@ -23,8 +23,8 @@ class ExecuteGrasp(HandoverLeaf):
     next grasp is planned from free space.
     """
 
-    reads = ("grasp_plan", "grasp_attempts")
-    writes = ("grasp_attempts",)
+    reads = ("grasp_plan", "grasp_attempts", "observation", "missed_grasps")
+    writes = ("grasp_attempts", "missed_grasps")
 
     # the arm may end the approach this far off its plan (fingers pressing on the object)
     replan_tolerance = 0.02  # rad
@@ -88,8 +88,12 @@ class ExecuteGrasp(HandoverLeaf):
         return Status.SUCCESS
 
     def _start_backout(self, blocked: str) -> Status:
-        """Back out of a blocked approach (RUNNING), or fail when no back-out can be planned."""
+        """Back out of a blocked approach (RUNNING), or fail when no back-out can be planned.
+        Either way later looks skip the grasp and its near twins."""
         self.platform.stop()
+        missed = self.bb.missed_grasps if self.bb.exists("missed_grasps") else ()
+        self.bb.missed_grasps = (*missed, MissedGrasp.seen(
+            self.bb.grasp_plan.T_world_grasp, self.bb.observation.cloud_world, "approach blocked"))
         opts = GraspPlanOptions(velocity_scale=self.config.tree.speed_scale)
         try:
             backout = plan_backout(self.robot, self.platform.joint_positions(), self.scene, opts,

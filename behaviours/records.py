@@ -184,8 +184,9 @@ class LeafError:
 
 @dataclass(frozen=True)
 class MissedGrasp:
-    """A grasp whose fingers closed on nothing, kept so that later looks skip it and its near
-    twins (the same view of the object tends to give the same candidates).
+    """A grasp whose fingers closed on nothing, or whose approach the arm could not finish,
+    kept so that later looks skip it and its near twins (the same view of the object tends to
+    give the same candidates).
 
     Parameters
     ----------
@@ -193,19 +194,23 @@ class MissedGrasp:
         The grasp pose relative to the centroid of the object's cloud as it was then seen: a
         4x4 whose rotation is the world-frame grasp rotation and whose translation is the
         grasp point less that centroid, m. An object that was pushed aside keeps its grasp.
+    why
+        "closed on nothing" or "approach blocked".
     """
 
     T_centroid_grasp: Any  # FloatArray, shape (4, 4)
+    why: str = "closed on nothing"
 
     @classmethod
-    def seen(cls, T_world_grasp: Any, cloud_world: Any) -> MissedGrasp:
+    def seen(cls, T_world_grasp: Any, cloud_world: Any,
+             why: str = "closed on nothing") -> MissedGrasp:
         """The missed grasp ``T_world_grasp`` on the object whose cloud (world frame, m) was
         ``cloud_world``."""
         import numpy as np
 
         T = np.array(T_world_grasp, float)
         T[:3, 3] -= np.asarray(cloud_world, float).mean(axis=0)
-        return cls(T)
+        return cls(T, why)
 
     def placed(self, cloud_world: Any) -> Any:
         """The grasp's world-frame pose on the object as ``cloud_world`` shows it now."""
@@ -218,7 +223,8 @@ class MissedGrasp:
     def to_json(self) -> dict[str, Any]:
         import numpy as np
 
-        return {"T_centroid_grasp": np.round(np.asarray(self.T_centroid_grasp), 6).tolist()}
+        return {"T_centroid_grasp": np.round(np.asarray(self.T_centroid_grasp), 6).tolist(),
+                "why": self.why}
 
 
 @dataclass(frozen=True)

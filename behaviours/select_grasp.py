@@ -27,7 +27,7 @@ class SelectGrasp(AsyncLeaf):
         backend, seed = self.config.grasps, self.config.seed
         options = self.config.choice_options()
         propose_grasps = self.backends.propose
-        # grasps that closed on nothing, placed on the object as it is seen now
+        # grasps that closed on nothing or were blocked, placed on the object as it is seen now
         missed = [m.placed(obs.cloud_world)
                   for m in (self.bb.missed_grasps if self.bb.exists("missed_grasps") else ())]
 

@@ -13,7 +13,8 @@ worth trying, then the tree's preferences, each a stable reordering.
    (`perception.release_exit`).
 5. With the object's estimated load, every grasp gets the pad force it needs, and grasps that
    need more than the gripper has are moved last (`perception.grasp_load`).
-6. Grasps near a grasp that closed on nothing on an earlier look are dropped (`near_twins`).
+6. Grasps near a grasp that closed on nothing, or whose approach was blocked, on an earlier look
+   are dropped (`near_twins`).
 """
 
 from __future__ import annotations
@@ -130,10 +131,11 @@ def handover_ranking(grasps: Sequence[Grasp], regions: Regions, seed: int,
         twins = near_twins(ranking.grasps, missed, opts.twin_distance, opts.twin_angle_deg)
         if twins.all():
             raise NoGraspError(f"all {len(twins)} ranked grasps are near twins of "
-                               f"{len(missed)} that closed on nothing")
+                               f"{len(missed)} that failed earlier (closed on nothing, or an "
+                               "approach blocked)")
         if twins.any():
             ranking = ranking.kept(~twins)
-            notes.append(f"{int(twins.sum())} near twins of grasps that closed on nothing "
+            notes.append(f"{int(twins.sum())} near twins of grasps that failed earlier "
                          "left out")
     for note in notes:
         ranking.fallback = f"{ranking.fallback}; {note}" if ranking.fallback else note

@@ -119,3 +119,6 @@ def test_a_blocked_approach_backs_out_and_a_later_grasp_is_planned(
     blocked = [a for a in result.grasp_attempts if a.stage == "execute"]
     assert blocked and "backed out along the approach" in blocked[0].reason, blocked
     assert result.outcome == "success", result.reason
+    # a later look would skip it and its near twins
+    assert [m.why for m in result.missed_grasps] == ["approach blocked"]
+    assert result.missed_grasps[0].to_json()["why"] == "approach blocked"

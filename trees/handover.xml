@@ -58,7 +58,8 @@
                            grasp_plan="{grasp_plan}"
                            grasp_cursor="{grasp_cursor}" grasp_attempts="{grasp_attempts}"/>
                 <ExecuteGrasp name="Execute grasp"
-                              grasp_plan="{grasp_plan}" grasp_attempts="{grasp_attempts}"/>
+                              grasp_plan="{grasp_plan}" grasp_attempts="{grasp_attempts}"
+                              observation="{observation}" missed_grasps="{missed_grasps}"/>
                 <VerifyHeld name="Verify held"
                             grasp_attempts="{grasp_attempts}" grasp_plan="{grasp_plan}"
                             ranking="{ranking}" observation="{observation}"
@@ -165,7 +166,7 @@
     <Action ID="SelectGrasp">
       <input_port name="observation" type="ObjectObservation">mask, box and world-frame cloud of the object</input_port>
       <input_port name="regions" type="Regions">cells, masks and world-frame clouds of both regions</input_port>
-      <input_port name="missed_grasps" type="tuple[MissedGrasp, ...]">grasps that closed on nothing, skipped (with their near twins) by every later look</input_port>
+      <input_port name="missed_grasps" type="tuple[MissedGrasp, ...]">grasps that closed on nothing or whose approach was blocked, skipped (with their near twins) by every later look</input_port>
       <output_port name="ranking" type="GraspRanking">robot-region grasps, best first</output_port>
       <output_port name="grasp_cursor" type="int">next index into the ranking for plan-grasp</output_port>
       <output_port name="grasp_attempts" type="tuple[GraspAttempt, ...]">every grasp tried, with why it failed</output_port>
@@ -182,13 +183,15 @@
     <Action ID="ExecuteGrasp">
       <input_port name="grasp_plan" type="GraspPlan">the chosen grasp and its three trajectories</input_port>
       <inout_port name="grasp_attempts" type="tuple[GraspAttempt, ...]">every grasp tried, with why it failed</inout_port>
+      <input_port name="observation" type="ObjectObservation">mask, box and world-frame cloud of the object</input_port>
+      <inout_port name="missed_grasps" type="tuple[MissedGrasp, ...]">grasps that closed on nothing or whose approach was blocked, skipped (with their near twins) by every later look</inout_port>
     </Action>
     <Action ID="VerifyHeld">
       <inout_port name="grasp_attempts" type="tuple[GraspAttempt, ...]">every grasp tried, with why it failed</inout_port>
       <input_port name="grasp_plan" type="GraspPlan">the chosen grasp and its three trajectories</input_port>
       <input_port name="ranking" type="GraspRanking">robot-region grasps, best first</input_port>
       <input_port name="observation" type="ObjectObservation">mask, box and world-frame cloud of the object</input_port>
-      <inout_port name="missed_grasps" type="tuple[MissedGrasp, ...]">grasps that closed on nothing, skipped (with their near twins) by every later look</inout_port>
+      <inout_port name="missed_grasps" type="tuple[MissedGrasp, ...]">grasps that closed on nothing or whose approach was blocked, skipped (with their near twins) by every later look</inout_port>
       <output_port name="grasp_cursor" type="int">next index into the ranking for plan-grasp</output_port>
     </Action>
     <Action ID="TrackHuman">
