@@ -18,8 +18,7 @@ from behaviours.common import AsyncLeaf
 from behaviours.records import GraspAttempt
 from motion.exceptions import MotionError
 from motion.grasp_plan import GraspPlan, GraspPlanOptions, plan_grasp
-from perception.grasp_sampling import SamplerOptions
-from perception.gripper import preshape_opening
+from perception.grasp_sampling import preshape_opening
 
 
 class PlanGrasp(AsyncLeaf):
@@ -57,10 +56,8 @@ class PlanGrasp(AsyncLeaf):
         robot, q0, scene, zone = self.robot, self.platform.joint_positions(), self.scene, self.zone
         self.feedback_message = f"planning grasp {cursor}"
         force = self.bb.ranking.grip_force(cursor)
-        sampler = SamplerOptions()
         opening = preshape_opening(grasp.T_world_grasp, grasp.width,
-                                   self.bb.observation.support_height, sampler.clearance,
-                                   sampler.table_clearance, sampler.gripper)
+                                   self.bb.observation.support_height)
 
         def work() -> GraspPlan:
             plan = plan_grasp(robot, q0, grasp.T_world_grasp, scene, opts, speed_limit=zone)

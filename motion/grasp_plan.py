@@ -73,7 +73,8 @@ class GraspPlan:
     approach: JointTrajectory
     lift: JointTrajectory
     grip_force: float | None = None  # pad force to close with, N; None: the gripper's default
-    # how far to open before the approach, m; None: fully (`perception.gripper.preshape_opening`)
+    # how far to open before the approach, m; None: fully
+    # (`perception.grasp_sampling.preshape_opening`)
     open_width: float | None = None
 
 

@@ -137,9 +137,8 @@ class SamplerOptions:
     table_clearance : lowest allowed height of any finger or palm corner above the support plane.
     thin_parts : grasp thin parts lying on the table at their edges (the back-off from the
         table, the facing points left out of a side's alignment, a wall straight down under
-        the tip no surface; module docstring, steps 3 and 4). Off by default: it offers
-        candidates on blades and keys where there were none, but whole library handovers
-        went down with it (docs/benchmarks.md).
+        the tip no surface; module docstring, steps 3 and 4). Off here; the tree asks for
+        it (`tree.thin_part_grasps`, on by default: docs/benchmarks.md).
     min_contact : how far past the first surface the fingertips must still reach when a grasp
         is backed off along its approach to clear the table (a thin part lying on it).
     max_grasps : most grasps returned.
@@ -514,6 +513,32 @@ def _gripper_boxes(inner: FloatArray, outer: FloatArray, opts: SamplerOptions
         (np.tile([-0.5 * g.palm_width, -0.5 * g.palm_depth, pz - opts.palm_check_depth], (c, 1)),
          np.tile([0.5 * g.palm_width, 0.5 * g.palm_depth, pz], (c, 1))),
     ]
+
+
+def lowest_finger_z(T_world_tool: FloatArray, opening: float,
+                    options: SamplerOptions | None = None) -> float:
+    """World z of the lowest corner of the two finger boxes the sampler checks, with the pads
+    ``opening`` apart (m), at tool pose ``T_world_tool`` (world frame, (4, 4)), m."""
+    opts = options or SamplerOptions()
+    T = np.asarray(T_world_tool, dtype=float)
+    inner = np.array([0.5 * opening])
+    fingers = _gripper_boxes(inner, inner + opts.gripper.finger_thickness, opts)[:2]
+    return float(T[2, 3] + min(_box_min_world_z(T[2:3, :3], lo, hi)[0] for lo, hi in fingers))
+
+
+def preshape_opening(T_world_tool: FloatArray, width: float, support_z: float,
+                     options: SamplerOptions | None = None) -> float | None:
+    """How far to open the fingers before approaching a grasp, m: None (fully) unless the
+    fully open fingers would reach below ``support_z + table_clearance`` at the grasp pose
+    ``T_world_tool`` (world frame), as they do on a grasp whose closing axis leans towards a
+    thin part lying on the table; then ``width + 2 clearance``, the opening the sampler
+    checked the grasp at. ``width``: the object's extent between the fingers, m; ``support_z``:
+    world z of the table top, m."""
+    opts = options or SamplerOptions()
+    g = opts.gripper
+    if lowest_finger_z(T_world_tool, g.stroke, opts) >= support_z + opts.table_clearance:
+        return None
+    return float(min(g.stroke, width + 2.0 * opts.clearance))
 
 
 def _gripper_place(xmin: FloatArray, xmax: FloatArray, n_region: IntArray, z_tool: FloatArray,

@@ -1,4 +1,5 @@
-"""The fingers' lowest corner and the pre-shape before an approach (`perception.gripper`)."""
+"""The fingers' lowest corner and the pre-shape before an approach
+(`perception.grasp_sampling`: the sampler's own finger boxes)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from perception.gripper import GEN3_GRIPPER, lowest_finger_z, preshape_opening
+from perception.grasp_sampling import SamplerOptions, lowest_finger_z, preshape_opening
+from perception.gripper import GEN3_GRIPPER
 
 G = GEN3_GRIPPER
 
@@ -41,13 +43,13 @@ def test_a_tilted_closing_axis_drops_the_open_finger() -> None:
 
 def test_preshape_only_where_the_open_fingers_would_meet_the_table() -> None:
     # high above the table: open fully
-    assert preshape_opening(_pose(0.0, 20.0, 0.10), 0.01, 0.0, 0.008, 0.002) is None
+    assert preshape_opening(_pose(0.0, 20.0, 0.10), 0.01, 0.0) is None
     # a blade's edge pinched with the closing axis 20 deg down, fingertips just above the table
     T = _pose(0.0, 20.0, 0.02)
     assert lowest_finger_z(T, G.stroke) < 0.002
-    assert preshape_opening(T, 0.01, 0.0, 0.008, 0.002) == pytest.approx(0.026)
+    assert preshape_opening(T, 0.01, 0.0) == pytest.approx(0.026)
     # never wider than the stroke
-    assert preshape_opening(T, 0.084, 0.0, 0.008, 0.002) == pytest.approx(G.stroke)
+    assert preshape_opening(T, 0.084, 0.0) == pytest.approx(G.stroke)
 
 
 @settings(max_examples=200, deadline=None)
@@ -56,7 +58,7 @@ def test_preshape_only_where_the_open_fingers_would_meet_the_table() -> None:
 def test_the_preshape_is_never_lower_than_the_full_opening(
         tilt: float, closing: float, z: float, width: float, table_clearance: float) -> None:
     T = _pose(tilt, closing, z)
-    opening = preshape_opening(T, width, 0.0, 0.008, table_clearance)
+    opening = preshape_opening(T, width, 0.0, SamplerOptions(table_clearance=table_clearance))
     if opening is None:
         assert lowest_finger_z(T, G.stroke) >= table_clearance
     else:
@@ -100,7 +102,7 @@ def test_a_blade_pinched_with_a_leaning_closing_axis_is_approached_preshaped() -
     assert result.outcome == "success", result.reason
     assert result.T_world_grasp is not None
     T = np.asarray(result.T_world_grasp)
-    assert preshape_opening(T, 0.005, 0.0, 0.008, 0.002) is not None  # a grasp that needs it
+    assert preshape_opening(T, 0.005, 0.0) is not None  # a grasp that needs it
 
 
 @pytest.mark.integration
