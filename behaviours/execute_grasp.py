@@ -108,12 +108,11 @@ class ExecuteGrasp(HandoverLeaf):
 
     def _backing_out(self) -> Status:
         assert self._backout is not None
-        elapsed = self.platform.motion_time() - self._t0
         if self.platform.trajectory_done():
             return self.fail(f"{self._blocked}; backed out along the approach")
-        if elapsed > self._backout.duration + self.config.tree.tracking_margin:
-            return self.fail(f"{self._blocked}; the back-out did not finish within "
-                             f"{self._backout.duration + self.config.tree.tracking_margin:.1f} s")
+        limit = self._backout.duration + self.config.tree.tracking_margin
+        if self.platform.motion_time() - self._t0 > limit:
+            return self.fail(f"{self._blocked}; the back-out did not finish within {limit:.1f} s")
         self.feedback_message = "backing out of the blocked approach"
         return Status.RUNNING
 

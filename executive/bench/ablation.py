@@ -117,9 +117,7 @@ class AblationOptions:
     tree: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        from executive.config import TreeConfig
-
-        switches = [n for n, f in TreeConfig.model_fields.items() if f.annotation is bool]
+        switches = _switch_names()
         unknown = [n for n in self.tree if n.removeprefix("no-") not in switches]
         if unknown:
             raise AblationError(f"unknown tree switch(es) {', '.join(unknown)}; known: "
@@ -585,14 +583,25 @@ _SWITCHES_BEFORE = {"approach_side_first": False, "lean_grasps": False,
                     "thin_part_grasps": False, "widen_ranking": False}
 
 
+def _switch_names() -> list[str]:
+    """The on/off switches of `executive.config.TreeConfig`."""
+    from executive.config import TreeConfig
+
+    return [n for n, f in TreeConfig.model_fields.items() if f.annotation is bool]
+
+
+def _switches(tree: Any) -> dict[str, bool]:
+    """Every switch of the `executive.config.TreeConfig` ``tree``, on or off."""
+    return {n: bool(getattr(tree, n)) for n in _switch_names()}
+
+
 def _switches_of(config: dict[str, Any]) -> dict[str, bool]:
     """The tree switches a results file's header says it ran with."""
     if "tree_switches" in config:
         return {str(k): bool(v) for k, v in dict(config["tree_switches"]).items()}
     from executive.config import TreeConfig
 
-    switches = {n: bool(getattr(TreeConfig(), n)) for n, f in TreeConfig.model_fields.items()
-                if f.annotation is bool}
+    switches = _switches(TreeConfig())
     switches.update(_SWITCHES_BEFORE)
     for name in config.get("tree") or []:
         switches[name.removeprefix("no-")] = not name.startswith("no-")
@@ -613,11 +622,11 @@ def check_resumable(options: AblationOptions, config: dict[str, Any]) -> None:
         if mine.get(name) != theirs:
             raise AblationError(f"the results were run with {name} {theirs!r}, not "
                                 f"{mine.get(name)!r}")
-    differ = sorted(n for n, v in _switches_of(mine).items() if _switches_of(config).get(n) != v)
+    theirs_on = _switches_of(config)
+    differ = sorted(n for n, v in _switches_of(mine).items() if theirs_on.get(n) != v)
     if differ:
-        theirs = _switches_of(config)
         raise AblationError("the results were run with other tree switches: " + ", ".join(
-            f"{n} {'on' if theirs.get(n) else 'off'}" for n in differ))
+            f"{n} {'on' if theirs_on.get(n) else 'off'}" for n in differ))
 
 
 def options_from_config(config: dict[str, Any]) -> AblationOptions:
@@ -712,9 +721,8 @@ def config_json(options: AblationOptions) -> dict[str, Any]:
     config["objects_dir"] = str(options.objects_dir) if options.objects_dir else None
     config["categories"] = list(options.categories) if options.categories else None
     config["tree"] = list(options.tree)
-    tree = options.tree_config()  # every switch as it ran, whatever the defaults were then
-    config["tree_switches"] = {n: bool(getattr(tree, n)) for n, f in type(tree).model_fields.items()
-                               if f.annotation is bool}
+    # every switch as it ran, whatever the defaults were then
+    config["tree_switches"] = _switches(options.tree_config())
     config["vlm"] = {k: redact_url(v) if k == "base_url" and isinstance(v, str) else v
                      for k, v in options.vlm.items() if k != "api_key"}
     return config
