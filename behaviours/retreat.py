@@ -9,6 +9,7 @@ from behaviours.common import HandoverLeaf
 from behaviours.records import RetreatOutcome
 from motion.exceptions import MotionError
 from motion.retreat import RetreatOptions, RetreatPlanner
+from motion.speed_zone import held_reach
 from motion.trajectory import JointTrajectory
 
 
@@ -40,10 +41,14 @@ class Retreat(HandoverLeaf):
     @property
     def planner(self) -> RetreatPlanner:
         if self._planner is None:
+            # a retreat holding the object comes after something went wrong, often a person's
+            # push or lift that may have turned it in the fingers: the model of it is then
+            # stale, so the zone is kept as if the object could lie anywhere within its reach
+            zone = self.zone.widened(held_reach(self.scene.held_points))
             self._planner = RetreatPlanner(
                 self.robot, self.scene, RetreatOptions(
                     back_off=self.back_off, home_velocity_scale=self.config.tree.speed_scale),
-                speed_limit=self.zone)
+                speed_limit=zone)
         return self._planner
 
     def step(self) -> Status:

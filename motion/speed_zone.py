@@ -125,10 +125,43 @@ class SpeedZone:
             caps[i] = capped if d_ref < edge else np.inf
         return caps
 
+    def widened(self, extra: float) -> SpeedZone:
+        """The same zone, planned as ``extra`` metres wider (the zone margin grown by it).
+
+        Raises
+        ------
+        ValueError
+            When ``extra`` is negative or not finite.
+        """
+        check_float("SpeedZone.widened", "extra", extra, 0.0)
+        return SpeedZone(self.model, self.scene,
+                         replace(self.options, zone_margin=self.options.zone_margin + extra),
+                         self.frame)
+
     def tool_speed(self, q: FloatArray, qd: FloatArray) -> float:
         """Linear speed of the frame [m/s] for joint velocities ``qd`` [rad/s]."""
         J = self.model.frame_jacobian(q, self.frame)[:3]
         return float(np.linalg.norm(J @ np.asarray(qd, float)))
+
+
+def held_reach(points_tool: FloatArray | None) -> float:
+    """How far the held object reaches from the tool frame's origin [m] (0 without one).
+
+    A person's push or lift can turn a held object in the fingers about the grasp; wherever it
+    turned, every point of it stays within this distance of the tool, so a zone widened by it
+    keeps the reduced speed whatever the object's pose in the gripper.
+
+    Parameters
+    ----------
+    points_tool
+        (N, 3) points of the held object in the tool frame [m], or None.
+    """
+    if points_tool is None or len(points_tool) == 0:
+        return 0.0
+    pts = np.asarray(points_tool, float)
+    if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):
+        raise ValueError(f"held_reach: expected finite (N, 3) points, got shape {pts.shape}")
+    return float(np.linalg.norm(pts, axis=1).max())
 
 
 def retarget_within_zone(

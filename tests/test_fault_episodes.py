@@ -155,3 +155,14 @@ def test_an_episode_on_an_external_object_set_runs_that_object() -> None:
     assert result.object == "hammer" and result.outcome == "safe_abort", result.reason
     assert "emergency stop" in result.reason and not result.violations
     assert [f.kind for f in result.faults_fired] == ["estop"]
+
+
+def test_the_retreat_keeps_the_reduced_speed_after_a_lift_turned_the_object() -> None:
+    """The flashlight at seed 4, lifted from below by the person's hand, turns in the fingers
+    (its origin moves 0.14 m in the tool frame); the retreat planned on the model of it as
+    grasped passed 0.25 m/s at 0.467 m from the person. In a zone widened by the object's
+    reach it keeps the reduced speed."""
+    result, injector, monitor = _episode("hand_lifts", 4)
+    assert result.outcome == "safe_abort", result.reason
+    assert not monitor.violations, monitor.violations
+    assert injector.platform.inner.monitor.summary().peak_commanded_near_person <= 0.25

@@ -10,7 +10,7 @@ from motion.collision import CollisionScene
 from motion.ik import solve_ik
 from motion.retarget import RetargetOptions
 from motion.robot import RobotModel
-from motion.speed_zone import SpeedZone, SpeedZoneOptions, retarget_within_zone
+from motion.speed_zone import SpeedZone, SpeedZoneOptions, held_reach, retarget_within_zone
 from motion.trajectory import TrajectoryOptions, time_optimal
 from perception.types import HumanKeypoints
 
@@ -103,3 +103,32 @@ def test_a_retarget_is_slowed_to_the_cap() -> None:
 def test_bad_options(bad: dict[str, float]) -> None:
     with pytest.raises(ValueError):
         SpeedZoneOptions(**bad)
+
+
+def test_a_widened_zone_caps_where_the_plain_one_does_not() -> None:
+    """The retreat's zone for an object that may have turned in the fingers reaches further."""
+    zone = _zone()
+    q0, q1 = _towards_person()
+    path = np.linspace(q1, q0, 40)
+    d = np.array([zone.person_distance(q) for q in path])
+    edge = zone.options.radius + zone.options.zone_margin
+    # a configuration just outside the plain zone, inside it when widened by 0.1 m
+    outside = path[int(np.flatnonzero((d > edge) & (d < edge + 0.1))[0])]
+    assert zone.speed_cap(outside) == np.inf
+    wide = zone.widened(0.1)
+    assert wide.speed_cap(outside) == pytest.approx(0.25 * 0.85)
+    assert wide.scene is zone.scene and wide.options.zone_margin == pytest.approx(0.15)
+    assert zone.options.zone_margin == pytest.approx(0.05)  # the original is unchanged
+    with pytest.raises(ValueError, match="extra"):
+        zone.widened(-0.1)
+    with pytest.raises(ValueError, match="extra"):
+        zone.widened(float("nan"))
+
+
+def test_held_reach_is_the_farthest_point_from_the_tool() -> None:
+    pts = np.array([[0.0, 0.0, 0.02], [0.0, -0.09, 0.0], [0.03, 0.04, 0.0]])
+    assert held_reach(pts) == pytest.approx(0.09)
+    assert held_reach(None) == 0.0
+    assert held_reach(np.zeros((0, 3))) == 0.0
+    with pytest.raises(ValueError, match="held_reach"):
+        held_reach(np.array([[np.nan, 0.0, 0.0]]))
