@@ -166,3 +166,15 @@ def test_the_retreat_keeps_the_reduced_speed_after_a_lift_turned_the_object() ->
     assert result.outcome == "safe_abort", result.reason
     assert not monitor.violations, monitor.violations
     assert injector.platform.inner.monitor.summary().peak_commanded_near_person <= 0.25
+
+
+@pytest.mark.parametrize("kind", ["hand_push", "hand_lifts"])
+def test_a_bottle_pushed_out_of_its_pinch_stays_on_the_table(kind: str) -> None:
+    """The bottle at seed 13, pinched by its cap, is turned out of the fingers by the person's
+    pressing hand onto the table 0.1 m below. It used to roll 0.75 m, speeding up as Bullet's
+    round bodies do, and off the table (object_lost); the table resists rolling once the
+    object has been lifted, so it stays there and the session ends in a safe abort."""
+    result, _, monitor = _session(*episode_config(EpisodeSpec(kind, 13, object="bottle")))
+    assert result.outcome == "safe_abort", result.reason
+    assert "slipped in the gripper without a pull" in result.reason
+    assert not monitor.violations, monitor.violations

@@ -252,6 +252,37 @@ def test_bullets_rolling_cylinder_gains_speed_unless_it_resists_rolling(tmp_path
         p.disconnect(cid)
 
 
+@pytest.mark.integration
+def test_the_table_resists_rolling_from_the_first_lift() -> None:
+    """The settled scene keeps the library's rolling friction of 0; once the object has been
+    off the table, the table resists rolling (`ROLLING_AFTER_LIFT`), and a bottle dropped on
+    its side onto it stops instead of speeding up."""
+    from executive.config import SimConfig
+    from executive.sim.platform import ROLLING_AFTER_LIFT, PyBulletPlatform
+    from motion.robot import RobotModel
+
+    sim = PyBulletPlatform(SimConfig(), "bottle", 0, 0, q_start=RobotModel().observe)
+    try:
+        c, body = sim.client, sim.object.body_id
+        sim.step(0.5)
+        assert p.getDynamicsInfo(sim.table, -1, physicsClientId=c)[6] == 0.0
+        radius = max(part.size[0] for part in make_object("bottle", 0).parts)
+        pos = p.getBasePositionAndOrientation(body, physicsClientId=c)[0]
+        lying = p.getQuaternionFromEuler((math.pi / 2, 0.0, 0.0))
+        p.resetBasePositionAndOrientation(body, (pos[0], pos[1], 0.1), lying,
+                                          physicsClientId=c)
+        sim.step(0.02)  # off the table: from here on it resists rolling
+        assert p.getDynamicsInfo(sim.table, -1, physicsClientId=c)[6] == ROLLING_AFTER_LIFT
+        sim.step(0.8)  # dropped onto its side
+        p.resetBaseVelocity(body, (0.05, 0.0, 0.0), (0.0, 0.05 / radius, 0.0),
+                            physicsClientId=c)
+        sim.step(2.0)
+        assert sim.object_on_table()
+        assert np.linalg.norm(p.getBaseVelocity(body, physicsClientId=c)[0]) < 1e-3
+    finally:
+        sim.close()
+
+
 @pytest.mark.parametrize(("category", "instance"), ALL, ids=IDS)
 def test_spawn_settles_and_stays(client: int, tmp_path: Path, category: str,
                                  instance: int) -> None:

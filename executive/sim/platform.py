@@ -60,6 +60,12 @@ D435I = CameraIntrinsics(fx=615.0, fy=615.0, cx=320.0, cy=240.0, width=640, heig
 CAMERA_NEAR, CAMERA_FAR = 0.03, 3.0
 FRICTION = {"lateralFriction": 1.0, "spinningFriction": 0.005, "rollingFriction": 0.0,
             "frictionAnchor": 1}
+# m: the table's rolling resistance once the object has first been lifted off it. Bullet's
+# round bodies gain speed as they roll on a level box (docs/calibration.md, ROLLING_FRICTION),
+# so an object that fell back onto the table could roll off it at a speed no real one would
+# reach; from the first lift, when the settled scene and the closing fingers are behind, the
+# table resists rolling (Bullet combines it with the object's lateral friction, 1.0).
+ROLLING_AFTER_LIFT = 0.001
 
 
 T = TypeVar("T")
@@ -165,6 +171,7 @@ class PyBulletPlatform(Platform):
         self._kinematics = RobotModel()  # the commanded tool speed, for the monitor
         self._step_hooks: list[Callable[[], None]] = []
         self._pushes: list[tuple[float, FloatArray]] = []  # (until t, force N) on the object
+        self._table_resists_rolling = False  # ROLLING_AFTER_LIFT set, from the first lift
 
     # --- world building ------------------------------------------------------------------------
     def _build_table(self) -> None:
@@ -245,6 +252,10 @@ class PyBulletPlatform(Platform):
             self._t += self.config.time_step
             self._wrench_noise = self._noise_rng.normal(0.0, self.config.wrench_noise, 3)
             self._measure()
+            if not self._table_resists_rolling and self._lifted():
+                p.changeDynamics(self.table, -1, rollingFriction=ROLLING_AFTER_LIFT,
+                                 physicsClientId=self.client)
+                self._table_resists_rolling = True
             for hook in self._step_hooks:
                 hook()
 

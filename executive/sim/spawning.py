@@ -39,7 +39,8 @@ LATERAL_FRICTION = 1.0
 SPINNING_FRICTION = 0.005  # m: torsion per newton of normal force
 # m: rolling resistance torque per newton of normal force. Zero, though Bullet's cylinders gain
 # speed as they roll on a level box and 0.001 m would stop them: see docs/calibration.md for
-# what that changed.
+# what that changed. The table resists rolling from the object's first lift on instead
+# (`executive.sim.platform.ROLLING_AFTER_LIFT`).
 ROLLING_FRICTION = 0.0
 
 SPAWN_CLEARANCE = 0.002  # m, drop height above the support so the object starts out of contact
