@@ -243,6 +243,30 @@ class GripConfig(_Model):
                            max_force=self.max_force)
 
 
+def tree_switch_names() -> list[str]:
+    """The on/off switches of `TreeConfig`."""
+    return [n for n, f in TreeConfig.model_fields.items() if f.annotation is bool]
+
+
+def tree_switches(tree: TreeConfig) -> dict[str, bool]:
+    """Every switch of ``tree``, on or off (what a results file's header records)."""
+    return {n: bool(getattr(tree, n)) for n in tree_switch_names()}
+
+
+# the zero-shot switches before they were turned on by default (2026-12-21): a results file
+# whose header records no ``tree_switches`` was run with these off
+SWITCHES_BEFORE = {"approach_side_first": False, "lean_grasps": False,
+                   "thin_part_grasps": False, "widen_ranking": False}
+
+
+def recorded_switches(header: dict[str, Any]) -> dict[str, bool]:
+    """The tree switches a results file's header says its runs had (`SWITCHES_BEFORE` and
+    today's other defaults for a header from before they were recorded)."""
+    if "tree_switches" in header:
+        return {str(k): bool(v) for k, v in dict(header["tree_switches"]).items()}
+    return {**tree_switches(TreeConfig()), **SWITCHES_BEFORE}
+
+
 class SessionConfig(_Model):
     object: str = "mug"
     instance: int = Field(0, ge=0)

@@ -146,6 +146,31 @@ def test_results_default_next_to_json(stand_in: None, tmp_path: Path) -> None:
     assert record["peak_rss_mib"] > 0 and record["result"]["digest"].startswith("estop-")
 
 
+def test_faults_records_the_tree_switches_and_refuses_to_resume_under_others(
+        stand_in: None, tmp_path: Path) -> None:
+    """A campaign's header records the tree's switches; one from before they were recorded
+    ran with the zero-shot switches off, and resuming it under today's defaults would mix two
+    trees in one table."""
+    from executive.config import TreeConfig, tree_switches
+
+    path = tmp_path / "c.jsonl"
+    code, output = _invoke("faults", "--kinds", "estop", "--seeds", "1", "--workers", "1",
+                           "--results", str(path))
+    assert code == 0, output
+    lines = path.read_text().splitlines()
+    header = json.loads(lines[0])
+    assert header["config"]["tree_switches"] == tree_switches(TreeConfig())
+    code, output = _invoke("faults", "--seeds", "2", "--workers", "1", "--resume", str(path))
+    assert code == 0, output  # the same switches: it goes on
+    del header["config"]["tree_switches"]  # as a file written before they were recorded
+    old = tmp_path / "old.jsonl"
+    old.write_text("\n".join([json.dumps(header), *lines[1:]]) + "\n")
+    code, output = _invoke("faults", "--seeds", "2", "--workers", "1", "--resume", str(old))
+    assert code == 2, output
+    assert "other tree switches" in output and "lean_grasps off" in output
+    assert "Traceback" not in output
+
+
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "objects"
 
 

@@ -117,7 +117,9 @@ class AblationOptions:
     tree: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        switches = _switch_names()
+        from executive.config import tree_switch_names
+
+        switches = tree_switch_names()
         unknown = [n for n in self.tree if n.removeprefix("no-") not in switches]
         if unknown:
             raise AblationError(f"unknown tree switch(es) {', '.join(unknown)}; known: "
@@ -577,34 +579,15 @@ def results_from_log(log: ResultsLog, order: Sequence[BenchJob] = ()
 # What a trial's result depends on besides its key (category, instance, trial and seed): a
 # resumed campaign must have been run with the same
 _IDENTITY = ("grounder", "grasps", "objects_dir", "grid", "vlm")
-# the tree's switches before the zero-shot ones were turned on by default: a results file
-# without ``tree_switches`` was run with these, then its ``tree`` list
-_SWITCHES_BEFORE = {"approach_side_first": False, "lean_grasps": False,
-                    "thin_part_grasps": False, "widen_ranking": False}
-
-
-def _switch_names() -> list[str]:
-    """The on/off switches of `executive.config.TreeConfig`."""
-    from executive.config import TreeConfig
-
-    return [n for n, f in TreeConfig.model_fields.items() if f.annotation is bool]
-
-
-def _switches(tree: Any) -> dict[str, bool]:
-    """Every switch of the `executive.config.TreeConfig` ``tree``, on or off."""
-    return {n: bool(getattr(tree, n)) for n in _switch_names()}
-
-
 def _switches_of(config: dict[str, Any]) -> dict[str, bool]:
-    """The tree switches a results file's header says it ran with."""
-    if "tree_switches" in config:
-        return {str(k): bool(v) for k, v in dict(config["tree_switches"]).items()}
-    from executive.config import TreeConfig
+    """The tree switches a results file's header says it ran with: as recorded, or (from
+    before they were recorded) the old defaults and its ``tree`` list."""
+    from executive.config import recorded_switches
 
-    switches = _switches(TreeConfig())
-    switches.update(_SWITCHES_BEFORE)
-    for name in config.get("tree") or []:
-        switches[name.removeprefix("no-")] = not name.startswith("no-")
+    switches = recorded_switches(config)
+    if "tree_switches" not in config:
+        for name in config.get("tree") or []:
+            switches[name.removeprefix("no-")] = not name.startswith("no-")
     return switches
 
 
@@ -722,7 +705,9 @@ def config_json(options: AblationOptions) -> dict[str, Any]:
     config["categories"] = list(options.categories) if options.categories else None
     config["tree"] = list(options.tree)
     # every switch as it ran, whatever the defaults were then
-    config["tree_switches"] = _switches(options.tree_config())
+    from executive.config import tree_switches
+
+    config["tree_switches"] = tree_switches(options.tree_config())
     config["vlm"] = {k: redact_url(v) if k == "base_url" and isinstance(v, str) else v
                      for k, v in options.vlm.items() if k != "api_key"}
     return config
