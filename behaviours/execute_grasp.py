@@ -8,7 +8,7 @@ from py_trees.common import Status
 from behaviours.common import HandoverLeaf
 from behaviours.records import GraspAttempt, MissedGrasp
 from motion.exceptions import MotionError, TrackingError
-from motion.grasp_plan import GraspPlanOptions, plan_backout, plan_lift
+from motion.grasp_plan import GraspPlanOptions, plan_backout, plan_lift, plan_setdown
 from motion.planning_scene import TARGET
 from motion.trajectory import JointTrajectory
 
@@ -21,6 +21,12 @@ class ExecuteGrasp(HandoverLeaf):
     An approach blocked short of the grasp (a finger on the table or the object) leaves the arm
     touching it: the leaf first backs the arm out along the approach axis, then fails, so the
     next grasp is planned from free space.
+
+    A lift that does not finish (a lagging or blocked arm) leaves the object in the closed
+    fingers, perhaps off the table: the leaf moves it back down to where it was taken, opens
+    there, backs out, then fails. Where that set-down cannot be planned or does not finish, the
+    fingers stay closed and the leaf fails; a later attempt then refuses to open them on the
+    object (nobody holds it), so the pick ends and the tree retreats holding it.
     """
 
     reads = ("grasp_plan", "grasp_attempts", "observation", "missed_grasps")
@@ -28,6 +34,9 @@ class ExecuteGrasp(HandoverLeaf):
 
     # the arm may end the approach this far off its plan (fingers pressing on the object)
     replan_tolerance = 0.02  # rad
+    # the set-down's deadline over its planned duration: it is the one move that lets go
+    # safely, so an arm lagging its plan gets the time to finish it
+    setdown_slack = 3.0
 
     def initialise(self) -> None:
         self._lift: JointTrajectory | None = None
@@ -36,6 +45,8 @@ class ExecuteGrasp(HandoverLeaf):
         self._t0 = 0.0
         self._backout: JointTrajectory | None = None
         self._blocked = ""  # why the approach stopped, while backing out
+        self._setdown: JointTrajectory | None = None
+        self._opening = False  # opening on the object set down, before the back-out
 
     def _start(self, phase: str) -> None:
         plan = self.bb.grasp_plan
@@ -69,14 +80,22 @@ class ExecuteGrasp(HandoverLeaf):
     def step(self) -> Status:
         if self._backout is not None:
             return self._backing_out()
+        if self._setdown is not None or self._opening:
+            return self._setting_down()
         while self._phase < len(_PHASES):
             phase = _PHASES[self._phase]
             if not self._started:
+                if phase == "open" and self._holding():
+                    return self.fail("the fingers are still closed on the object (a set-down "
+                                     "that did not finish): not opening them with nobody "
+                                     "holding it")
                 self._start(phase)
                 self._started = True
             try:
                 finished = self._finished(phase)
             except TrackingError as exc:
+                if phase == "lift":
+                    return self._start_setdown(f"{type(exc).__name__}: {exc}")
                 if phase != "approach":
                     raise
                 return self._start_backout(f"{type(exc).__name__}: {exc}")
@@ -87,13 +106,58 @@ class ExecuteGrasp(HandoverLeaf):
             self._started = False
         return Status.SUCCESS
 
-    def _start_backout(self, blocked: str) -> Status:
-        """Back out of a blocked approach (RUNNING), or fail when no back-out can be planned.
-        Either way later looks skip the grasp and its near twins."""
+    def _holding(self) -> bool:
+        """The fingers were last closed and stopped apart: on the object."""
+        state = self.platform.gripper_state()
+        return state.closing and state.width >= VerifyHeld.min_width
+
+    def _start_setdown(self, failed: str) -> Status:
+        """Move the object the unfinished lift holds back down to where it was taken
+        (RUNNING), or fail with the fingers closed when that cannot be planned."""
         self.platform.stop()
-        missed = self.bb.missed_grasps if self.bb.exists("missed_grasps") else ()
-        self.bb.missed_grasps = (*missed, MissedGrasp.seen(
-            self.bb.grasp_plan.T_world_grasp, self.bb.observation.cloud_world, "approach blocked"))
+        opts = GraspPlanOptions(velocity_scale=self.config.tree.speed_scale)
+        try:
+            setdown = plan_setdown(self.robot, self.platform.joint_positions(),
+                                   self.bb.grasp_plan.T_world_grasp, self.scene, opts,
+                                   speed_limit=self.zone)
+        except MotionError as exc:
+            return self.fail(f"{failed}; no set-down ({exc}): the fingers stay closed")
+        self._setdown, self._blocked = setdown, failed
+        self.platform.execute(setdown)
+        self._t0 = self.platform.motion_time()
+        self.feedback_message = "setting the object down where it was taken"
+        return Status.RUNNING
+
+    def _setting_down(self) -> Status:
+        now = self.platform.motion_time()
+        if self._setdown is not None:
+            limit = self.setdown_slack * self._setdown.duration + self.config.tree.tracking_margin
+            if self.platform.trajectory_done():
+                self._setdown, self._opening = None, True
+                self.platform.gripper_open(self.bb.grasp_plan.open_width)
+                self._t0 = now
+            elif now - self._t0 > limit:
+                self.platform.stop()
+                return self.fail(f"{self._blocked}; the set-down did not finish within "
+                                 f"{limit:.1f} s: the fingers stay closed")
+            self.feedback_message = "setting the object down where it was taken"
+            return Status.RUNNING
+        elapsed = now - self._t0
+        if elapsed > 0.3 and not self.platform.gripper_state().moving or elapsed > 2.0:
+            self._opening = False
+            return self._start_backout(f"{self._blocked}; set the object down where it was "
+                                       "taken", missed=None)
+        self.feedback_message = "opening on the object set down"
+        return Status.RUNNING
+
+    def _start_backout(self, blocked: str, missed: str | None = "approach blocked") -> Status:
+        """Back out along the approach (RUNNING), or fail when no back-out can be planned.
+        Either way later looks skip the grasp and its near twins when ``missed`` says why."""
+        self.platform.stop()
+        if missed is not None:
+            before = self.bb.missed_grasps if self.bb.exists("missed_grasps") else ()
+            self.bb.missed_grasps = (*before, MissedGrasp.seen(
+                self.bb.grasp_plan.T_world_grasp, self.bb.observation.cloud_world, missed))
         opts = GraspPlanOptions(velocity_scale=self.config.tree.speed_scale)
         try:
             backout = plan_backout(self.robot, self.platform.joint_positions(), self.scene, opts,
@@ -103,7 +167,7 @@ class ExecuteGrasp(HandoverLeaf):
         self._backout, self._blocked = backout, blocked
         self.platform.execute(backout)
         self._t0 = self.platform.motion_time()
-        self.feedback_message = "backing out of the blocked approach"
+        self.feedback_message = "backing out along the approach"
         return Status.RUNNING
 
     def _backing_out(self) -> Status:
@@ -113,7 +177,7 @@ class ExecuteGrasp(HandoverLeaf):
         limit = self._backout.duration + self.config.tree.tracking_margin
         if self.platform.motion_time() - self._t0 > limit:
             return self.fail(f"{self._blocked}; the back-out did not finish within {limit:.1f} s")
-        self.feedback_message = "backing out of the blocked approach"
+        self.feedback_message = "backing out along the approach"
         return Status.RUNNING
 
     def fail(self, reason: str) -> Status:

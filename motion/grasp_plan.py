@@ -243,6 +243,41 @@ def plan_backout(
     raise PlanningError("no straight back-out: " + "; ".join(errors))
 
 
+def plan_setdown(
+    model: RobotModel,
+    q_now: FloatArray,
+    T_world_grasp: FloatArray,
+    scene: CollisionScene,
+    options: GraspPlanOptions | None = None,
+    speed_limit: ToolSpeedLimit | None = None,
+) -> JointTrajectory:
+    """A straight move from where the arm is now down to the grasp pose ``T_world_grasp``
+    (world frame), at the approach's speed: a lift that did not finish leaves the object in
+    the fingers somewhere above where it was taken, and this puts it back there, resting on
+    the table, before the fingers may open. Checked as the lift is, with the scene's `TARGET`
+    in the gripper.
+
+    Raises
+    ------
+    PlanningError
+        When the line cannot be followed.
+    CollisionError
+        When it collides (the message names the pair).
+    """
+    opts = options or GraspPlanOptions()
+    T_now = model.fk(q_now)
+    path = cartesian_line(model, q_now, T_now, np.asarray(T_world_grasp, float),
+                          opts.line_steps)
+    if TARGET in scene.obstacles:
+        with scene.carrying(TARGET, T_now):
+            scene.check_path(path, "the set-down", ignore=_LIFT_IGNORE)
+    else:
+        scene.check_path(path, "the set-down", ignore=_LIFT_IGNORE)
+    return time_optimal(path, model.v_max, model.a_max,
+                        TrajectoryOptions(velocity_scale=opts.approach_velocity_scale),
+                        speed_limit=speed_limit)
+
+
 def plan_carry(
     model: RobotModel,
     q_start: FloatArray,

@@ -178,3 +178,16 @@ def test_a_bottle_pushed_out_of_its_pinch_stays_on_the_table(kind: str) -> None:
     assert result.outcome == "safe_abort", result.reason
     assert "slipped in the gripper without a pull" in result.reason
     assert not monitor.violations, monitor.violations
+
+
+def test_an_unfinished_lift_sets_the_object_down_before_the_fingers_open() -> None:
+    """The knife at seed 1 with a lagging arm: the lift of the 5th grasp does not finish in
+    time, with the blade off the table in the closed fingers. The next grasp used to open
+    them there and drop it (an unsafe release); now the leaf sets it down where it was taken,
+    opens, backs out, and the session ends in a safe abort."""
+    result, _, monitor = _session(*episode_config(EpisodeSpec("arm_lag", 1, object="knife")))
+    assert result.outcome == "safe_abort", result.reason
+    assert not monitor.violations, monitor.violations
+    fails = [t.message for t in result.transitions
+             if t.node == "Execute grasp" and t.new == "FAILURE"]
+    assert any("set the object down where it was taken" in m for m in fails), fails

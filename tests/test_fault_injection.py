@@ -769,3 +769,31 @@ def test_world_faults_are_refused_on_a_platform_without_the_simulation() -> None
 
     with pytest.raises(PlatformError, match="simulated world"):
         _inject({"kind": "grasp_slip"})
+
+
+def test_a_new_grasp_never_opens_fingers_still_closed_on_the_object() -> None:
+    """A lift that did not finish and could not set the object down leaves it in the closed
+    fingers, perhaps in the air; the next attempt must fail rather than open on it."""
+    from behaviours.context import LeafContext
+    from behaviours.execute_grasp import ExecuteGrasp
+
+    class Holding(FakePlatform):
+        opened = 0
+
+        def gripper_state(self) -> GripperState:
+            return GripperState(0.021, True, False)  # closed, stopped 21 mm apart
+
+        def gripper_open(self, width: float | None = None) -> None:
+            self.opened += 1
+
+    platform = Holding()
+    leaf = ExecuteGrasp("Execute grasp")
+    leaf.setup(context=LeafContext(platform=platform, config=SessionConfig(),
+                                   namespace="/refuse_open"))
+    leaf.bb.grasp_attempts = ()
+    leaf.tick_once()
+    assert leaf.status == Status.FAILURE
+    assert platform.opened == 0
+    assert "not opening them" in leaf.feedback_message
+    assert leaf.bb.grasp_attempts[-1].phase == "open"
+    leaf.detach_blackboard()

@@ -6,7 +6,13 @@ import pytest
 
 from motion.collision import CollisionScene
 from motion.exceptions import PlanningError
-from motion.grasp_plan import GraspPlanOptions, plan_backout, plan_carry, plan_grasp
+from motion.grasp_plan import (
+    GraspPlanOptions,
+    plan_backout,
+    plan_carry,
+    plan_grasp,
+    plan_setdown,
+)
 from motion.ik import solve_ik
 from motion.planning_scene import TARGET
 from motion.robot import RobotModel
@@ -155,3 +161,27 @@ def test_a_back_out_into_an_obstacle_is_refused_naming_the_pair() -> None:
     scene.set_cloud("other objects", _block((0.5, -0.1, 0.16), (0.04, 0.04, 0.02)))
     with pytest.raises(PlanningError, match="the back-out collides.*other objects"):
         plan_backout(MODEL, q, scene)
+
+
+def test_an_unfinished_lift_sets_the_object_down_where_it_was_taken() -> None:
+    T = _top_down_grasp(0.5, -0.1, 0.065, yaw=0.3)
+    scene = _scene((0.5, -0.1))
+    plan = plan_grasp(MODEL, MODEL.observe, T, scene)
+    stopped = plan.lift.positions[len(plan.lift.positions) // 2]  # part-way up
+    down = plan_setdown(MODEL, stopped, plan.T_world_grasp, scene)
+    assert np.allclose(down.positions[0], stopped)
+    T_end = MODEL.fk(down.positions[-1])
+    assert np.allclose(T_end[:3, 3], plan.T_world_grasp[:3, 3], atol=1e-3)
+    assert np.allclose(T_end[:3, :3], plan.T_world_grasp[:3, :3], atol=1e-3)
+    # straight down: the tool stays over the grasp point all the way
+    xy = np.array([MODEL.fk(q)[:2, 3] for q in down.positions])
+    assert np.abs(xy - plan.T_world_grasp[:2, 3]).max() < 2e-3
+    # something under the held object's way down: refused, naming the pair
+    scene.set_cloud("other objects", _block((0.5, -0.1, 0.2), (0.05, 0.05, 0.01)))
+    high = plan.lift.positions[-1].copy()
+    T_high = MODEL.fk(high)
+    T_higher = T_high.copy()
+    T_higher[2, 3] += 0.2
+    above = solve_ik(MODEL, T_higher, q_seed=high).q
+    with pytest.raises(PlanningError, match="set-down collides.*other objects"):
+        plan_setdown(MODEL, above, plan.T_world_grasp, scene)
