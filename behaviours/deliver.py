@@ -32,7 +32,7 @@ from behaviours.records import Delivery
 from motion.collision import CollisionError
 from motion.exceptions import MotionError
 from motion.grasp_plan import CARRY_IGNORE, plan_carry
-from motion.ik import IKOptions, solve_ik
+from motion.ik import IKOptions, pose_error, solve_ik
 from motion.retarget import JointRetargeter, RetargetOptions
 from motion.speed_zone import retarget_within_zone
 from perception.pull_detection import PullDetector, PullDetectorOptions, PullSample
@@ -69,6 +69,7 @@ class Deliver(HandoverLeaf):
         self._goal_q: FloatArray | None = None
         self._retargets = 0
         self._peak_shift = 0.0
+        self._reach: tuple[float, float] | None = None  # tool vs goal at the end, m and rad
         self._skipped: dict[str, int] = {}
         self._before_hold: tuple[tuple[float, ...], tuple[float, ...]] | None = None
         self._forces: list[tuple[float, FloatArray, FloatArray]] = []  # (t, force, q)
@@ -195,9 +196,16 @@ class Deliver(HandoverLeaf):
 
     def _delivery(self) -> Delivery:
         force, q = self._before_hold if self._before_hold is not None else (None, None)
+        reach = self._reach or (None, None)
         return Delivery(retargets=self._retargets, skipped=dict(self._skipped),
                         peak_shift_m=self._peak_shift, taken_early=self._arrived_early,
-                        force_before_hold=force, q_before_hold=q)
+                        force_before_hold=force, q_before_hold=q,
+                        reach_error_m=reach[0], reach_error_rad=reach[1])
+
+    def _measure_reach(self) -> None:
+        """The tool's error against the goal it is served, from the measured joints."""
+        T_now = self.robot.fk(self.platform.joint_positions(), "tool_frame")
+        self._reach = pose_error(np.asarray(self.bb.target.T_world_tool, float), T_now)
 
     # ------------------------------------------------------------------ tick
     def step(self) -> Status:
@@ -221,6 +229,7 @@ class Deliver(HandoverLeaf):
                 self.platform.stop()
                 if self._taken_hold:
                     self._arrived_early = True
+                    self._measure_reach()  # against the goal it stopped short of
                     self.bb.delivery = self._delivery()
                     # the handover happens here: the release watches the hand at the handle
                     q = self.platform.joint_positions()
@@ -252,6 +261,8 @@ class Deliver(HandoverLeaf):
             self.platform.stop()
             return self.fail("the object slipped out of the gripper during delivery")
         if self.platform.trajectory_done():
+            self._measure_reach()
+            self.bb.delivery = self._delivery()
             self.feedback_message = "at the handover pose"
             return Status.SUCCESS
         if self.platform.motion_time() > self._deadline:

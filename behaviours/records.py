@@ -245,6 +245,10 @@ class Delivery:
         The wrist force just before their pull, world frame, N; None when nobody took hold.
     q_before_hold
         The arm's joint positions then, rad.
+    reach_error_m, reach_error_rad
+        How far the tool (the measured joints' forward kinematics) was from the goal it was
+        served when the carry ended: at the handover pose, or where it stopped because the
+        person took hold on the way; None until then, m and rad.
     """
 
     retargets: int = 0
@@ -253,10 +257,15 @@ class Delivery:
     taken_early: bool = False
     force_before_hold: tuple[float, ...] | None = None
     q_before_hold: tuple[float, ...] | None = None
+    reach_error_m: float | None = None
+    reach_error_rad: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"retargets": self.retargets, "skipped": dict(self.skipped),
                                "peak_shift_m": self.peak_shift_m}
+        if self.reach_error_m is not None:
+            out["reach_error_m"] = self.reach_error_m
+            out["reach_error_rad"] = self.reach_error_rad
         if self.force_before_hold is not None:
             out["force_before_hold"] = list(self.force_before_hold)
             out["q_before_hold"] = None if self.q_before_hold is None \

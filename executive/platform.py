@@ -65,6 +65,16 @@ class WorldFacts:
         The object's true mass, kg.
     object_position
         The object's base position, m.
+    carry_slip_m
+        The largest displacement of the object's centre of mass in the tool frame from the
+        end of a lift until a person held it, m; None when it was never lifted.
+    carry_lost
+        Whether the fingers lost the object between a lift and a person holding it; None
+        when it was never lifted.
+    T_object_tool_carried
+        The tool's pose in the object's base frame as the last carry began (the grasp
+        actually executed, after the fingers closed and the lift), (4, 4) rows; None when it
+        was never lifted.
     """
 
     person_holds_object: bool | None = None
@@ -76,6 +86,9 @@ class WorldFacts:
     grip_force_n: float | None = None
     object_mass_kg: float | None = None
     object_position: tuple[float, float, float] | None = None
+    carry_slip_m: float | None = None
+    carry_lost: bool | None = None
+    T_object_tool_carried: tuple[tuple[float, ...], ...] | None = None
 
     def to_json(self) -> dict[str, Any]:
         """The fields the platform knows (an empty object on hardware)."""

@@ -106,6 +106,14 @@ def validate_pose(T: np.ndarray, name: str = "T_world_target") -> np.ndarray:
     return as_pose(T, name)
 
 
+def pose_error(T_world_a: np.ndarray, T_world_b: np.ndarray) -> tuple[float, float]:
+    """How far pose ``b`` is from pose ``a`` (both world frame): the distance between their
+    origins [m] and the angle of the rotation between them [rad]."""
+    a = pin.SE3(validate_pose(T_world_a, "T_world_a"))
+    b = pin.SE3(validate_pose(T_world_b, "T_world_b"))
+    return _pose_errors(a, b)
+
+
 def _pose_errors(
     T_world_frame: pin.SE3, T_world_target: pin.SE3, free_axis: bool = False
 ) -> tuple[float, float]:

@@ -684,3 +684,21 @@ def test_trial_falls_back_to_the_geometric_grounder_when_the_vlm_fails(vlm_serve
     assert result.error is None, result.error
     assert result.grounder == "geometric"
     assert len(vlm_server.requests) == 2  # one question per attempt, no HTTP retries
+
+
+@pytest.mark.integration
+def test_a_physical_session_is_judged_on_the_five_criteria() -> None:
+    """The mug's whole handover: planned, the tool at the handover pose within a millimetre
+    (position control), a few millimetres of slip in the fingers, the executed grasp passing
+    the paper's metric on the handle's true surface, and nothing unsafe."""
+    from executive.bench.ablation import TrialSpec, run_physical, trial_seed
+
+    opts = AblationOptions(trials=1, instances=1, physical=1, grounder="geometric",
+                           categories=("mug",))
+    result = run_physical(TrialSpec("mug", 0, 0, trial_seed(0, "mug", 0, 0), opts))
+    assert result.success, result.reason
+    c = result.criteria
+    assert c is not None
+    assert all(c[name] for name in ("plan", "reach", "stability", "affordance", "safe")), c
+    assert c["reach_error_m"] < 0.001 and 0.0 < c["slip_m"] < 0.01
+    assert c["affordance_p"] > 0.8

@@ -197,6 +197,9 @@ class PhysicalResult:
     sim_s: float
     wall_s: float
     digest: str = ""  # `SessionResult.digest`: the same as `run` with this seed gives
+    # the five criteria (`executive.bench.criteria.HandoverCriteria` as a dict); None for a
+    # session that did not run, or one from before they were judged
+    criteria: dict[str, Any] | None = None
 
 
 def trial_seed(base: int, category: str, instance: int, trial: int) -> int:
@@ -424,10 +427,35 @@ def run_physical(spec: TrialSpec, record: Path | None = None) -> PhysicalResult:
     on_table = True if facts.object_on_table is None else facts.object_on_table
     dropped = (not held and not facts.object_in_gripper
                and (not on_table or position[2] < TABLE_TOP - 0.01))
+    criteria = _criteria(spec, result)
     return PhysicalResult(spec.category, spec.instance, spec.trial, spec.seed,
                           success=result.outcome == "success" and held, outcome=result.outcome,
                           reason=result.reason, dropped=bool(dropped), sim_s=result.sim_time,
-                          wall_s=time.perf_counter() - t0, digest=result.digest)
+                          wall_s=time.perf_counter() - t0, digest=result.digest,
+                          criteria=asdict(criteria))
+
+
+def _criteria(spec: TrialSpec, result: Any) -> Any:
+    """The session's five criteria; the executed grasp is scored on the part's true surface
+    in the trial's scene as it settled (the same seed builds the same scene)."""
+    from executive.bench.criteria import executed_affordance, judge
+    from executive.config import SimConfig
+    from executive.sim.platform import PyBulletPlatform
+    from executive.sim.snapshot import true_region_points
+    from motion.robot import RobotModel
+    from perception.pointcloud import transform_points
+
+    carried = result.facts.T_object_tool_carried
+    affordance = None
+    if carried is not None:
+        with PyBulletPlatform(SimConfig(objects_dir=spec.options.objects_dir), spec.category,
+                              spec.instance, spec.seed, q_start=RobotModel().observe) as world:
+            human, _ = true_region_points(world)
+            T_world_object = world.object_pose()
+        T_object_world = np.asarray(np.linalg.inv(T_world_object), dtype=np.float64)
+        human_object = transform_points(T_object_world, human)
+        affordance = executed_affordance(np.asarray(carried, float), human_object, spec.seed)
+    return judge(result, affordance)
 
 
 # --- the campaign -------------------------------------------------------------------------------
@@ -737,6 +765,11 @@ def summarise(options: AblationOptions, trials: Sequence[TrialResult],
                             "dropped": sum(r.dropped for r in physical),
                             "outcomes": dict(Counter(r.outcome for r in physical)),
                             "per_category": {}, "episodes": [asdict(r) for r in physical]}
+    from executive.bench.criteria import HandoverCriteria, summarise_criteria
+
+    phys["criteria"] = summarise_criteria(
+        [(r.category, HandoverCriteria(**r.criteria) if r.criteria else None)
+         for r in physical])
     by_cat: dict[str, list[PhysicalResult]] = defaultdict(list)
     for r in physical:
         by_cat[r.category].append(r)

@@ -80,6 +80,12 @@ def with_intervals(report: dict[str, Any]) -> dict[str, Any]:
     phys["success_rate_ci"] = wilson(phys["successes"], phys["n"])
     phys["per_category"] = {cat: {**v, "success_rate_ci": wilson(v["successes"], v["n"])}
                             for cat, v in phys["per_category"].items()}
+    phys["criteria"] = {
+        name: {**v, "success_rate": v["success_rate"] if v["n"] else None,
+               "success_rate_ci": wilson(v["successes"], v["n"]),
+               "per_category": {cat: {**c, "success_rate_ci": wilson(c["successes"], c["n"])}
+                                for cat, c in v["per_category"].items()}}
+        for name, v in (phys.get("criteria") or {}).items()}
     out["physical"] = phys
     n_trials = rows[0]["n"] if rows else 0
     if report.get("best_choice_rate") is not None and n_trials:
@@ -127,6 +133,18 @@ def ablation_tables(report: dict[str, Any]) -> list[Table]:
         physical.add_row("all", f"{phys['successes']}/{phys['n']}",
                          _pct_ci(phys["success_rate"], phys.get("success_rate_ci")))
         tables.append(physical)
+        criteria = phys.get("criteria") or {}
+        if criteria:
+            table = Table(title="the five criteria of the whole handovers")
+            for col in ("category", *criteria):
+                table.add_column(col, justify="left" if col == "category" else "right")
+            first = next(iter(criteria.values()))
+            for cat in first["per_category"]:
+                table.add_row(cat, *(f"{v['per_category'][cat]['successes']}/"
+                                     f"{v['per_category'][cat]['n']}"
+                                     for v in criteria.values()))
+            table.add_row("all", *(f"{v['successes']}/{v['n']}" for v in criteria.values()))
+            tables.append(table)
     return tables
 
 
@@ -164,6 +182,24 @@ def ablation_markdown(report: dict[str, Any]) -> str:
         lines += ["", f"A3 carried out in pybullet: {phys['successes']}/{phys['n']} handed over "
                       f"({_pct_ci(phys['success_rate'], phys.get('success_rate_ci'))}; "
                       f"{outcomes}; dropped {phys['dropped']})."]
+        criteria = phys.get("criteria") or {}
+        if criteria:
+            first = next(iter(criteria.values()))
+            lines += ["", "The five criteria of the whole handovers (plan: grasp and carry "
+                          "planned; reach: within 2 cm and 10 deg of the handover pose; "
+                          "stability: kept from lift to release, under 1 cm of slip; "
+                          "affordance: the paper's metric on the executed grasp; safe: speed "
+                          "and separation kept, no contact with the person but the hand):", "",
+                      "| category | " + " | ".join(criteria) + " |",
+                      "|---|" + "---:|" * len(criteria)]
+            for cat in first["per_category"]:
+                lines.append(f"| {cat} | " + " | ".join(
+                    f"{v['per_category'][cat]['successes']}/{v['per_category'][cat]['n']}"
+                    for v in criteria.values()) + " |")
+            lines.append("| **all** | " + " | ".join(
+                f"{v['successes']}/{v['n']} "
+                f"({_pct_ci(v['success_rate'], v.get('success_rate_ci'))})"
+                for v in criteria.values()) + " |")
     return "\n".join(lines) + "\n"
 
 

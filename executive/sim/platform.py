@@ -172,6 +172,12 @@ class PyBulletPlatform(Platform):
         self._step_hooks: list[Callable[[], None]] = []
         self._pushes: list[tuple[float, FloatArray]] = []  # (until t, force N) on the object
         self._table_resists_rolling = False  # ROLLING_AFTER_LIFT set, from the first lift
+        # the object's centre of mass in the tool frame at the end of its lift (None while it
+        # is not carried), the largest slip from there, and whether a carry ever lost it
+        self._carry_ref: FloatArray | None = None
+        self._carry_slip: float | None = None
+        self._carry_lost: bool | None = None
+        self._carry_grasp: FloatArray | None = None  # T_object_tool at the last carry's start
 
     # --- world building ------------------------------------------------------------------------
     def _build_table(self) -> None:
@@ -256,8 +262,46 @@ class PyBulletPlatform(Platform):
                 p.changeDynamics(self.table, -1, rollingFriction=ROLLING_AFTER_LIFT,
                                  physicsClientId=self.client)
                 self._table_resists_rolling = True
+            self._track_carry()
             for hook in self._step_hooks:
                 hook()
+
+    def _com_in_tool(self) -> FloatArray:
+        c = self.client
+        tool = p.getLinkState(self.robot, self._tool_link, physicsClientId=c)
+        com = p.getBasePositionAndOrientation(self.object.body_id, physicsClientId=c)
+        T_tool_world = p.invertTransform(tool[4], tool[5])
+        return np.array(p.multiplyTransforms(*T_tool_world, com[0], com[1])[0])
+
+    def _tool_in_object(self) -> FloatArray:
+        """T_object_tool: the tool's pose in the object's base frame, (4, 4)."""
+        tool = p.getLinkState(self.robot, self._tool_link, physicsClientId=self.client)
+        T_world_tool = np.eye(4)
+        T_world_tool[:3, :3] = np.reshape(p.getMatrixFromQuaternion(tool[5]), (3, 3))
+        T_world_tool[:3, 3] = tool[4]
+        return np.linalg.inv(self.object_pose()) @ T_world_tool
+
+    def _track_carry(self) -> None:
+        """Ground truth for a carry's stability (read only: nothing in the world changes):
+        from the end of a lift (both fingers on the object, off the table) until a person
+        holds it, how far its centre of mass moves in the tool frame, and whether the
+        fingers lose it."""
+        if self._carry_ref is None:
+            if (not self.person.holds() and self.finger_contacts() == len(self._finger_links)
+                    and self._lifted()):
+                self._carry_ref = self._com_in_tool()
+                self._carry_grasp = self._tool_in_object()
+                self._carry_slip = self._carry_slip or 0.0
+                self._carry_lost = bool(self._carry_lost)
+            return
+        if self.person.holds():
+            self._carry_ref = None  # handed over: the carry is done
+            return
+        if self.finger_contacts() == 0:
+            self._carry_ref, self._carry_lost = None, True
+            return
+        slip = float(np.linalg.norm(self._com_in_tool() - self._carry_ref))
+        self._carry_slip = max(self._carry_slip or 0.0, slip)
 
     def add_step_hook(self, hook: Callable[[], None]) -> None:
         """Call ``hook()`` after every control step (monitors that watch each step)."""
@@ -291,6 +335,15 @@ class PyBulletPlatform(Platform):
             raise PlatformError(f"a push needs a finite force and duration > 0, got {f}, "
                                 f"{duration}")
         self._pushes.append((self._t + duration, f))
+
+    def object_pose(self) -> FloatArray:
+        """T_world_object: the object's base frame in the world, (4, 4)."""
+        pos, quat = p.getBasePositionAndOrientation(self.object.body_id,
+                                                    physicsClientId=self.client)
+        T = np.eye(4)
+        T[:3, :3] = np.reshape(p.getMatrixFromQuaternion(quat), (3, 3))
+        T[:3, 3] = pos
+        return T
 
     def object_bounds(self) -> tuple[FloatArray, FloatArray]:
         """World-frame axis-aligned bounds (low, high corners, m) of the whole object."""
@@ -647,6 +700,10 @@ class PyBulletPlatform(Platform):
             grip_force_n=self._grip_force,
             object_mass_kg=self.object_mass(),
             object_position=(float(x), float(y), float(z)),
+            carry_slip_m=self._carry_slip,
+            carry_lost=self._carry_lost,
+            T_object_tool_carried=None if self._carry_grasp is None else tuple(
+                tuple(float(v) for v in row) for row in self._carry_grasp),
         )
 
     @_locked
