@@ -49,7 +49,9 @@ class PersonConfig(_Model):
         (0.0, -0.2, 0.0), description="moves_hand: where the waiting hand moves, m (world)")
     move_hand_after: float = Field(1.0, ge=0.0, description="moves_hand: s after the lift")
     standoff: float = Field(1.05, ge=0.7, le=1.6, description="torso centre x, m")
-    shoulder_height: float = Field(0.60, ge=0.3, le=0.9, description="above the table top, m")
+    lateral: float = Field(0.0, ge=-0.4, le=0.4, description="torso centre y, m")
+    shoulder_height: float = Field(0.60, ge=0.2, le=0.9,
+                                   description="above the table top, m (about 0.25-0.4 seated)")
     upper_arm: float = Field(0.30, ge=0.2, le=0.4, description="m")
     forearm: float = Field(0.26, ge=0.18, le=0.35, description="elbow to wrist, m")
 

@@ -65,6 +65,7 @@ from perception.types import FloatArray, Grasp
 Method = Literal["A1", "A2", "A3", "B1", "B2", "LAN", "A3+side", "tree"]
 METHODS: tuple[str, ...] = ("A1", "A2", "A3", "B1", "B2", "LAN", "A3+side", "tree")
 GROUNDERS: tuple[str, ...] = ("oracle", "geometric", "vlm")
+RECEIVERS: tuple[str, ...] = ("fixed", "random")
 # The paper's Tables I and II (15 categories x 2 instances x 10 trials); LAN-grasp appears only
 # in its user study, with no success rate.
 PAPER: dict[str, float | None] = {"A1": 0.327, "A2": 0.810, "A3": 0.843, "B1": 0.623,
@@ -101,6 +102,8 @@ class AblationOptions:
     vlm : `executive.config.VLMConfig` as a dict, for grounder "vlm"
     tree : switches of `executive.config.TreeConfig` turned on, for the tree's own proposal
         and ranking (the ``tree`` row and the physical sessions), e.g. ``("lean_grasps",)``
+    receivers : "fixed" (the simulated person as configured) or "random" (a receiver drawn
+        per physical session from its seed: `executive.sim.receivers`)
     """
 
     trials: int = 10
@@ -115,6 +118,7 @@ class AblationOptions:
     grid: int = 5
     vlm: dict[str, Any] = field(default_factory=dict)
     tree: tuple[str, ...] = ()
+    receivers: str = "fixed"
 
     def __post_init__(self) -> None:
         from executive.config import tree_switch_names
@@ -138,6 +142,9 @@ class AblationOptions:
             raise AblationError(f"unknown grasp back end {self.grasps!r}; known: sampler, cgn")
         if self.grounder == "vlm" and not self.vlm.get("base_url"):
             raise AblationError("grounder 'vlm' needs a VLM base URL")
+        if self.receivers not in RECEIVERS:
+            raise AblationError(f"unknown receivers {self.receivers!r}; known: "
+                                f"{', '.join(RECEIVERS)}")
 
     def tree_config(self) -> Any:
         """The `executive.config.TreeConfig` the tree runs with: the default, with ``tree``'s
@@ -200,6 +207,9 @@ class PhysicalResult:
     # the five criteria (`executive.bench.criteria.HandoverCriteria` as a dict); None for a
     # session that did not run, or one from before they were judged
     criteria: dict[str, Any] | None = None
+    # the drawn receiver (`executive.sim.receivers.ReceiverDraw` as a dict) with receivers
+    # "random"; None with the configured person
+    receiver: dict[str, Any] | None = None
 
 
 def trial_seed(base: int, category: str, instance: int, trial: int) -> int:
@@ -414,11 +424,18 @@ def run_physical(spec: TrialSpec, record: Path | None = None) -> PhysicalResult:
 
     opts = spec.options
     grounder = opts.grounder
+    sim = SimConfig(objects_dir=opts.objects_dir)
+    receiver = None
+    if opts.receivers == "random":
+        from executive.sim.receivers import draw_receiver, receiver_config
+
+        receiver = draw_receiver(spec.seed)
+        sim = sim.model_copy(update={"person": receiver_config(sim.person, receiver)})
     cfg = SessionConfig(object=spec.category, instance=spec.instance, seed=spec.seed,
                         grounder=grounder,  # type: ignore[arg-type]
                         grasps=opts.grasps,  # type: ignore[arg-type]
-                        selection="A3", vlm=VLMConfig(**opts.vlm),
-                        sim=SimConfig(objects_dir=opts.objects_dir), tree=opts.tree_config())
+                        selection="A3", vlm=VLMConfig(**opts.vlm), sim=sim,
+                        tree=opts.tree_config())
     t0 = time.perf_counter()
     result = run_simulated(cfg, record=record)
     facts = result.facts
@@ -432,7 +449,8 @@ def run_physical(spec: TrialSpec, record: Path | None = None) -> PhysicalResult:
                           success=result.outcome == "success" and held, outcome=result.outcome,
                           reason=result.reason, dropped=bool(dropped), sim_s=result.sim_time,
                           wall_s=time.perf_counter() - t0, digest=result.digest,
-                          criteria=asdict(criteria))
+                          criteria=asdict(criteria),
+                          receiver=None if receiver is None else receiver.to_json())
 
 
 def _criteria(spec: TrialSpec, result: Any) -> Any:
@@ -606,7 +624,9 @@ def results_from_log(log: ResultsLog, order: Sequence[BenchJob] = ()
 
 # What a trial's result depends on besides its key (category, instance, trial and seed): a
 # resumed campaign must have been run with the same
-_IDENTITY = ("grounder", "grasps", "objects_dir", "grid", "vlm")
+_IDENTITY = ("grounder", "grasps", "objects_dir", "grid", "vlm", "receivers")
+# what a header from before an option existed ran with
+_IDENTITY_BEFORE = {"receivers": "fixed"}
 def _switches_of(config: dict[str, Any]) -> dict[str, bool]:
     """The tree switches a results file's header says it ran with: as recorded, or (from
     before they were recorded) the old defaults and its ``tree`` list."""
@@ -629,7 +649,7 @@ def check_resumable(options: AblationOptions, config: dict[str, Any]) -> None:
     """
     mine = config_json(options)
     for name in _IDENTITY:
-        theirs = config.get(name)
+        theirs = config.get(name, _IDENTITY_BEFORE.get(name))
         if mine.get(name) != theirs:
             raise AblationError(f"the results were run with {name} {theirs!r}, not "
                                 f"{mine.get(name)!r}")

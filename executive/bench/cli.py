@@ -222,6 +222,10 @@ def ablation(
     physical: Annotated[int, typer.Option(
         min=0, help="trials per category and instance also carried out as whole A3 handover "
                     "sessions in pybullet (0: none)")] = 1,
+    receivers: Annotated[str, typer.Option(
+        help="fixed (the simulated person as configured) | random (each physical session's "
+             "receiver drawn from its seed: height 1.50-1.95 m, standing or seated, where "
+             "across the table; recorded per session)")] = "fixed",
     workers: Annotated[int | None, typer.Option(
         min=1, help="parallel worker processes (default: the number of cores)")] = None,
     seed: Annotated[int, typer.Option(min=0, max=2**31 - 1, help="base seed")] = 0,
@@ -294,7 +298,8 @@ def ablation(
             categories=tuple(c.strip() for c in categories.split(",") if c.strip())
             if categories else None,
             workers=workers or os.cpu_count() or 1, seed=seed, vlm=vlm,
-            tree=tuple(t.strip() for t in tree.split(",") if t.strip()) if tree else ())
+            tree=tuple(t.strip() for t in tree.split(",") if t.strip()) if tree else (),
+            receivers=receivers)
         specs = plan(options)
     except (AblationError, ObjectSetError) as exc:
         raise typer.BadParameter(str(exc)) from None

@@ -74,7 +74,8 @@ class SimulatedPerson:
         self.client = client
         self.config = config
         cfg = config
-        self.shoulder = np.array([cfg.standoff - 0.07, 0.18, table_top + cfg.shoulder_height])
+        self.shoulder = np.array([cfg.standoff - 0.07, cfg.lateral + 0.18,
+                                  table_top + cfg.shoulder_height])
         self.state = PersonState.ABSENT if cfg.behaviour == "absent" else PersonState.WAITING
         self._probe: ObjectProbe | None = None
         self._grip_cid: int | None = None
@@ -94,7 +95,7 @@ class SimulatedPerson:
         if self.state is PersonState.ABSENT:
             self.hand = -1
             return
-        torso_c = np.array([cfg.standoff, 0.0, table_top + cfg.shoulder_height - 0.25])
+        torso_c = np.array([cfg.standoff, cfg.lateral, table_top + cfg.shoulder_height - 0.25])
         torso = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.11, 0.2, 0.33],
                                        physicsClientId=client)
         torso_v = p.createVisualShape(p.GEOM_BOX, halfExtents=[0.11, 0.2, 0.33],
