@@ -64,4 +64,10 @@ class ComputeHandoverPose(AsyncLeaf):
             self.feedback_message += f"; far end dipped {dip:.0f} deg for its weight"
         if not target.details.get("twist_limited", True):
             self.feedback_message += "; the weight's twist in the fingers not limited"
+        relaxed = target.details.get("relaxed", "none")
+        if relaxed != "none":
+            self.feedback_message += f"; relaxed: {relaxed}"
+            nearer = float(target.details.get("nearer_m", 0.0))
+            if nearer:
+                self.feedback_message += f" ({nearer:.2f} m nearer the robot)"
         return Status.SUCCESS

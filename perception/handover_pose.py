@@ -35,12 +35,17 @@ still slipped; dipped 30 degrees with the closing axis vertical it was handed ov
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from perception.ergonomics import ArmModelOptions, best_feasible_posture, evaluate_postures
+from perception.ergonomics import (
+    ArmModelOptions,
+    PostureGrid,
+    best_feasible_posture,
+    evaluate_postures,
+)
 from perception.exceptions import NoFeasibleHandoverError
 from perception.types import GRAVITY, FloatArray, HandoverTarget, HumanKeypoints
 
@@ -56,6 +61,10 @@ class HandoverPoseOptions:
     roll_tie: float = 0.1  # approach alignments (cosines) this close leave the same room
     max_twist_torque: float = 0.25  # weight torque about the closing axis, N m (calibration.md)
     dips_deg: tuple[float, ...] = (30.0,)  # far-end dips tried first for a heavy lever, deg
+    # the last relaxation: the cheapest postures' hand points moved this far towards the
+    # robot (the person leans in), each over this many postures
+    nearer_m: tuple[float, ...] = (0.05, 0.10, 0.15)
+    nearer_checks: int = 40
     arm: ArmModelOptions = ArmModelOptions()
 
     def __post_init__(self) -> None:
@@ -68,6 +77,10 @@ class HandoverPoseOptions:
                              f"{self.max_twist_torque!r}")
         if not all(np.isfinite(d) and 0.0 < d < 90.0 for d in self.dips_deg):
             raise ValueError(f"dips_deg must lie in (0, 90) deg, got {self.dips_deg!r}")
+        if not all(np.isfinite(d) and 0.0 < d <= 0.5 for d in self.nearer_m):
+            raise ValueError(f"nearer_m must lie in (0, 0.5] m, got {self.nearer_m!r}")
+        if self.nearer_checks < 1:
+            raise ValueError("nearer_checks must be >= 1")
 
 
 def _unit(v: FloatArray, what: str) -> FloatArray:
@@ -200,7 +213,8 @@ def compute_handover_target(
             if hand[2] < floor or float((hand - shoulder) @ grid.u) < opts.body_clearance:
                 return False
             d = handover_direction(keypoints, hand, dip)
-            for R in tool_orientations(v_tool, d, opts.n_rolls, twist_com, opts.roll_tie):
+            orientations = tool_orientations(v_tool, d, opts.n_rolls, twist_com, opts.roll_tie)
+            for R in orientations:
                 lever = closing_axis_lever(R, com_tool)
                 if lever > limit:
                     continue
@@ -210,25 +224,40 @@ def compute_handover_target(
                 q = reach_once(T)
                 if q is not None:
                     found.update(T=T, q=q, alignment=float(R[:, 2] @ d), lever=lever, dip=dip,
-                                 limited=bool(np.isfinite(limit)) or not heavy)
+                                 limited=bool(np.isfinite(limit)) or not heavy,
+                                 best_alignment=float(orientations[0][:, 2] @ d))
                     return True
             return False
         return feasible
 
     # a pass per (dip, twist limit), each over the postures by cost: holding the object
-    # comes before the person's effort
-    for k, (dip, limit) in enumerate(passes):
+    # comes before the person's effort; then the cheapest postures with the hand nearer the
+    # robot
+    attempts = [(grid, dip, limit, opts.max_checks, 0.0) for dip, limit in passes]
+    attempts += [(_shifted(grid, shift), 0.0, np.inf, opts.nearer_checks, shift)
+                 for shift in opts.nearer_m]
+    errors: list[str] = []
+    idx, used, nearer = -1, grid, 0.0
+    for attempt in attempts:
+        used, dip, limit, checks, nearer = attempt
         try:
-            idx = best_feasible_posture(grid, feasible_with(dip, limit),
-                                        max_checks=opts.max_checks)
+            idx = best_feasible_posture(used, feasible_with(dip, limit), max_checks=checks)
             break
-        except NoFeasibleHandoverError:
-            if k == len(passes) - 1:
-                raise
+        except NoFeasibleHandoverError as exc:
+            errors.append(str(exc))
+    else:
+        raise NoFeasibleHandoverError(errors[0] + f"; nor with the hand up to "
+                                      f"{max(opts.nearer_m):.2f} m nearer the robot")
     if "T" not in found:  # pragma: no cover - best_feasible_posture raises first
         raise NoFeasibleHandoverError("no feasible posture")
+    relaxed = [name for name, on in (
+        ("posture", idx != int(np.argmin(used.cost))),
+        ("roll", float(found["alignment"]) < float(found["best_alignment"])  # type: ignore[arg-type]
+         - opts.roll_tie),
+        ("twist", not found["limited"]),
+        ("nearer", nearer > 0.0)) if on]
     return HandoverTarget(
-        hand_point=grid.hand_points[idx].copy(),
+        hand_point=used.hand_points[idx].copy(),
         T_world_tool=np.asarray(found["T"]),
         q_robot=np.asarray(found["q"]),
         posture=(float(grid.theta1[idx]), float(grid.theta2[idx])),
@@ -239,5 +268,15 @@ def compute_handover_target(
             "twist_limited": bool(found["limited"]),
             "dip_deg": float(found["dip"]),  # type: ignore[arg-type]
             "unconstrained_cost": float(grid.cost.min()),
+            # what was given up against the ergonomic optimum, in the order it is given up
+            "relaxed": ", ".join(relaxed) or "none",
+            "nearer_m": nearer,
+            "ik_queries": float(len(answers)),  # distinct poses IK was asked for
         },
     )
+
+
+def _shifted(grid: PostureGrid, shift: float) -> PostureGrid:
+    """``grid`` with every hand point ``shift`` metres further along the task plane's axis
+    towards the robot (the person leans in); the costs are the postures' own."""
+    return replace(grid, hand_points=grid.hand_points + shift * grid.u)

@@ -233,4 +233,4 @@ class HandoverTarget:
     q_robot: FloatArray
     posture: tuple[float, float]
     cost: float
-    details: dict[str, float] = field(default_factory=dict)
+    details: dict[str, float | str] = field(default_factory=dict)

@@ -175,3 +175,29 @@ def test_each_distinct_pose_is_asked_of_the_ik_once_over_every_pass():
     with pytest.raises(NoFeasibleHandoverError):
         compute_handover_target(PERSON, np.zeros(3), c_h, c_r, reach, 0.0, points, mass=0.9)
     assert asked and len(asked) == len(set(asked))
+
+
+def test_with_no_posture_servable_the_hand_comes_nearer_the_robot():
+    """A robot that cannot reach any posture's hand point serves the cheapest postures moved
+    towards it (the person leans in), and says so."""
+    from perception.ergonomics import evaluate_postures
+
+    c_h, c_r = np.array([0.06, 0, 0.03]), np.array([0.0, 0, 0.03])
+    grid = evaluate_postures(PERSON, np.zeros(3), HandoverPoseOptions().arm)
+    x_min = float(grid.hand_points[:, 0].min())  # the robot is at -x from the person
+
+    def short_of_every_posture(T):
+        return np.zeros(7) if (T[:3, :3] @ c_h + T[:3, 3])[0] < x_min - 0.01 else None
+
+    plain = compute_handover_target(PERSON, np.zeros(3), c_h, c_r,
+                                    lambda T: np.zeros(7), 0.0)
+    assert plain.details["relaxed"] == "none" and plain.details["nearer_m"] == 0
+    with pytest.raises(NoFeasibleHandoverError, match="nearer the robot"):
+        compute_handover_target(PERSON, np.zeros(3), c_h, c_r, short_of_every_posture, 0.0,
+                                options=HandoverPoseOptions(nearer_m=(0.005,)))
+    opts = HandoverPoseOptions(nearer_m=(0.005, 0.5))
+    target = compute_handover_target(PERSON, np.zeros(3), c_h, c_r, short_of_every_posture,
+                                     0.0, options=opts)
+    assert "nearer" in str(target.details["relaxed"]) and target.details["nearer_m"] == 0.5
+    assert target.hand_point[0] < x_min - 0.01
+    assert target.details["ik_queries"] > 0
