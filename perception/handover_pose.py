@@ -65,6 +65,11 @@ class HandoverPoseOptions:
     # robot (the person leans in), each over this many postures
     nearer_m: tuple[float, ...] = (0.05, 0.10, 0.15)
     nearer_checks: int = 40
+    # distinct tool poses asked of IK over the whole search, and how many of them are kept for
+    # the nearer hand points (shared evenly between them): a failed IK query costs 10-20 ms,
+    # so this bounds the search to about a second where nothing can be served
+    max_ik: int = 60
+    nearer_ik: int = 21
     arm: ArmModelOptions = ArmModelOptions()
 
     def __post_init__(self) -> None:
@@ -81,6 +86,9 @@ class HandoverPoseOptions:
             raise ValueError(f"nearer_m must lie in (0, 0.5] m, got {self.nearer_m!r}")
         if self.nearer_checks < 1:
             raise ValueError("nearer_checks must be >= 1")
+        if not 0 <= self.nearer_ik < self.max_ik:
+            raise ValueError(f"need 0 <= nearer_ik < max_ik, got {self.nearer_ik!r} and "
+                             f"{self.max_ik!r}")
 
 
 def _unit(v: FloatArray, what: str) -> FloatArray:
@@ -119,7 +127,13 @@ def tool_orientations(
     best alignment come first, least `closing_axis_lever` first."""
     v = _unit(v_tool, "object direction in the tool frame")
     d = _unit(direction, "handover direction")
-    base, _ = Rotation.align_vectors(d[None, :], v[None, :])
+    if float(v @ d) < -1.0 + 1e-9:  # opposite: align_vectors' rotation is arbitrary there
+        perp = np.cross(v, [1.0, 0.0, 0.0])
+        if np.linalg.norm(perp) < 1e-6:
+            perp = np.cross(v, [0.0, 1.0, 0.0])
+        base = Rotation.from_rotvec(np.pi * perp / np.linalg.norm(perp))
+    else:
+        base, _ = Rotation.align_vectors(d[None, :], v[None, :])
     out = []
     for k in range(n_rolls):
         roll = Rotation.from_rotvec(d * (2 * np.pi * k / n_rolls))
@@ -201,10 +215,13 @@ def compute_handover_target(
     twist_com = com_tool if heavy else None
     # the unlimited passes meet again every pose the limited ones tried: IK is the cost
     answers: dict[bytes, FloatArray | None] = {}
+    ik_limit = [opts.max_ik - opts.nearer_ik]  # raised to max_ik for the nearer hand points
 
     def reach_once(T: FloatArray) -> FloatArray | None:
         key = np.ascontiguousarray(T, dtype=float).tobytes()
         if key not in answers:
+            if len(answers) >= ik_limit[0]:
+                raise _OutOfBudget
             answers[key] = reach(T)
         return answers[key]
 
@@ -233,25 +250,41 @@ def compute_handover_target(
     # a pass per (dip, twist limit), each over the postures by cost: holding the object
     # comes before the person's effort; then the cheapest postures with the hand nearer the
     # robot
-    attempts = [(grid, dip, limit, opts.max_checks, 0.0) for dip, limit in passes]
-    attempts += [(_shifted(grid, shift), 0.0, np.inf, opts.nearer_checks, shift)
-                 for shift in opts.nearer_m]
+    # postures whose hand is below the floor or behind the body are never asked about: they
+    # would spend the budget of checks on places no tool pose is tried at
+    servable = _servable(grid, floor, shoulder, opts.body_clearance)
+    attempts = [(servable, dip, limit, opts.max_checks, 0.0) for dip, limit in passes]
+    attempts += [(_servable(_shifted(grid, shift), floor, shoulder, opts.body_clearance),
+                  0.0, np.inf, opts.nearer_checks, shift) for shift in opts.nearer_m]
     errors: list[str] = []
     idx, used, nearer = -1, grid, 0.0
+    out_of_budget = False
     for attempt in attempts:
         used, dip, limit, checks, nearer = attempt
+        if nearer:
+            share = opts.nearer_ik // len(opts.nearer_m)
+            ik_limit[0] = min(opts.max_ik, len(answers) + share)
+        elif out_of_budget:
+            continue
+        if not len(used.cost):
+            errors.append(f"no posture puts the hand {opts.table_clearance:.2f} m above the "
+                          f"table and {opts.body_clearance:.2f} m in front of the shoulder")
+            continue
         try:
             idx = best_feasible_posture(used, feasible_with(dip, limit), max_checks=checks)
             break
         except NoFeasibleHandoverError as exc:
             errors.append(str(exc))
+        except _OutOfBudget:
+            out_of_budget = True
+            errors.append(f"no feasible hand point within {ik_limit[0]} IK queries")
     else:
         raise NoFeasibleHandoverError(errors[0] + f"; nor with the hand up to "
                                       f"{max(opts.nearer_m):.2f} m nearer the robot")
     if "T" not in found:  # pragma: no cover - best_feasible_posture raises first
         raise NoFeasibleHandoverError("no feasible posture")
     relaxed = [name for name, on in (
-        ("posture", idx != int(np.argmin(used.cost))),
+        ("posture", float(used.cost[idx]) > float(grid.cost.min())),
         ("roll", float(found["alignment"]) < float(found["best_alignment"])  # type: ignore[arg-type]
          - opts.roll_tie),
         ("twist", not found["limited"]),
@@ -260,8 +293,8 @@ def compute_handover_target(
         hand_point=used.hand_points[idx].copy(),
         T_world_tool=np.asarray(found["T"]),
         q_robot=np.asarray(found["q"]),
-        posture=(float(grid.theta1[idx]), float(grid.theta2[idx])),
-        cost=float(grid.cost[idx]),
+        posture=(float(used.theta1[idx]), float(used.theta2[idx])),
+        cost=float(used.cost[idx]),
         details={
             "approach_alignment": float(found["alignment"]),  # type: ignore[arg-type]
             "closing_axis_lever_m": float(found["lever"]),  # type: ignore[arg-type]
@@ -274,6 +307,22 @@ def compute_handover_target(
             "ik_queries": float(len(answers)),  # distinct poses IK was asked for
         },
     )
+
+
+class _OutOfBudget(Exception):
+    """The search asked IK for as many distinct poses as it may."""
+
+
+def _servable(grid: PostureGrid, floor: float, shoulder: FloatArray,
+              body_clearance: float) -> PostureGrid:
+    """The postures of ``grid`` whose hand is at least at ``floor`` (world z, m) and
+    ``body_clearance`` (m) in front of the shoulder along the task plane, in grid order."""
+    keep = ((grid.hand_points[:, 2] >= floor)
+            & ((grid.hand_points - shoulder) @ grid.u >= body_clearance))
+    return replace(grid, theta1=grid.theta1[keep], theta2=grid.theta2[keep],
+                   torque_cost=grid.torque_cost[keep],
+                   displacement_cost=grid.displacement_cost[keep], cost=grid.cost[keep],
+                   hand_points=grid.hand_points[keep], elbow_points=grid.elbow_points[keep])
 
 
 def _shifted(grid: PostureGrid, shift: float) -> PostureGrid:

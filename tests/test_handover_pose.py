@@ -38,6 +38,16 @@ def test_orientations_map_the_object_axis_onto_the_direction(v, yaw, n):
     assert all(a >= b - 1e-12 for a, b in zip(align, align[1:], strict=False))
 
 
+@pytest.mark.parametrize("v", [[-1.0, 0.0, 1e-161], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+def test_an_object_axis_opposite_the_direction_is_turned_onto_it(v):
+    """Rotation.align_vectors gives an arbitrary rotation for opposite vectors (found by the
+    property test above)."""
+    d = np.array([1.0, 0.0, 0.0]) if v[0] else np.array([0.0, 1.0, 0.0])
+    for R in tool_orientations(np.asarray(v), d, 4):
+        assert np.allclose(R @ unit(v), d, atol=1e-9)
+        assert np.allclose(R @ R.T, np.eye(3), atol=1e-9) and np.linalg.det(R) > 0
+
+
 def test_tool_pose_puts_the_human_region_at_the_hand():
     R = tool_orientations(np.array([0.1, 0, 0.02]), np.array([1.0, 0, 0]), 4)[0]
     c_h = np.array([0.05, 0.0, 0.01])
@@ -172,9 +182,13 @@ def test_each_distinct_pose_is_asked_of_the_ik_once_over_every_pass():
         asked.append(np.asarray(T, float).tobytes())
         return None
 
-    with pytest.raises(NoFeasibleHandoverError):
+    with pytest.raises(NoFeasibleHandoverError, match="within 39 IK queries"):
         compute_handover_target(PERSON, np.zeros(3), c_h, c_r, reach, 0.0, points, mass=0.9)
     assert asked and len(asked) == len(set(asked))
+    # bounded: the passes stop at max_ik - nearer_ik, the nearer hand points take the rest
+    assert len(asked) <= HandoverPoseOptions().max_ik
+    with pytest.raises(ValueError, match="nearer_ik < max_ik"):
+        HandoverPoseOptions(max_ik=10, nearer_ik=10)
 
 
 def test_with_no_posture_servable_the_hand_comes_nearer_the_robot():
