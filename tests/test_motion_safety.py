@@ -102,3 +102,20 @@ def test_the_arm_stops_smoothly_when_the_person_walks_away() -> None:
     assert s is not None
     fd = _tool_speeds_from_joints(s)
     assert np.abs(np.diff(fd)).max() < 0.05
+
+
+@pytest.mark.integration
+def test_an_object_on_the_table_is_no_part_of_the_arm_for_the_speed_limit() -> None:
+    """The bottle's second instance stands 0.25 m from the waiting hand while the arm, over
+    0.5 m from the person, comes for it at up to 0.25 m/s: no speed violation. The monitor
+    used to count the object as part of the arm from the start, so that was one."""
+    from executive.bench.ablation import trial_seed
+    from executive.config import SessionConfig
+    from executive.sim.session import run_simulated
+
+    seed = trial_seed(0, "bottle", 1, 0)
+    result = run_simulated(SessionConfig(object="bottle", instance=1, seed=seed,
+                                         grounder="geometric", selection="A3"))
+    assert result.safety is not None
+    assert not [v for v in result.safety.violations if v.kind == "speed"], \
+        result.safety.violations

@@ -372,8 +372,10 @@ class PyBulletPlatform(Platform):
         speed = float(np.linalg.norm(ls[6]))
         self.peak_tool_speed = max(self.peak_tool_speed, speed)
         reach = self.monitor.limits.radius + 0.1
-        # the object counts as part of the arm until the person holds it
-        bodies = [self.robot] if self.person.holds() else [self.robot, self.object.body_id]
+        # the object counts as part of the arm while the fingers touch it and the person does
+        # not hold it: not while it stands on the table before the pick, nor once it fell
+        carried = not self.person.holds() and self.finger_contacts() > 0
+        bodies = [self.robot, self.object.body_id] if carried else [self.robot]
         d_any = d_body = np.inf
         for name, part in self.person.parts.items():
             for b in bodies:
