@@ -58,18 +58,26 @@ class ExecuteGrasp(HandoverLeaf):
             lift = plan.lift
             q = self.platform.joint_positions()
             if np.abs(q - plan.lift.positions[0]).max() > self.replan_tolerance:
-                opts = GraspPlanOptions(velocity_scale=self.config.tree.speed_scale)
-                lift = plan_lift(self.robot, q, self.scene, opts, speed_limit=self.zone)
+                lift = plan_lift(self.robot, q, self.scene, self._plan_options(),
+                                 speed_limit=self.zone)
             self._lift = lift
             self.platform.execute(lift)
         else:
             self.platform.execute(getattr(plan, phase))
         self._t0 = self.platform.motion_time()
 
+    def _plan_options(self) -> GraspPlanOptions:
+        """The options of the moves planned here, from where the arm is."""
+        return GraspPlanOptions(velocity_scale=self.config.tree.speed_scale)
+
+    def _gripper_done(self, elapsed: float) -> bool:
+        """An opening or closing begun ``elapsed`` s ago has stopped (or run out of time)."""
+        return elapsed > 0.3 and not self.platform.gripper_state().moving or elapsed > 2.0
+
     def _finished(self, phase: str) -> bool:
         elapsed = self.platform.motion_time() - self._t0
         if phase in ("open", "close"):
-            return elapsed > 0.3 and not self.platform.gripper_state().moving or elapsed > 2.0
+            return self._gripper_done(elapsed)
         traj = self._lift if phase == "lift" and self._lift is not None \
             else getattr(self.bb.grasp_plan, phase)
         limit = traj.duration + self.config.tree.tracking_margin
@@ -115,11 +123,10 @@ class ExecuteGrasp(HandoverLeaf):
         """Move the object the unfinished lift holds back down to where it was taken
         (RUNNING), or fail with the fingers closed when that cannot be planned."""
         self.platform.stop()
-        opts = GraspPlanOptions(velocity_scale=self.config.tree.speed_scale)
         try:
             setdown = plan_setdown(self.robot, self.platform.joint_positions(),
-                                   self.bb.grasp_plan.T_world_grasp, self.scene, opts,
-                                   speed_limit=self.zone)
+                                   self.bb.grasp_plan.T_world_grasp, self.scene,
+                                   self._plan_options(), speed_limit=self.zone)
         except MotionError as exc:
             return self.fail(f"{failed}; no set-down ({exc}): the fingers stay closed")
         self._setdown, self._blocked = setdown, failed
@@ -142,8 +149,7 @@ class ExecuteGrasp(HandoverLeaf):
                                  f"{limit:.1f} s: the fingers stay closed")
             self.feedback_message = "setting the object down where it was taken"
             return Status.RUNNING
-        elapsed = now - self._t0
-        if elapsed > 0.3 and not self.platform.gripper_state().moving or elapsed > 2.0:
+        if self._gripper_done(now - self._t0):
             self._opening = False
             return self._start_backout(f"{self._blocked}; set the object down where it was "
                                        "taken", missed=None)
@@ -158,10 +164,9 @@ class ExecuteGrasp(HandoverLeaf):
             before = self.bb.missed_grasps if self.bb.exists("missed_grasps") else ()
             self.bb.missed_grasps = (*before, MissedGrasp.seen(
                 self.bb.grasp_plan.T_world_grasp, self.bb.observation.cloud_world, missed))
-        opts = GraspPlanOptions(velocity_scale=self.config.tree.speed_scale)
         try:
-            backout = plan_backout(self.robot, self.platform.joint_positions(), self.scene, opts,
-                                   speed_limit=self.zone)
+            backout = plan_backout(self.robot, self.platform.joint_positions(), self.scene,
+                                   self._plan_options(), speed_limit=self.zone)
         except MotionError as exc:
             return self.fail(f"{blocked}; no back-out: {exc}")
         self._backout, self._blocked = backout, blocked

@@ -189,13 +189,27 @@ def plan_lift(
     """
     opts = options or GraspPlanOptions()
     T_now = model.fk(q_now)
-    path = cartesian_line(model, q_now, T_now, _lift_pose(T_now, opts.lift_height),
-                          opts.line_steps)
+    return _line_holding(model, q_now, T_now, _lift_pose(T_now, opts.lift_height), scene,
+                         opts, speed_limit, "the lift")
+
+
+def _line_holding(model: RobotModel, q_now: FloatArray, T_now: FloatArray,
+                  T_goal: FloatArray, scene: CollisionScene, opts: GraspPlanOptions,
+                  speed_limit: ToolSpeedLimit | None, what: str) -> JointTrajectory:
+    """A straight tool line from ``T_now`` (the tool at ``q_now``) to ``T_goal`` (world
+    frame) at the approach's speed, checked as a lift is: with the scene's `TARGET` in the
+    gripper at ``T_now``, the held object and the fingers against the table left out."""
+    path = cartesian_line(model, q_now, T_now, np.asarray(T_goal, float), opts.line_steps)
     if TARGET in scene.obstacles:
         with scene.carrying(TARGET, T_now):
-            scene.check_path(path, "the lift", ignore=_LIFT_IGNORE)
+            scene.check_path(path, what, ignore=_LIFT_IGNORE)
     else:
-        scene.check_path(path, "the lift", ignore=_LIFT_IGNORE)
+        scene.check_path(path, what, ignore=_LIFT_IGNORE)
+    return _approach_timed(model, path, opts, speed_limit)
+
+
+def _approach_timed(model: RobotModel, path: FloatArray, opts: GraspPlanOptions,
+                    speed_limit: ToolSpeedLimit | None) -> JointTrajectory:
     return time_optimal(path, model.v_max, model.a_max,
                         TrajectoryOptions(velocity_scale=opts.approach_velocity_scale),
                         speed_limit=speed_limit)
@@ -237,9 +251,7 @@ def plan_backout(
             errors.append(f"{fraction * opts.pre_grasp_distance:.3f} m: {exc}")
             continue
         scene.check_path(path, "the back-out", ignore=_APPROACH_IGNORE)
-        return time_optimal(path, model.v_max, model.a_max,
-                            TrajectoryOptions(velocity_scale=opts.approach_velocity_scale),
-                            speed_limit=speed_limit)
+        return _approach_timed(model, path, opts, speed_limit)
     raise PlanningError("no straight back-out: " + "; ".join(errors))
 
 
@@ -264,18 +276,8 @@ def plan_setdown(
     CollisionError
         When it collides (the message names the pair).
     """
-    opts = options or GraspPlanOptions()
-    T_now = model.fk(q_now)
-    path = cartesian_line(model, q_now, T_now, np.asarray(T_world_grasp, float),
-                          opts.line_steps)
-    if TARGET in scene.obstacles:
-        with scene.carrying(TARGET, T_now):
-            scene.check_path(path, "the set-down", ignore=_LIFT_IGNORE)
-    else:
-        scene.check_path(path, "the set-down", ignore=_LIFT_IGNORE)
-    return time_optimal(path, model.v_max, model.a_max,
-                        TrajectoryOptions(velocity_scale=opts.approach_velocity_scale),
-                        speed_limit=speed_limit)
+    return _line_holding(model, q_now, model.fk(q_now), T_world_grasp, scene,
+                         options or GraspPlanOptions(), speed_limit, "the set-down")
 
 
 def plan_carry(
