@@ -269,6 +269,13 @@ def recorded_switches(header: dict[str, Any]) -> dict[str, bool]:
     return {**tree_switches(TreeConfig()), **SWITCHES_BEFORE}
 
 
+def switches_differing(mine: dict[str, bool], theirs: dict[str, bool]) -> str:
+    """The switches ``theirs`` (a results file's) has otherwise than ``mine``, as they were
+    there ("lean_grasps off, widen_ranking off"); "" when they agree."""
+    return ", ".join(f"{n} {'on' if theirs.get(n) else 'off'}"
+                     for n in sorted(n for n, v in mine.items() if theirs.get(n) != v))
+
+
 class SessionConfig(_Model):
     object: str = "mug"
     instance: int = Field(0, ge=0)

@@ -653,11 +653,11 @@ def check_resumable(options: AblationOptions, config: dict[str, Any]) -> None:
         if mine.get(name) != theirs:
             raise AblationError(f"the results were run with {name} {theirs!r}, not "
                                 f"{mine.get(name)!r}")
-    theirs_on = _switches_of(config)
-    differ = sorted(n for n, v in _switches_of(mine).items() if theirs_on.get(n) != v)
+    from executive.config import switches_differing
+
+    differ = switches_differing(_switches_of(mine), _switches_of(config))
     if differ:
-        raise AblationError("the results were run with other tree switches: " + ", ".join(
-            f"{n} {'on' if theirs_on.get(n) else 'off'}" for n in differ))
+        raise AblationError(f"the results were run with other tree switches: {differ}")
 
 
 def options_from_config(config: dict[str, Any]) -> AblationOptions:

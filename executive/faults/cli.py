@@ -146,20 +146,23 @@ def faults(
                                                    if c.strip()]
     scenes = _scenes(category_list, objects, instances or 1)
     objects_dir = "" if objects is None else str(objects.resolve())
-    from executive.config import TreeConfig, recorded_switches, tree_switches
+    from executive.config import (
+        TreeConfig,
+        recorded_switches,
+        switches_differing,
+        tree_switches,
+    )
 
     switches = tree_switches(TreeConfig())
     config = {"kinds": names, "seeds": seeds or 5, "categories": category_list,
               "objects_dir": objects_dir or None, "instances": instances or 1,
               "timeout": timeout, "backend": backend, "tree_switches": switches}
     if log is not None:  # episodes of two trees would be mixed in one table
-        theirs = recorded_switches(log.headers[-1].get("config") or {})
-        differ = sorted(n for n, v in switches.items() if theirs.get(n) != v)
+        differ = switches_differing(switches,
+                                    recorded_switches(log.headers[-1].get("config") or {}))
         if differ:
-            raise typer.BadParameter(
-                "the campaign was run with other tree switches: " + ", ".join(
-                    f"{n} {'on' if theirs.get(n) else 'off'}" for n in differ)
-                + "; start a new results file", param_hint="--resume")
+            raise typer.BadParameter(f"the campaign was run with other tree switches: {differ}"
+                                     "; start a new results file", param_hint="--resume")
     _campaign(names, seeds or 5, scenes, objects_dir, config, workers, timeout, backend,
               ray_address, ray_memory, max_retries, shared_dir, path, log, json_path, report)
 

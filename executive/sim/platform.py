@@ -257,50 +257,47 @@ class PyBulletPlatform(Platform):
             p.stepSimulation(physicsClientId=self.client)
             self._t += self.config.time_step
             self._wrench_noise = self._noise_rng.normal(0.0, self.config.wrench_noise, 3)
-            self._measure()
-            if not self._table_resists_rolling and self._lifted():
-                p.changeDynamics(self.table, -1, rollingFriction=ROLLING_AFTER_LIFT,
-                                 physicsClientId=self.client)
-                self._table_resists_rolling = True
-            self._track_carry()
+            fingers = self.finger_contacts()  # read once: the monitor and the carry share it
+            self._measure(fingers)
+            lifted: bool | None = None  # asked only while it matters, at most once a step
+            if not self._table_resists_rolling:
+                lifted = self._lifted()
+                if lifted:
+                    p.changeDynamics(self.table, -1, rollingFriction=ROLLING_AFTER_LIFT,
+                                     physicsClientId=self.client)
+                    self._table_resists_rolling = True
+            self._track_carry(fingers, lifted)
             for hook in self._step_hooks:
                 hook()
 
-    def _com_in_tool(self) -> FloatArray:
-        c = self.client
-        tool = p.getLinkState(self.robot, self._tool_link, physicsClientId=c)
-        com = p.getBasePositionAndOrientation(self.object.body_id, physicsClientId=c)
-        T_tool_world = p.invertTransform(tool[4], tool[5])
-        return np.array(p.multiplyTransforms(*T_tool_world, com[0], com[1])[0])
-
-    def _tool_in_object(self) -> FloatArray:
-        """T_object_tool: the tool's pose in the object's base frame, (4, 4)."""
+    def _object_in_tool(self) -> FloatArray:
+        """T_tool_object: the object's base frame (its base link's centre of mass) in the
+        tool frame, (4, 4)."""
         tool = p.getLinkState(self.robot, self._tool_link, physicsClientId=self.client)
-        T_world_tool = np.eye(4)
-        T_world_tool[:3, :3] = np.reshape(p.getMatrixFromQuaternion(tool[5]), (3, 3))
-        T_world_tool[:3, 3] = tool[4]
-        return np.linalg.inv(self.object_pose()) @ T_world_tool
+        return np.linalg.inv(_pose_matrix(tool[4], tool[5])) @ self.object_pose()
 
-    def _track_carry(self) -> None:
+    def _track_carry(self, fingers: int, lifted: bool | None) -> None:
         """Ground truth for a carry's stability (read only: nothing in the world changes):
         from the end of a lift (both fingers on the object, off the table) until a person
         holds it, how far its centre of mass moves in the tool frame, and whether the
-        fingers lose it."""
+        fingers lose it. ``fingers`` touch the object now; ``lifted`` is `_lifted` when this
+        step already asked it."""
         if self._carry_ref is None:
-            if (not self.person.holds() and self.finger_contacts() == len(self._finger_links)
-                    and self._lifted()):
-                self._carry_ref = self._com_in_tool()
-                self._carry_grasp = self._tool_in_object()
+            if (not self.person.holds() and fingers == len(self._finger_links)
+                    and (self._lifted() if lifted is None else lifted)):
+                T_tool_object = self._object_in_tool()
+                self._carry_ref = T_tool_object[:3, 3]
+                self._carry_grasp = np.asarray(np.linalg.inv(T_tool_object), dtype=np.float64)
                 self._carry_slip = self._carry_slip or 0.0
                 self._carry_lost = bool(self._carry_lost)
             return
         if self.person.holds():
             self._carry_ref = None  # handed over: the carry is done
             return
-        if self.finger_contacts() == 0:
+        if fingers == 0:
             self._carry_ref, self._carry_lost = None, True
             return
-        slip = float(np.linalg.norm(self._com_in_tool() - self._carry_ref))
+        slip = float(np.linalg.norm(self._object_in_tool()[:3, 3] - self._carry_ref))
         self._carry_slip = max(self._carry_slip or 0.0, slip)
 
     def add_step_hook(self, hook: Callable[[], None]) -> None:
@@ -338,12 +335,8 @@ class PyBulletPlatform(Platform):
 
     def object_pose(self) -> FloatArray:
         """T_world_object: the object's base frame in the world, (4, 4)."""
-        pos, quat = p.getBasePositionAndOrientation(self.object.body_id,
-                                                    physicsClientId=self.client)
-        T = np.eye(4)
-        T[:3, :3] = np.reshape(p.getMatrixFromQuaternion(quat), (3, 3))
-        T[:3, 3] = pos
-        return T
+        return _pose_matrix(*p.getBasePositionAndOrientation(self.object.body_id,
+                                                             physicsClientId=self.client))
 
     def object_bounds(self) -> tuple[FloatArray, FloatArray]:
         """World-frame axis-aligned bounds (low, high corners, m) of the whole object."""
@@ -364,8 +357,9 @@ class PyBulletPlatform(Platform):
             p.applyExternalForce(body, -1, f.tolist(), top.tolist(), p.WORLD_FRAME,
                                  physicsClientId=self.client)
 
-    def _measure(self) -> None:
-        """Ground truth for the speed and separation monitor, every control step."""
+    def _measure(self, fingers: int) -> None:
+        """Ground truth for the speed and separation monitor, every control step; ``fingers``
+        touch the object now."""
         c = self.client
         ls = p.getLinkState(self.robot, self._tool_link, computeLinkVelocity=1,
                             physicsClientId=c)
@@ -374,7 +368,7 @@ class PyBulletPlatform(Platform):
         reach = self.monitor.limits.radius + 0.1
         # the object counts as part of the arm while the fingers touch it and the person does
         # not hold it: not while it stands on the table before the pick, nor once it fell
-        carried = not self.person.holds() and self.finger_contacts() > 0
+        carried = not self.person.holds() and fingers > 0
         bodies = [self.robot, self.object.body_id] if carried else [self.robot]
         d_any = d_body = np.inf
         for name, part in self.person.parts.items():
