@@ -193,14 +193,13 @@ def test_an_unfinished_lift_sets_the_object_down_before_the_fingers_open() -> No
     assert any("set the object down where it was taken" in m for m in fails), fails
 
 
-@pytest.mark.xfail(strict=True, reason="open: the wrench at hand_push seed 6 is squeezed out of "
-                   "the fingers while the person keeps pressing on it and the arm backs away "
-                   "with it; it leaves at 2.7 m/s spinning at 64 rad/s and lands on the floor")
-def test_a_wrench_turned_in_the_fingers_by_a_pressing_hand_stays_on_the_table() -> None:
-    """The wrench at seed 6 is turned in the fingers by the pressing hand (the opening closes
-    from 48.6 to 38.1 mm); the release keeps the gripper closed and the arm retreats holding it
-    at 0.09 m/s while the hand presses on for 1.5 s more, and it is squeezed out and thrown
-    behind the robot. Safe in the 15-category campaign at f0fff5c; lost this way at bf23e57
-    already, with the zero-shot switches on."""
+def test_a_wrench_pressed_by_a_hand_is_kept_and_stays_on_the_table() -> None:
+    """The wrench at seed 6 under a pressing hand. The simulated palm used to push whatever
+    the part's speed and follow it at any speed: it turned the wrench out of the fingers and
+    threw it behind the robot at 2.9 m/s. A palm keeps up at a person's speed only, so the
+    gripper keeps the wrench, the push is told from a pull, and the session ends in a safe
+    abort after the bounded wait with the wrench on the table or in the fingers."""
     result, _, monitor = _session(*episode_config(EpisodeSpec("hand_push", 6, object="wrench")))
+    assert result.outcome == "safe_abort", result.reason
+    assert "no pull within" in result.reason
     assert not monitor.violations, monitor.violations

@@ -204,6 +204,13 @@ class SimulatedPerson:
         p.changeConstraint(self._drive, target.tolist(), maxForce=max_force,
                            physicsClientId=self.client)
 
+    def _lead_to(self, goal: FloatArray, step: float) -> None:
+        """Move the hand's drive target towards ``goal`` by at most ``step`` m."""
+        lead = goal - self._target
+        n = float(np.linalg.norm(lead))
+        if n > 1e-9:
+            self._drive_to(self._target + lead / n * min(n, step), 60.0)
+
     def _set_state(self, state: PersonState, now: float) -> None:
         self.state = state
         self._state_since = now
@@ -262,12 +269,8 @@ class SimulatedPerson:
                 # the waiting hand moves aside while the object is on its way
                 self._move_at = self._move_at or now + cfg.move_hand_after
                 if now >= self._move_at:
-                    goal = self.rest_hand + np.asarray(cfg.hand_shift, float)
-                    lead = goal - self._target
-                    n = float(np.linalg.norm(lead))
-                    if n > 1e-9:
-                        self._drive_to(self._target + lead / n * min(n, cfg.reach_speed * dt),
-                                       60.0)
+                    self._lead_to(self.rest_hand + np.asarray(cfg.hand_shift, float),
+                                  cfg.reach_speed * dt)
             if cfg.behaviour == "walk_away" and probe.lifted():
                 self._gone_at = self._gone_at or now + cfg.walk_away_after
                 if now >= self._gone_at:
@@ -303,10 +306,7 @@ class SimulatedPerson:
                 self._set_state(PersonState.HOLDING, now)
             else:
                 # the target leads the hand towards the part at the reaching speed
-                lead = gp - self._target
-                n = float(np.linalg.norm(lead))
-                if n > 1e-9:
-                    self._drive_to(self._target + lead / n * min(n, cfg.reach_speed * dt), 60.0)
+                self._lead_to(gp, cfg.reach_speed * dt)
         elif self.state is PersonState.HOLDING:
             # a hand that is not going to take the object yields as soon as it is tugged
             passive = cfg.behaviour == "never_pull"
@@ -334,7 +334,8 @@ class SimulatedPerson:
                 self._set_state(PersonState.PULLING, now)
         elif self.state is PersonState.PRESSING and probe is not None:
             gp = probe.grasp_point()
-            self._drive_to(gp, 60.0)
+            # the hand follows the part at a person's speed, not at whatever speed it goes
+            self._lead_to(gp, cfg.reach_speed * dt)
             if now - self._state_since > PRESS_TIME or \
                     np.linalg.norm(gp - self.hand_position()) > PRESS_CONTACT:
                 # they give up (or lost touch) and keep their hand to themselves from now on
@@ -349,8 +350,14 @@ class SimulatedPerson:
                 direction[2] = 0.0
                 direction = direction / max(float(np.linalg.norm(direction)), 1e-9)
             ramp = min(1.0, (now - self._state_since) / PULL_RAMP)
-            p.applyExternalForce(probe.body_id, -1, (cfg.push_force * ramp * direction).tolist(),
-                                 gp.tolist(), p.WORLD_FRAME, physicsClientId=self.client)
+            # a palm pushes only what it keeps up with: a part that comes free and moves off
+            # along the push faster than a hand can follow is no longer pushed (a force
+            # applied whatever the part's speed threw a freed wrench off at 2.9 m/s)
+            v, _ = p.getBaseVelocity(probe.body_id, physicsClientId=self.client)
+            if float(np.dot(v, direction)) < cfg.reach_speed:
+                p.applyExternalForce(probe.body_id, -1,
+                                     (cfg.push_force * ramp * direction).tolist(), gp.tolist(),
+                                     p.WORLD_FRAME, physicsClientId=self.client)
         elif self.state is PersonState.PULLING:
             # people ramp their pull up over about half a second rather than jerk
             ramp = min(1.0, (now - self._state_since) / PULL_RAMP)
