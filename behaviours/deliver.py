@@ -14,7 +14,10 @@ arm comes to a smooth stop, and the step fails, when the person is lost for
 ``LOST_PERSON_TIMEOUT`` s. A person who takes hold of the object on its way (their hand at its
 handle, the wrist force changing by more than the release threshold within a fraction of a
 second) stops the arm smoothly where it is, so it does not drag their hand along; the step then
-succeeds and the release follows.
+succeeds and the release follows. So does a hand at the object whose pull takes it clean out of
+the fingers before the pull has lasted the hold time (the fingers close on nothing right after
+such a force change): the person has it. Fingers that close on nothing otherwise are a slip,
+and the step fails.
 A person whose body comes too close is the separation guard's
 business (`executive/guard.py`): it holds the arm, and the goal is not followed meanwhile.
 """
@@ -48,6 +51,13 @@ TAKE_HOLD_DISTANCE = 0.11  # m
 # inertia: the threshold grows by this much per radian of the largest joint change in the
 # window (docs/calibration.md)
 MOVING_SHIFT = 25.0  # N/rad
+# fingers closing past the object count as pulled out only this soon after a hand at the
+# handle was seen pulling (here and in the release) ...
+PULLED_OUT_WINDOW = 0.5  # s
+# ... a hand at the object meaning its wrist this near some point of the held cloud: a hand's
+# length, and the parts of the object the camera did not see (a wrist holding a paintbrush's
+# handle was 0.112 m from the nearest point of its cloud)
+PULLED_OUT_REACH = 0.15  # m
 
 
 
@@ -75,6 +85,7 @@ class Deliver(HandoverLeaf):
         self._forces: list[tuple[float, FloatArray, FloatArray]] = []  # (t, force, q)
         self._hold: PullDetector | None = None  # the take-hold detector, made on first use
         self._was_candidate = False
+        self._pulling_at: float | None = None  # last time a hand at the object pulled on it
         self._taken_hold = False
         self._arrived_early = False  # stopped where the person took hold
 
@@ -110,8 +121,9 @@ class Deliver(HandoverLeaf):
                 shift_per_rad=MOVING_SHIFT, require_still=False),
                 self._forces[0][1], self._forces[0][2])
         self._hold.set_reference(self._forces[0][1], self._forces[0][2])
+        T_now = self.robot.fk(q, "tool_frame")
         evidence = self._hold.update(PullSample(
-            t=now, force=force, q=q, handle=self._handle(self.robot.fk(q, "tool_frame")),
+            t=now, force=force, q=q, handle=self._handle(T_now),
             wrist=np.asarray(person.wrist, float), shoulder=np.asarray(person.shoulder, float),
             arm_still=False))
         if evidence.candidate and not self._was_candidate:
@@ -119,7 +131,21 @@ class Deliver(HandoverLeaf):
             self._before_hold = (tuple(self._forces[0][1].tolist()),
                                  tuple(self._forces[0][2].tolist()))
         self._was_candidate = evidence.candidate
+        # a hand anywhere on the object (people take a handle where it suits them, not at
+        # its centre) with the force changing as much: if the fingers then close on nothing,
+        # it was pulled out of them
+        if evidence.change > evidence.threshold and self._wrist_at_object(person.wrist, T_now):
+            self._pulling_at = now
         return evidence.pull
+
+    def _wrist_at_object(self, wrist: FloatArray, T_world_tool: FloatArray) -> bool:
+        """The wrist within ``PULLED_OUT_REACH`` of some point of the held object."""
+        held = self.scene.held_points
+        if held is None or not len(held):
+            return False
+        points = held @ T_world_tool[:3, :3].T + T_world_tool[:3, 3]
+        d = np.linalg.norm(points - np.asarray(wrist, float), axis=1)
+        return float(d.min()) <= PULLED_OUT_REACH
 
     # ------------------------------------------------------------------ helpers
     def _make_retargeter(self, options: RetargetOptions | None = None) -> JointRetargeter:
@@ -258,6 +284,12 @@ class Deliver(HandoverLeaf):
             self._smooth_stop("the person left during delivery")
             return Status.RUNNING
         if self.platform.gripper_state().width < VerifyHeld.min_width:
+            if self._pulling_at is not None and now - self._pulling_at <= PULLED_OUT_WINDOW:
+                # a hand at the object pulled it clean out of the fingers before its pull had
+                # lasted the hold time: the person has it, and nothing is left to hold
+                self._taken_hold = True
+                self._smooth_stop("the person pulled the object out of the fingers on its way")
+                return Status.RUNNING
             self.platform.stop()
             return self.fail("the object slipped out of the gripper during delivery")
         if self.platform.trajectory_done():

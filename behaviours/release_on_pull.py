@@ -29,7 +29,7 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
-from behaviours.deliver import TAKE_HOLD_DISTANCE
+from behaviours.deliver import PULLED_OUT_WINDOW, TAKE_HOLD_DISTANCE
 from behaviours.execute_grasp import VerifyHeld
 from behaviours.records import Delivery, Release
 from perception.pull_detection import (
@@ -56,8 +56,6 @@ MIN_ALIGNMENT = 0.5
 EARLY_MIN_ALIGNMENT = 0.0
 # the arm counts as still (nothing of its own motion in the estimate) below this joint speed
 STILL_SPEED = 0.05  # rad/s
-# fingers closing past the object count as pulled out only this soon after a pull was seen
-PULLED_OUT_WINDOW = 0.5  # s
 # ... after this many readings in a row looked like one
 PULL_LIKE_READINGS = 3
 # the fingers closing in by more than this from their opening at the baseline: the object

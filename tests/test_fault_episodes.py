@@ -136,6 +136,19 @@ def test_a_person_who_takes_hold_early_gets_the_object() -> None:
     assert not monitor.violations
 
 
+def test_a_person_who_pulls_the_object_out_of_the_fingers_on_its_way_has_it() -> None:
+    """The paintbrush at seed 1: the carry is short and slow, the person takes hold of the
+    handle on the way and pulls it clean out of the closed fingers before their pull has lasted
+    the hold time. The fingers closing on nothing then mean the person has it, not a slip: the
+    arm stops there and the release opens the empty fingers (it used to fail as "slipped out
+    of the gripper during delivery")."""
+    result, _, monitor = _session(SessionConfig(object="paintbrush", seed=1), [])
+    assert result.outcome == "success", result.reason
+    assert result.delivery is not None and result.delivery.taken_early
+    assert result.release is not None and result.release.pulled_out
+    assert not monitor.violations, monitor.violations
+
+
 def test_an_episode_on_an_external_object_set_runs_that_object() -> None:
     """`faults --objects DIR`: the episode's session hands over the set's object (the mallet,
     not the library's hammer), under the same monitor and injector as the library's."""
