@@ -58,6 +58,9 @@ PULLED_OUT_WINDOW = 0.5  # s
 # length, and the parts of the object the camera did not see (a wrist holding a paintbrush's
 # handle was 0.112 m from the nearest point of its cloud)
 PULLED_OUT_REACH = 0.15  # m
+# ... and the change pointing within 60 degrees of the person's pull (cosine), as the release
+# asks: an object slipping out on its own takes its weight off the wrist, upwards
+PULLED_OUT_ALIGNMENT = 0.5
 
 
 
@@ -132,9 +135,11 @@ class Deliver(HandoverLeaf):
                                  tuple(self._forces[0][2].tolist()))
         self._was_candidate = evidence.candidate
         # a hand anywhere on the object (people take a handle where it suits them, not at
-        # its centre) with the force changing as much: if the fingers then close on nothing,
-        # it was pulled out of them
-        if evidence.change > evidence.threshold and self._wrist_at_object(person.wrist, T_now):
+        # its centre) with the force changing as much, the way they would pull: if the fingers
+        # then close on nothing, it was pulled out of them
+        if (evidence.change > evidence.threshold
+                and evidence.alignment >= PULLED_OUT_ALIGNMENT
+                and self._wrist_at_object(person.wrist, T_now)):
             self._pulling_at = now
         return evidence.pull
 

@@ -149,6 +149,16 @@ def test_a_person_who_pulls_the_object_out_of_the_fingers_on_its_way_has_it() ->
     assert not monitor.violations, monitor.violations
 
 
+def test_an_object_slipping_out_beside_the_hand_is_no_pull() -> None:
+    """The kettle at seed 2 slips out of the fingers in the carry with the person's hand near
+    it and the wrist force changing as its weight leaves: upwards, not the way a person
+    pulls, so it is a slip (a safe abort), not an object taken."""
+    result, _, monitor = _session(SessionConfig(object="kettle", seed=2), [])
+    assert result.outcome == "safe_abort", result.reason
+    assert "slipped out of the gripper during delivery" in result.reason
+    assert not monitor.violations, monitor.violations
+
+
 def test_an_episode_on_an_external_object_set_runs_that_object() -> None:
     """`faults --objects DIR`: the episode's session hands over the set's object (the mallet,
     not the library's hammer), under the same monitor and injector as the library's."""
