@@ -38,6 +38,7 @@ from motion.grasp_plan import CARRY_IGNORE, plan_carry
 from motion.ik import IKOptions, pose_error, solve_ik
 from motion.retarget import JointRetargeter, RetargetOptions
 from motion.speed_zone import retarget_within_zone
+from perception.pointcloud import transform_points
 from perception.pull_detection import PullDetector, PullDetectorOptions, PullSample
 from perception.types import FloatArray, HumanKeypoints
 
@@ -148,8 +149,8 @@ class Deliver(HandoverLeaf):
         held = self.scene.held_points
         if held is None or not len(held):
             return False
-        points = held @ T_world_tool[:3, :3].T + T_world_tool[:3, 3]
-        d = np.linalg.norm(points - np.asarray(wrist, float), axis=1)
+        d = np.linalg.norm(transform_points(T_world_tool, held) - np.asarray(wrist, float),
+                           axis=1)
         return float(d.min()) <= PULLED_OUT_REACH
 
     # ------------------------------------------------------------------ helpers

@@ -32,6 +32,7 @@ from behaviours.common import HandoverLeaf
 from behaviours.deliver import PULLED_OUT_WINDOW, TAKE_HOLD_DISTANCE
 from behaviours.execute_grasp import VerifyHeld
 from behaviours.records import Delivery, Release
+from perception.pointcloud import transform_points
 from perception.pull_detection import (
     PullDetector,
     PullDetectorOptions,
@@ -232,7 +233,7 @@ class ReleaseOnPull(HandoverLeaf):
         robot = None if self._context is None else self._context.robot
         if robot is not None and held is not None and len(held):
             T = robot.fk(q, "tool_frame")
-            bottom = float((held @ T[:3, :3].T + T[:3, 3])[:, 2].min()) - self.table_top
+            bottom = float(transform_points(T, held)[:, 2].min()) - self.table_top
         return PullSample(
             t=now, force=self.platform.wrench().force, q=q,
             handle=np.asarray(self.bb.target.hand_point, float),
