@@ -212,9 +212,9 @@ class HandoverLeaf(py_trees.behaviour.Behaviour):
 
 
 class AsyncLeaf(HandoverLeaf):
-    """A leaf whose work runs off the tick thread: started on its first tick, polled on the
-    next ones, cancelled in terminate() when a timeout or an abort halts it (the result of a
-    halted job is discarded).
+    """A leaf whose work runs off the tick thread: started on its first tick (which always
+    returns RUNNING, however fast the job), polled on the next ones, cancelled in terminate()
+    when a timeout or an abort halts it (the result of a halted job is discarded).
 
     ``job()`` returns either a plain callable (run on a worker thread) or a coroutine (run on
     the I/O event loop, where cancelling really stops it).
@@ -246,6 +246,10 @@ class AsyncLeaf(HandoverLeaf):
         if self._future is None:
             self._future = self.workers.submit(self.job())
             self.feedback_message = "working"
+            # never read the result on the tick that started the job: a fast job (a stand-in
+            # VLM, a small plan) would otherwise end on this tick or the next depending on
+            # which thread ran first, and the same seed would give two episodes
+            return Status.RUNNING
         if not self._future.done():
             return Status.RUNNING
         future, self._future = self._future, None

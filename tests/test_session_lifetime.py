@@ -155,3 +155,37 @@ def test_two_sessions_side_by_side_give_their_own_episodes() -> None:
         t.join(timeout=300.0)
     got = [r.digest if isinstance(r, SessionResult) else repr(r) for r in together]
     assert got == alone
+
+
+def test_an_async_leaf_takes_its_result_on_the_next_tick_however_fast_the_job() -> None:
+    """A job done before the tick that started it ends would otherwise end that tick or the
+    next by thread timing, and the same seed would give two episodes."""
+    from behaviours.common import AsyncLeaf
+
+    class Instant(AsyncLeaf):
+        def job(self) -> object:
+            return lambda: 42
+
+        def done(self, result: object) -> py_trees.common.Status:
+            self.feedback_message = f"got {result}"
+            return py_trees.common.Status.SUCCESS
+
+    class DoneAtOnce(LeafWorkers):
+        # the race's worst case: the job is over before submit returns
+        def submit(self, work):  # type: ignore[no-untyped-def, override]
+            future = super().submit(work)
+            future.result(timeout=5.0)
+            return future
+
+    with DoneAtOnce(name="w-instant") as workers:
+        leaf = Instant("instant")
+        leaf.setup(context=LeafContext(platform=object(),  # type: ignore[arg-type]
+                                       config=SessionConfig(), workers=workers,
+                                       namespace=f"{NAMESPACE}/instant"))
+        statuses = []
+        for _ in range(2):
+            leaf.tick_once()
+            statuses.append(leaf.status)
+        leaf.detach_blackboard()
+    assert statuses == [py_trees.common.Status.RUNNING, py_trees.common.Status.SUCCESS]
+    assert leaf.feedback_message == "got 42"
