@@ -16,8 +16,9 @@ handle, the wrist force changing by more than the release threshold within a fra
 second) stops the arm smoothly where it is, so it does not drag their hand along; the step then
 succeeds and the release follows. So does a hand at the object whose pull takes it clean out of
 the fingers before the pull has lasted the hold time (the fingers close on nothing right after
-such a force change): the person has it. Fingers that close on nothing otherwise are a slip,
-and the step fails.
+such a force change): the person has it. Fingers that close on nothing otherwise are a slip:
+the arm stops, the drop is recorded (``carry_drops``) and the step fails, so the tree may pick
+the object up from the table again (trees/handover.xml, "Fetch").
 A person whose body comes too close is the separation guard's
 business (`executive/guard.py`): it holds the arm, and the goal is not followed meanwhile.
 """
@@ -31,7 +32,7 @@ from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
 from behaviours.execute_grasp import VerifyHeld
-from behaviours.records import Delivery
+from behaviours.records import CarryDrop, Delivery
 from motion.collision import CollisionError
 from motion.exceptions import MotionError
 from motion.grasp_plan import CARRY_IGNORE, plan_carry
@@ -71,8 +72,8 @@ class Deliver(HandoverLeaf):
     It stops where a person takes hold of the object on the way.
     """
 
-    reads = ("target", "observation", "grasp_plan", "person")
-    writes = ("target", "delivery", "carry")
+    reads = ("target", "observation", "grasp_plan", "person", "carry_drops")
+    writes = ("target", "delivery", "carry", "carry_drops")
 
     def initialise(self) -> None:
         self._started = False
@@ -297,7 +298,10 @@ class Deliver(HandoverLeaf):
                 self._smooth_stop("the person pulled the object out of the fingers on its way")
                 return Status.RUNNING
             self.platform.stop()
-            return self.fail("the object slipped out of the gripper during delivery")
+            drops = self.bb.carry_drops if self.bb.exists("carry_drops") else ()
+            self.bb.carry_drops = (*drops, CarryDrop(
+                now, self.robot.fk(self.platform.joint_positions(), "tool_frame")))
+            return self.fail(CarryDrop.why)
         if self.platform.trajectory_done():
             self._measure_reach()
             self.bb.delivery = self._delivery()

@@ -12,8 +12,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-__all__ = ["Delivery", "GraspAttempt", "GraspSource", "GroundingAttempt", "HttpAttempt",
-           "LeafError", "MissedGrasp", "Release", "RetreatOutcome"]
+__all__ = ["CarryDrop", "Delivery", "GraspAttempt", "GraspSource", "GroundingAttempt",
+           "HttpAttempt", "LeafError", "MissedGrasp", "Release", "RetreatOutcome"]
 
 AttemptStage = Literal["plan", "execute", "verify"]
 
@@ -224,6 +224,32 @@ class MissedGrasp:
         import numpy as np
 
         return {"T_centroid_grasp": np.round(np.asarray(self.T_centroid_grasp), 6).tolist(),
+                "why": self.why}
+
+
+@dataclass(frozen=True)
+class CarryDrop:
+    """The object left the fingers during a carry, and no person had it.
+
+    Parameters
+    ----------
+    t
+        Platform time the fingers were found closed on nothing, s.
+    T_world_tool
+        The tool's pose then, world frame, (4, 4).
+    why
+        What Deliver saw.
+    """
+
+    t: float
+    T_world_tool: Any  # FloatArray, shape (4, 4)
+    why: str = "the object slipped out of the gripper during delivery"
+
+    def to_json(self) -> dict[str, Any]:
+        import numpy as np
+
+        return {"t_s": round(self.t, 6),
+                "T_world_tool": np.round(np.asarray(self.T_world_tool), 6).tolist(),
                 "why": self.why}
 
 

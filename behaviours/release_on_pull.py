@@ -4,7 +4,8 @@ The wrist reading is compared with a baseline taken once the arm is still (the m
 ``release.baseline_time`` of readings), so a biased or drifting wrench estimate does not matter.
 The evidence is `perception.pull_detection.PullDetector`'s: a change above ``release.threshold``
 (6 N) held for ``release.hold_time``, pointing within 60 degrees of the way a pull towards the
-person's body would, with their wrist at the object (``release.hand_distance``), the arm still
+person's body would, with their wrist at the object (within ``release.hand_distance`` of the
+handle, or ``release.object_distance`` of the held cloud's nearest point), the arm still
 and the object clear of the table. A push from a hand, a surface taking the weight or a bias
 along anything else keeps the gripper closed, and the feedback says which evidence is missing.
 The threshold sits above what is not a pull (sensor noise of a few tenths of a newton in
@@ -148,7 +149,8 @@ class ReleaseOnPull(HandoverLeaf):
                              else EARLY_MIN_ALIGNMENT)
                 self._detector = PullDetector(PullDetectorOptions(
                     threshold=cfg.threshold, hold_time=hold, hand_distance=self._reach,
-                    shift_per_rad=ESTIMATE_SHIFT, min_alignment=alignment),
+                    object_distance=cfg.object_distance, shift_per_rad=ESTIMATE_SHIFT,
+                    min_alignment=alignment),
                     self._baseline, q_ref)
                 self._phase = "watch"
             self.feedback_message = "taking the wrench baseline"
@@ -228,18 +230,22 @@ class ReleaseOnPull(HandoverLeaf):
         q = self.platform.joint_positions()
         people = self.platform.people()
         person = people[0] if people else None
-        bottom = None
+        bottom = to_object = None
         held = self.scene.held_points if self._scene is not None else None
         robot = None if self._context is None else self._context.robot
         if robot is not None and held is not None and len(held):
-            T = robot.fk(q, "tool_frame")
-            bottom = float(transform_points(T, held)[:, 2].min()) - self.table_top
+            held_world = transform_points(robot.fk(q, "tool_frame"), held)
+            bottom = float(held_world[:, 2].min()) - self.table_top
+            if person is not None:
+                to_object = float(np.linalg.norm(
+                    held_world - np.asarray(person.wrist, float), axis=1).min())
         return PullSample(
             t=now, force=self.platform.wrench().force, q=q,
             handle=np.asarray(self.bb.target.hand_point, float),
             wrist=None if person is None else np.asarray(person.wrist, float),
             shoulder=None if person is None else np.asarray(person.shoulder, float),
-            arm_still=self.platform.arm_still(STILL_SPEED), object_bottom=bottom)
+            arm_still=self.platform.arm_still(STILL_SPEED), object_bottom=bottom,
+            wrist_to_object=to_object)
 
     def _wrist(self) -> np.ndarray | None:
         people = self.platform.people()

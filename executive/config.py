@@ -86,6 +86,9 @@ class ReleaseConfig(_Model):
     baseline_time: float = Field(0.15, gt=0.0, description="still baseline window (median), s")
     timeout: float = Field(15.0, gt=0.0, description="wait for a pull at most, s")
     hand_distance: float = Field(0.15, gt=0.0, description="person wrist within this, m")
+    object_distance: float = Field(
+        0.15, gt=0.0, description="or the wrist within this of the held object's nearest "
+                                  "seen point, m")
 
 
 class TreeConfig(_Model):
@@ -97,6 +100,10 @@ class TreeConfig(_Model):
     perceive_attempts: int = Field(3, ge=1, le=20, description="detections tried per pick")
     pick_attempts: int = Field(2, ge=1, le=5,
                                description="picks from a fresh look (after a drop or a miss)")
+    fetch_attempts: int = Field(
+        2, ge=1, le=5, description="fetches (pick, then carry) in all: each one after the "
+                                   "first follows an object slipped out of the fingers in the "
+                                   "carry, picked up again (1: none)")
     frame_timeout: float = Field(1.0, gt=0.0, description="camera frames missing at most, s")
     person_timeout: float = Field(10.0, gt=0.0, description="s")
     max_duration: float = Field(120.0, gt=0.0, description="episode bound, simulated s")

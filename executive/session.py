@@ -348,6 +348,7 @@ class Session:
             facts=facts,
             grasp_attempts=list(self.value("grasp_attempts") or []),
             missed_grasps=list(self.value("missed_grasps") or []),
+            carry_drops=list(self.value("carry_drops") or []),
             leaf_errors=list(self.value("leaf_errors") or []),
             grounder=None if regions is None else regions.cells.grounder,
             grasp_source=self.value("grasp_source"),

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from behaviours.records import (
+    CarryDrop,
     Delivery,
     GraspAttempt,
     GraspSource,
@@ -65,6 +66,8 @@ class SessionResult:
     grasp_source: GraspSource | None = None  # the grasp back end used, and why
     grounding_attempts: list[GroundingAttempt] = field(default_factory=list)
     delivery: Delivery | None = None  # re-targets during deliver, a hold on the way
+    # carries the object slipped out of the fingers in (each followed by a fetch again)
+    carry_drops: list[CarryDrop] = field(default_factory=list)
     # the separation guard's stops and resumptions
     protective_stops: list[GuardEvent] = field(default_factory=list)
     retreat: RetreatOutcome | None = None  # whether the arm got home, or why it stayed
@@ -101,6 +104,7 @@ class SessionResult:
         # records keep their own JSON shape
         out["grasp_attempts"] = [a.to_json() for a in self.grasp_attempts]
         out["missed_grasps"] = [m.to_json() for m in self.missed_grasps]
+        out["carry_drops"] = [d.to_json() for d in self.carry_drops]
         out["grounding_attempts"] = [a.to_json() for a in self.grounding_attempts]
         out["leaf_errors"] = [e.to_json() for e in self.leaf_errors]
         out["protective_stops"] = [e.to_json() for e in self.protective_stops]

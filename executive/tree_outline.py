@@ -40,6 +40,7 @@ PLACEHOLDERS: dict[str, Callable[[SessionConfig], str]] = {
     "vlm.timeout_msec": lambda c: repr(round(c.vlm.timeout * 1000.0, 6)),
     "tree.grasp_attempts": lambda c: str(c.tree.grasp_attempts),
     "tree.pick_attempts": lambda c: str(c.tree.pick_attempts),
+    "tree.fetch_attempts": lambda c: str(c.tree.fetch_attempts),
     "tree.perceive_attempts": lambda c: str(c.tree.perceive_attempts),
 }
 

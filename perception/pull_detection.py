@@ -12,7 +12,9 @@ reference the force a moment ago). A pull counts only when every piece of eviden
   ``acos(min_alignment)`` of the horizontal direction from the handle to the person's shoulder.
   A push from a hand (towards the robot), a surface taking the weight (upwards) or a bias along
   anything else does not count;
-- **a hand at the object**: the person's wrist is within ``hand_distance`` of the handle;
+- **a hand at the object**: the person's wrist is within ``hand_distance`` of the handle, or
+  within ``object_distance`` of the held object's nearest point (a person takes the part they
+  see, which need not be where the handover pose put the handle: a grounder's error, a slip);
 - **nothing else explains it**: where ``require_still``, the arm is still (its own motion
   changes the estimate), and the held object is clear of the table (a contact pushes back);
 - **sustained**: all of the above for ``hold_time`` without a break, so a spike does not count.
@@ -47,6 +49,9 @@ class PullDetectorOptions:
         The evidence must hold this long without a break, s.
     hand_distance
         The person's wrist within this of the handle, m.
+    object_distance
+        Or the wrist within this of the held object's nearest point, m (where the sample says
+        how far that is).
     min_alignment
         Cosine of the largest angle between the force change and the pull direction (0.5:
         within 60 degrees).
@@ -62,13 +67,14 @@ class PullDetectorOptions:
     threshold: float = 6.0
     hold_time: float = 0.05
     hand_distance: float = 0.15
+    object_distance: float = 0.15
     min_alignment: float = 0.5
     shift_per_rad: float = 15.0
     require_still: bool = True
     surface_clearance: float = 0.01
 
     def __post_init__(self) -> None:
-        for name in ("threshold", "hand_distance", "surface_clearance"):
+        for name in ("threshold", "hand_distance", "object_distance", "surface_clearance"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"PullDetectorOptions.{name} must be finite and > 0, "
@@ -105,6 +111,9 @@ class PullSample:
         Every joint slower than the platform's stillness tolerance.
     object_bottom
         Height of the held object's lowest point above the table top, m; None when unknown.
+    wrist_to_object
+        The wrist's distance to the nearest point of the held object's cloud, m; None when
+        unknown (then only the handle counts).
     """
 
     t: float
@@ -115,6 +124,7 @@ class PullSample:
     shoulder: FloatArray | None = None
     arm_still: bool = True
     object_bottom: float | None = None
+    wrist_to_object: float | None = None
 
 
 @dataclass(frozen=True)
@@ -220,9 +230,11 @@ class PullDetector:
         alignment = along / change if change > 1e-9 else 0.0
         self.peak_change = max(self.peak_change, change)
         self.peak_along = max(self.peak_along, along)
-        at_object = (sample.wrist is not None and float(np.linalg.norm(
-            np.asarray(sample.wrist, float) - np.asarray(sample.handle, float)))
-            < o.hand_distance)
+        at_object = sample.wrist is not None and (
+            float(np.linalg.norm(np.asarray(sample.wrist, float)
+                                 - np.asarray(sample.handle, float))) < o.hand_distance
+            or (sample.wrist_to_object is not None
+                and sample.wrist_to_object < o.object_distance))
         reason = ""
         if change <= threshold:
             reason = f"force change {change:.1f} N, not above {threshold:.1f} N"

@@ -168,6 +168,25 @@ def test_nobody_seen_or_a_wrist_too_far_is_refused() -> None:
     assert near.pull and near.at_object
 
 
+def test_a_wrist_at_the_held_object_counts_where_the_handle_is_off() -> None:
+    # a person takes the part they see: the kettle re-picked after a drop was presented with
+    # its handle 0.24 m from the handover pose's hand point, the wrist 0.125 m from its cloud
+    from dataclasses import replace
+
+    d = _detector(hold_time=0.0, hand_distance=0.15, object_distance=0.15)
+    off = _sample(0.0, 10.0 * PULL, wrist=HANDLE + [0.0, 0.0, 0.24])
+    assert not d.update(off).at_object  # the handle alone: nobody there
+    held = d.update(replace(off, t=0.01, wrist_to_object=0.125))
+    assert held.pull and held.at_object
+    beyond = d.update(replace(off, t=0.02, wrist_to_object=0.16))
+    assert not beyond.candidate and "nobody's hand at the object" in beyond.reason
+    # the other evidence still has to agree: a push at the object is no pull
+    push = d.update(replace(off, t=0.03, force=REF - 10.0 * PULL, wrist_to_object=0.1))
+    assert not push.candidate and "push" in push.reason
+    with pytest.raises(ValueError, match="object_distance"):
+        PullDetectorOptions(object_distance=0.0)
+
+
 def test_a_moving_arm_is_refused_only_where_stillness_is_required() -> None:
     moving = _detector(hold_time=0.0).update(_sample(0.0, 10.0 * PULL, arm_still=False))
     assert not moving.candidate and "while the arm moves" in moving.reason

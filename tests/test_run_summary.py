@@ -18,7 +18,8 @@ from motion.speed_zone import SpeedZoneOptions
 from trees.handover import STEPS
 
 P = "Handover/Deliver handover"
-PICK = f"{P}/Pick/Look and pick"
+F = f"{P}/Fetch/Pick and carry"
+PICK = f"{F}/Pick/Look and pick"
 TRY = f"{PICK}/Grasp and lift/Try grasp"
 
 
@@ -55,7 +56,7 @@ def _session_log() -> list[Transition]:
               f"{PICK}/Ground regions/Make prompt",
               f"{PICK}/Ground regions/Name regions/Geometric grounder", f"{PICK}/Select grasp",
               f"{TRY}/Plan grasp", f"{TRY}/Execute grasp", f"{TRY}/Verify held",
-              f"{P}/Track human", f"{P}/Compute handover pose", f"{P}/Deliver",
+              f"{F}/Track human", f"{F}/Compute handover pose", f"{F}/Deliver",
               f"{P}/Release on pull", f"{P}/Retreat"]
     log, tick = [], 0
     for leaf in leaves:

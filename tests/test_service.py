@@ -23,7 +23,8 @@ from executive.sim.object_library import CATEGORIES
 TOKEN = "test-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 ORACLE = SessionConfig(grounder="oracle")
-HANDOVER_NODES = ("Handover", "Handover/Deliver handover", "Handover/Deliver handover/Deliver")
+HANDOVER_NODES = ("Handover", "Handover/Deliver handover",
+                  "Handover/Deliver handover/Fetch/Pick and carry/Deliver")
 
 
 def _client(pace: float = 0.0, sessions_dir: Path | None = None) -> TestClient:
@@ -574,7 +575,8 @@ def test_a_session_with_its_folder_images_tables_and_downloads(tmp_path: Path) -
             assert client.get(f"{path}?after={version}").status_code == 204
         # how often each node ran, and for how long, in the tree
         tree = client.get("/tree").json()
-        execute = tree["activity"]["Handover/Deliver handover/Pick/Look and pick/"
+        execute = tree["activity"]["Handover/Deliver handover/Fetch/Pick and carry/Pick/"
+                                   "Look and pick/"
                                    "Grasp and lift/Try grasp/Execute grasp"]
         assert execute["runs"] == 1 and execute["sim_s"] > 1.0
         assert tree["stopped_at"] is None

@@ -32,7 +32,8 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 NODE_RE = re.compile(r"^\s+(n\d+) \[(.*)\];$")
 EDGE_RE = re.compile(r"^\s+(n\d+) -> (n\d+);$")
 
-PICK = "Handover/Deliver handover/Pick/Look and pick"  # the look-and-pick sequence
+# the look-and-pick sequence
+PICK = "Handover/Deliver handover/Fetch/Pick and carry/Pick/Look and pick"
 
 
 @pytest.fixture

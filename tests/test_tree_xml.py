@@ -52,32 +52,39 @@ def _handover(name_regions: list[Any]) -> Shape:
     tree first captured from the code-built create_tree(), with the pick since wrapped in a
     fresh look (go to observe, perceive retried, a second look at an object the view cut)
     that is retried after a failed pick."""
-    return ("Selector", "Handover", {"memory": True}, [
-        ("Sequence", "Deliver handover", {"memory": True}, [
-            ("Retry", "Pick", {"num_failures": 2}, [
-                ("Sequence", "Look and pick", {"memory": True}, [
-                    ("Retreat", "Go to observe", {"back_off": 0.08}, []),
-                    ("Retry", "Look", {"num_failures": 3}, [
-                        ("Perceive", "Perceive", {}, []),
-                    ]),
-                    ("FrameObject", "Frame object", {}, []),
-                    ("Sequence", "Ground regions", {"memory": True}, [
-                        ("MakePrompt", "Make prompt", {}, []),
-                        ("Selector", "Name regions", {"memory": True}, name_regions),
-                    ]),
-                    ("SelectGrasp", "Select grasp", {}, []),
-                    ("Retry", "Grasp and lift", {"num_failures": 3}, [
-                        ("Sequence", "Try grasp", {"memory": True}, [
-                            ("PlanGrasp", "Plan grasp", {}, []),
-                            ("ExecuteGrasp", "Execute grasp", {}, []),
-                            ("VerifyHeld", "Verify held", {}, []),
-                        ]),
-                    ]),
+    pick: Shape = ("Retry", "Pick", {"num_failures": 2}, [
+        ("Sequence", "Look and pick", {"memory": True}, [
+            ("Retreat", "Go to observe", {"back_off": 0.08}, []),
+            ("Retry", "Look", {"num_failures": 3}, [
+                ("Perceive", "Perceive", {}, []),
+            ]),
+            ("FrameObject", "Frame object", {}, []),
+            ("Sequence", "Ground regions", {"memory": True}, [
+                ("MakePrompt", "Make prompt", {}, []),
+                ("Selector", "Name regions", {"memory": True}, name_regions),
+            ]),
+            ("SelectGrasp", "Select grasp", {}, []),
+            ("Retry", "Grasp and lift", {"num_failures": 3}, [
+                ("Sequence", "Try grasp", {"memory": True}, [
+                    ("PlanGrasp", "Plan grasp", {}, []),
+                    ("ExecuteGrasp", "Execute grasp", {}, []),
+                    ("VerifyHeld", "Verify held", {}, []),
                 ]),
             ]),
-            ("TrackHuman", "Track human", {}, []),
-            ("ComputeHandoverPose", "Compute handover pose", {}, []),
-            ("Deliver", "Deliver", {}, []),
+        ]),
+    ])
+    # the pick and the carry since wrapped in a fetch, started again after a drop in the carry
+    return ("Selector", "Handover", {"memory": True}, [
+        ("Sequence", "Deliver handover", {"memory": True}, [
+            ("Retry", "Fetch", {"num_failures": 2}, [
+                ("Sequence", "Pick and carry", {"memory": True}, [
+                    ("MayFetch", "May fetch", {}, []),
+                    pick,
+                    ("TrackHuman", "Track human", {}, []),
+                    ("ComputeHandoverPose", "Compute handover pose", {}, []),
+                    ("Deliver", "Deliver", {}, []),
+                ]),
+            ]),
             ("ReleaseOnPull", "Release on pull", {}, []),
             ("Retreat", "Retreat", {"back_off": 0.08}, []),
         ]),

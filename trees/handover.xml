@@ -18,6 +18,7 @@
       $(vlm.timeout_msec)     config.vlm.timeout, in ms
       $(tree.grasp_attempts)  config.tree.grasp_attempts
       $(tree.pick_attempts)   config.tree.pick_attempts
+      $(tree.fetch_attempts)  config.tree.fetch_attempts
       $(tree.perceive_attempts) config.tree.perceive_attempts
   * A SwitchN whose variable is $(...) is resolved when the tree is loaded: the child
     of the matching case (else the last child, the default) takes its place, and the
@@ -34,47 +35,54 @@
   <BehaviorTree ID="Handover">
     <Fallback name="Handover">
       <Sequence name="Deliver handover">
-        <!-- a fresh look after a pick that failed (dropped, missed, object moved) -->
-        <RetryUntilSuccessful name="Pick" num_attempts="$(tree.pick_attempts)">
-          <Sequence name="Look and pick">
-            <Retreat name="Go to observe" retreat="{retreat}"/>
-            <RetryUntilSuccessful name="Look" num_attempts="$(tree.perceive_attempts)">
-              <Perceive name="Perceive"
-                        object_name="{object_name}" frame="{frame}" observation="{observation}"/>
-            </RetryUntilSuccessful>
-            <!-- an object the view cut at the image border gets a second look from further back -->
-            <FrameObject name="Frame object"
-                         object_name="{object_name}" frame="{frame}" observation="{observation}"/>
-            <SubTree ID="GroundRegions" _autoremap="true"/>
-            <SelectGrasp name="Select grasp"
-                         observation="{observation}" regions="{regions}"
-                         missed_grasps="{missed_grasps}" ranking="{ranking}"
-                         grasp_cursor="{grasp_cursor}" grasp_attempts="{grasp_attempts}"
-                         grasp_source="{grasp_source}" grasp_candidates="{grasp_candidates}"/>
-            <RetryUntilSuccessful name="Grasp and lift" num_attempts="$(tree.grasp_attempts)">
-              <Sequence name="Try grasp">
-                <PlanGrasp name="Plan grasp"
-                           ranking="{ranking}" observation="{observation}"
-                           grasp_plan="{grasp_plan}"
-                           grasp_cursor="{grasp_cursor}" grasp_attempts="{grasp_attempts}"/>
-                <ExecuteGrasp name="Execute grasp"
-                              grasp_plan="{grasp_plan}" grasp_attempts="{grasp_attempts}"
-                              observation="{observation}" missed_grasps="{missed_grasps}"/>
-                <VerifyHeld name="Verify held"
-                            grasp_attempts="{grasp_attempts}" grasp_plan="{grasp_plan}"
-                            ranking="{ranking}" observation="{observation}"
-                            missed_grasps="{missed_grasps}" grasp_cursor="{grasp_cursor}"/>
+        <!-- a fetch again only after the object slipped out of the fingers in the carry -->
+        <RetryUntilSuccessful name="Fetch" num_attempts="$(tree.fetch_attempts)">
+          <Sequence name="Pick and carry">
+            <MayFetch name="May fetch" carry_drops="{carry_drops}"/>
+            <!-- a fresh look after a pick that failed (dropped, missed, object moved) -->
+            <RetryUntilSuccessful name="Pick" num_attempts="$(tree.pick_attempts)">
+              <Sequence name="Look and pick">
+                <Retreat name="Go to observe" retreat="{retreat}"/>
+                <RetryUntilSuccessful name="Look" num_attempts="$(tree.perceive_attempts)">
+                  <Perceive name="Perceive"
+                            object_name="{object_name}" frame="{frame}" observation="{observation}"/>
+                </RetryUntilSuccessful>
+                <!-- an object the view cut at the image border gets a second look from further back -->
+                <FrameObject name="Frame object"
+                             object_name="{object_name}" frame="{frame}" observation="{observation}"/>
+                <SubTree ID="GroundRegions" _autoremap="true"/>
+                <SelectGrasp name="Select grasp"
+                             observation="{observation}" regions="{regions}"
+                             missed_grasps="{missed_grasps}" ranking="{ranking}"
+                             grasp_cursor="{grasp_cursor}" grasp_attempts="{grasp_attempts}"
+                             grasp_source="{grasp_source}" grasp_candidates="{grasp_candidates}"/>
+                <RetryUntilSuccessful name="Grasp and lift" num_attempts="$(tree.grasp_attempts)">
+                  <Sequence name="Try grasp">
+                    <PlanGrasp name="Plan grasp"
+                               ranking="{ranking}" observation="{observation}"
+                               grasp_plan="{grasp_plan}"
+                               grasp_cursor="{grasp_cursor}" grasp_attempts="{grasp_attempts}"/>
+                    <ExecuteGrasp name="Execute grasp"
+                                  grasp_plan="{grasp_plan}" grasp_attempts="{grasp_attempts}"
+                                  observation="{observation}" missed_grasps="{missed_grasps}"/>
+                    <VerifyHeld name="Verify held"
+                                grasp_attempts="{grasp_attempts}" grasp_plan="{grasp_plan}"
+                                ranking="{ranking}" observation="{observation}"
+                                missed_grasps="{missed_grasps}" grasp_cursor="{grasp_cursor}"/>
+                  </Sequence>
+                </RetryUntilSuccessful>
               </Sequence>
             </RetryUntilSuccessful>
+            <TrackHuman name="Track human" person="{person}"/>
+            <ComputeHandoverPose name="Compute handover pose"
+                                 person="{person}" regions="{regions}" grasp_plan="{grasp_plan}"
+                                 observation="{observation}" target="{target}"/>
+            <Deliver name="Deliver"
+                     target="{target}" observation="{observation}" grasp_plan="{grasp_plan}"
+                     person="{person}" delivery="{delivery}" carry="{carry}"
+                     carry_drops="{carry_drops}"/>
           </Sequence>
         </RetryUntilSuccessful>
-        <TrackHuman name="Track human" person="{person}"/>
-        <ComputeHandoverPose name="Compute handover pose"
-                             person="{person}" regions="{regions}" grasp_plan="{grasp_plan}"
-                             observation="{observation}" target="{target}"/>
-        <Deliver name="Deliver"
-                 target="{target}" observation="{observation}" grasp_plan="{grasp_plan}"
-                 person="{person}" delivery="{delivery}" carry="{carry}"/>
         <ReleaseOnPull name="Release on pull" target="{target}" delivery="{delivery}"
                        release="{release}"/>
         <Retreat name="Retreat" retreat="{retreat}"/>
@@ -211,6 +219,10 @@
       <input_port name="person" type="HumanKeypoints">the latest tracked person</input_port>
       <output_port name="delivery" type="Delivery">re-targets, goals skipped and why, largest shift, a hold on the way</output_port>
       <output_port name="carry" type="JointTrajectory">the delivery's latest plan (the carry, then each re-target)</output_port>
+      <inout_port name="carry_drops" type="tuple[CarryDrop, ...]">carries the object slipped out of the fingers in, no person holding it (each lets one more fetch start)</inout_port>
+    </Action>
+    <Action ID="MayFetch">
+      <input_port name="carry_drops" type="tuple[CarryDrop, ...]">carries the object slipped out of the fingers in, no person holding it (each lets one more fetch start)</input_port>
     </Action>
     <Action ID="ReleaseOnPull">
       <input_port name="target" type="HandoverTarget">the handover pose (moved with the hand during deliver)</input_port>

@@ -44,6 +44,7 @@ explicitly, ``<Action ID="Perceive" .../>``. Node types and how they map onto py
       $(vlm.timeout_msec)    config.vlm.timeout, in ms
       $(tree.grasp_attempts) config.tree.grasp_attempts
       $(tree.pick_attempts)  config.tree.pick_attempts
+      $(tree.fetch_attempts) config.tree.fetch_attempts
       $(tree.perceive_attempts) config.tree.perceive_attempts
 
   A placeholder is always the whole value; the checker makes sure its type suits the attribute
@@ -160,6 +161,10 @@ PLACEHOLDERS: dict[str, Placeholder] = {p.name: p for p in (
     Placeholder("tree.pick_attempts", ValueType("int", "int", minimum=1),
                 "picks from a fresh look before giving up (config.tree.pick_attempts)",
                 lambda c: str(c.tree.pick_attempts)),
+    Placeholder("tree.fetch_attempts", ValueType("int", "int", minimum=1),
+                "fetches (pick, then carry) before giving up; a later one only after a drop in "
+                "the carry (config.tree.fetch_attempts)",
+                lambda c: str(c.tree.fetch_attempts)),
     Placeholder("tree.perceive_attempts", ValueType("int", "int", minimum=1),
                 "detections tried per look (config.tree.perceive_attempts)",
                 lambda c: str(c.tree.perceive_attempts)),

@@ -1,0 +1,77 @@
+"""May fetch: a fetch again only after the object slipped out of the fingers in the carry,
+with nothing in them, and never over another step's failure."""
+
+from __future__ import annotations
+
+import numpy as np
+import py_trees
+from py_trees.common import Status
+
+from behaviours.context import NAMESPACE, LeafContext
+from behaviours.may_fetch import MayFetch
+from behaviours.records import CarryDrop
+from executive.config import SessionConfig
+from executive.platform import GripperState
+
+
+class _Fingers:
+    def __init__(self, width: float) -> None:
+        self.width = width
+
+    def gripper_state(self) -> GripperState:
+        return GripperState(width=self.width, closing=True, moving=False)
+
+
+def _leaf(tag: str, width: float = 0.0) -> tuple[MayFetch, _Fingers]:
+    fingers = _Fingers(width)
+    leaf = MayFetch("May fetch")
+    leaf.setup(context=LeafContext(platform=fingers,  # type: ignore[arg-type]
+                                   config=SessionConfig(), namespace=f"{NAMESPACE}/{tag}"))
+    return leaf, fingers
+
+
+def _drop(tag: str, n: int) -> None:
+    drops = tuple(CarryDrop(float(i), np.eye(4)) for i in range(n))
+    py_trees.blackboard.Blackboard.set(f"{NAMESPACE}/{tag}/carry_drops", drops)
+
+
+def _tick(leaf: MayFetch) -> Status:
+    leaf.tick_once()
+    return leaf.status
+
+
+def test_the_first_fetch_always_starts() -> None:
+    leaf, _ = _leaf("first", width=0.03)  # holding or not, nothing happened yet
+    assert _tick(leaf) == Status.SUCCESS
+    leaf.detach_blackboard()
+
+
+def test_a_fetch_again_follows_only_a_drop_in_the_carry() -> None:
+    leaf, _ = _leaf("drop")
+    assert _tick(leaf) == Status.SUCCESS
+    _drop("drop", 1)
+    assert _tick(leaf) == Status.SUCCESS
+    assert "slipped out" in leaf.feedback_message
+    # the second fetch failed for another reason (no drop recorded): no third
+    assert _tick(leaf) == Status.FAILURE
+    leaf.detach_blackboard()
+
+
+def test_another_failure_keeps_its_reason_as_the_sessions() -> None:
+    leaf, _ = _leaf("other")
+    board = py_trees.blackboard.Blackboard
+    assert _tick(leaf) == Status.SUCCESS
+    board.set(f"{NAMESPACE}/other/failure", "Track human: nobody seen")
+    assert _tick(leaf) == Status.FAILURE
+    assert board.get(f"{NAMESPACE}/other/failure") == "Track human: nobody seen"
+    leaf.detach_blackboard()
+
+
+def test_fingers_that_still_hold_something_never_go_looking() -> None:
+    leaf, fingers = _leaf("held")
+    assert _tick(leaf) == Status.SUCCESS
+    _drop("held", 1)
+    fingers.width = 0.02
+    assert _tick(leaf) == Status.FAILURE
+    assert "not empty" in py_trees.blackboard.Blackboard.get(f"{NAMESPACE}/held/failure")
+    leaf.detach_blackboard()
