@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from executive.config import ReleaseConfig, SessionConfig
+from executive.config import ReleaseConfig, SessionConfig, TreeConfig
 from executive.faults.campaign import EpisodeSpec
 from executive.faults.episode import classify, episode_config, faulty_session
 from executive.faults.spec import FaultSpec
@@ -152,10 +152,27 @@ def test_a_person_who_pulls_the_object_out_of_the_fingers_on_its_way_has_it() ->
 def test_an_object_slipping_out_beside_the_hand_is_no_pull() -> None:
     """The kettle at seed 2 slips out of the fingers in the carry with the person's hand near
     it and the wrist force changing as its weight leaves: upwards, not the way a person
-    pulls, so it is a slip (a safe abort), not an object taken."""
-    result, _, monitor = _session(SessionConfig(object="kettle", seed=2), [])
+    pulls, so it is a slip (with one fetch allowed, a safe abort), not an object taken."""
+    config = SessionConfig(object="kettle", seed=2, tree=TreeConfig(fetch_attempts=1))
+    result, _, monitor = _session(config, [])
     assert result.outcome == "safe_abort", result.reason
     assert "slipped out of the gripper during delivery" in result.reason
+    assert len(result.carry_drops) == 1
+    assert not monitor.violations, monitor.violations
+
+
+def test_an_object_dropped_in_the_carry_is_picked_up_from_the_table_again() -> None:
+    """The same slip with the default fetches: the kettle lands on the table, the arm goes
+    back to look, picks it up again and hands it over. The person takes it where they see
+    its handle (0.24 m from the hand point the re-grounded regions gave): their wrist is at
+    the held cloud, so their pull counts."""
+    result, _, monitor = _session(SessionConfig(object="kettle", seed=2), [])
+    assert result.outcome == "success", result.reason
+    assert [d.why for d in result.carry_drops] == [
+        "the object slipped out of the gripper during delivery"]
+    assert result.release is not None and result.release.opened
+    assert not result.release.pulled_out
+    assert result.facts.person_holds_object
     assert not monitor.violations, monitor.violations
 
 

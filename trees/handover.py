@@ -5,13 +5,15 @@ it; ``trees/loader.py`` reads the file, ``trees/registry.py`` lists the node typ
 
     Handover (Selector, memory)
     |- Deliver handover (Sequence, memory)
-    |   |- Perceive                 object mask and world-frame cloud
-    |   |- Ground regions           numbered grid prompt -> grounder -> region clouds
-    |   |- Select grasp             candidates -> the paper's ranking
-    |   |- Grasp and lift (Retry)   Plan grasp (next in ranking) -> Execute grasp -> Verify held
-    |   |- Track human
-    |   |- Compute handover pose
-    |   |- Deliver
+    |   |- Fetch (Retry)            again only after the object slipped out in the carry
+    |   |   `- Pick and carry (Sequence)
+    |   |       |- May fetch        the first fetch; a later one after a drop, fingers empty
+    |   |       |- Pick (Retry)     Go to observe -> Look (Perceive) -> Frame object ->
+    |   |       |                   Ground regions -> Select grasp -> Grasp and lift (Retry:
+    |   |       |                   Plan grasp -> Execute grasp -> Verify held)
+    |   |       |- Track human
+    |   |       |- Compute handover pose
+    |   |       `- Deliver
     |   |- Release on pull
     |   `- Retreat
     `- Safe abort (Sequence)        keep whatever is held, retreat to the observation pose
