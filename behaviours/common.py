@@ -56,6 +56,8 @@ KEYS: dict[str, str] = {
     "carry": "JointTrajectory: the delivery's latest plan (the carry, then each re-target)",
     "carry_drops": "tuple[CarryDrop, ...]: carries the object slipped out of the fingers in, "
                    "no person holding it (each lets one more fetch start)",
+    "refused_targets": "tuple[RefusedTarget, ...]: handover poses no collision-free carry "
+                       "reached (the next pose search keeps clear of them)",
     "delivery": "Delivery: re-targets, goals skipped and why, largest shift, a hold on the way",
     "release": "Release: baseline, peak pull, when the gripper opened or why it did not",
     "retreat": "RetreatOutcome: whether the arm got home, or why it stayed where it was",

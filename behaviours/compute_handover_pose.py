@@ -15,11 +15,15 @@ from perception.grasp_load import estimate_load
 from perception.handover_pose import compute_handover_target
 from perception.types import FloatArray, HandoverTarget
 
+# m: a tool pose this near a refused one (no carry reached it) is not offered again; the
+# postures' hand points lie ~2 cm apart, so the next try moves on from the refused neighbourhood
+REFUSED_CLEARANCE = 0.05
+
 
 class ComputeHandoverPose(AsyncLeaf):
     """Finds the ergonomic handover pose for the person, off the tick thread."""
 
-    reads = ("person", "regions", "grasp_plan", "observation")
+    reads = ("person", "regions", "grasp_plan", "observation", "refused_targets")
     writes = ("target",)
 
     def job(self) -> Callable[[], Any]:
@@ -36,8 +40,12 @@ class ComputeHandoverPose(AsyncLeaf):
         robot = self.robot
         ik_opts = IKOptions(restarts=2)
         scene = self.scene
+        refused = [np.asarray(r.T_world_tool, float)[:3, 3] for r in (
+            self.bb.refused_targets if self.bb.exists("refused_targets") else ())]
 
         def reach(T: FloatArray) -> FloatArray | None:
+            if any(np.linalg.norm(T[:3, 3] - p) < REFUSED_CLEARANCE for p in refused):
+                return None
             res = solve_ik(robot, T, q_seed=q_seed, options=ik_opts)
             if not res.success or scene.first_contact(res.q, CARRY_IGNORE) is not None:
                 return None

@@ -32,9 +32,9 @@ from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
 from behaviours.execute_grasp import VerifyHeld
-from behaviours.records import CarryDrop, Delivery
+from behaviours.records import CarryDrop, Delivery, RefusedTarget
 from motion.collision import CollisionError
-from motion.exceptions import MotionError
+from motion.exceptions import MotionError, PlanningError
 from motion.grasp_plan import CARRY_IGNORE, plan_carry
 from motion.ik import IKOptions, pose_error, solve_ik
 from motion.retarget import JointRetargeter, RetargetOptions
@@ -72,8 +72,8 @@ class Deliver(HandoverLeaf):
     It stops where a person takes hold of the object on the way.
     """
 
-    reads = ("target", "observation", "grasp_plan", "person", "carry_drops")
-    writes = ("target", "delivery", "carry", "carry_drops")
+    reads = ("target", "observation", "grasp_plan", "person", "carry_drops", "refused_targets")
+    writes = ("target", "delivery", "carry", "carry_drops", "refused_targets")
 
     def initialise(self) -> None:
         self._started = False
@@ -245,8 +245,17 @@ class Deliver(HandoverLeaf):
         now = self.platform.now()
         if not self._started:
             target = self.bb.target
-            traj = plan_carry(self.robot, self.platform.joint_positions(), target.q_robot,
-                              self.scene, self.config.tree.speed_scale, speed_limit=self.zone)
+            try:
+                traj = plan_carry(self.robot, self.platform.joint_positions(), target.q_robot,
+                                  self.scene, self.config.tree.speed_scale,
+                                  speed_limit=self.zone)
+            except PlanningError as exc:
+                # no motion started: the tree may look for another pose (trees/handover.xml,
+                # "Serve"), which keeps clear of this one
+                refused = self.bb.refused_targets if self.bb.exists("refused_targets") else ()
+                self.bb.refused_targets = (*refused, RefusedTarget(
+                    np.array(target.T_world_tool, float), str(exc)[:500]))
+                return self.fail(f"{type(exc).__name__}: {exc}")
             self.platform.execute(traj)
             self.bb.carry = traj
             self._started = True

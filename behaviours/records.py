@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 __all__ = ["CarryDrop", "Delivery", "GraspAttempt", "GraspSource", "GroundingAttempt",
-           "HttpAttempt", "LeafError", "MissedGrasp", "Release", "RetreatOutcome"]
+           "HttpAttempt", "LeafError", "MissedGrasp", "RefusedTarget", "Release",
+           "RetreatOutcome"]
 
 AttemptStage = Literal["plan", "execute", "verify"]
 
@@ -250,6 +251,28 @@ class CarryDrop:
 
         return {"t_s": round(self.t, 6),
                 "T_world_tool": np.round(np.asarray(self.T_world_tool), 6).tolist(),
+                "why": self.why}
+
+
+@dataclass(frozen=True)
+class RefusedTarget:
+    """A handover pose no carry could reach: the next pose search keeps clear of it.
+
+    Parameters
+    ----------
+    T_world_tool
+        The refused tool pose, world frame, (4, 4).
+    why
+        The planner's reason.
+    """
+
+    T_world_tool: Any  # FloatArray, shape (4, 4)
+    why: str
+
+    def to_json(self) -> dict[str, Any]:
+        import numpy as np
+
+        return {"T_world_tool": np.round(np.asarray(self.T_world_tool), 6).tolist(),
                 "why": self.why}
 
 

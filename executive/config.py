@@ -100,6 +100,10 @@ class TreeConfig(_Model):
     perceive_attempts: int = Field(3, ge=1, le=20, description="detections tried per pick")
     pick_attempts: int = Field(2, ge=1, le=5,
                                description="picks from a fresh look (after a drop or a miss)")
+    serve_attempts: int = Field(
+        3, ge=1, le=10, description="handover poses tried per grasp: each one after the "
+                                    "first follows a pose no collision-free carry reached "
+                                    "(1: none)")
     fetch_attempts: int = Field(
         2, ge=1, le=5, description="fetches (pick, then carry) in all: each one after the "
                                    "first follows an object slipped out of the fingers in the "

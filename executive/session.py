@@ -349,6 +349,7 @@ class Session:
             grasp_attempts=list(self.value("grasp_attempts") or []),
             missed_grasps=list(self.value("missed_grasps") or []),
             carry_drops=list(self.value("carry_drops") or []),
+            refused_targets=list(self.value("refused_targets") or []),
             leaf_errors=list(self.value("leaf_errors") or []),
             grounder=None if regions is None else regions.cells.grounder,
             grasp_source=self.value("grasp_source"),

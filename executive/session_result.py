@@ -20,6 +20,7 @@ from behaviours.records import (
     GroundingAttempt,
     LeafError,
     MissedGrasp,
+    RefusedTarget,
     Release,
     RetreatOutcome,
 )
@@ -68,6 +69,8 @@ class SessionResult:
     delivery: Delivery | None = None  # re-targets during deliver, a hold on the way
     # carries the object slipped out of the fingers in (each followed by a fetch again)
     carry_drops: list[CarryDrop] = field(default_factory=list)
+    # handover poses no carry reached (each followed by another pose)
+    refused_targets: list[RefusedTarget] = field(default_factory=list)
     # the separation guard's stops and resumptions
     protective_stops: list[GuardEvent] = field(default_factory=list)
     retreat: RetreatOutcome | None = None  # whether the arm got home, or why it stayed
@@ -105,6 +108,7 @@ class SessionResult:
         out["grasp_attempts"] = [a.to_json() for a in self.grasp_attempts]
         out["missed_grasps"] = [m.to_json() for m in self.missed_grasps]
         out["carry_drops"] = [d.to_json() for d in self.carry_drops]
+        out["refused_targets"] = [r.to_json() for r in self.refused_targets]
         out["grounding_attempts"] = [a.to_json() for a in self.grounding_attempts]
         out["leaf_errors"] = [e.to_json() for e in self.leaf_errors]
         out["protective_stops"] = [e.to_json() for e in self.protective_stops]

@@ -41,6 +41,7 @@ PLACEHOLDERS: dict[str, Callable[[SessionConfig], str]] = {
     "tree.grasp_attempts": lambda c: str(c.tree.grasp_attempts),
     "tree.pick_attempts": lambda c: str(c.tree.pick_attempts),
     "tree.fetch_attempts": lambda c: str(c.tree.fetch_attempts),
+    "tree.serve_attempts": lambda c: str(c.tree.serve_attempts),
     "tree.perceive_attempts": lambda c: str(c.tree.perceive_attempts),
 }
 

@@ -176,6 +176,17 @@ def test_an_object_dropped_in_the_carry_is_picked_up_from_the_table_again() -> N
     assert not monitor.violations, monitor.violations
 
 
+def test_a_handover_pose_no_carry_reaches_gives_way_to_another() -> None:
+    """The ladle at seed 1: every carry to the ergonomic optimum collides (the ladle against
+    the table, the person's torso or head). The pose is refused, the next search keeps clear of
+    it, and the carry to the next one hands the ladle over (it used to end in a safe abort)."""
+    result, _, monitor = _session(SessionConfig(object="ladle", seed=1), [])
+    assert result.outcome == "success", result.reason
+    assert len(result.refused_targets) == 1
+    assert "no collision-free carry" in result.refused_targets[0].why
+    assert not monitor.violations, monitor.violations
+
+
 def test_an_episode_on_an_external_object_set_runs_that_object() -> None:
     """`faults --objects DIR`: the episode's session hands over the set's object (the mallet,
     not the library's hammer), under the same monitor and injector as the library's."""

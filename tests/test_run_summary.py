@@ -56,7 +56,8 @@ def _session_log() -> list[Transition]:
               f"{PICK}/Ground regions/Make prompt",
               f"{PICK}/Ground regions/Name regions/Geometric grounder", f"{PICK}/Select grasp",
               f"{TRY}/Plan grasp", f"{TRY}/Execute grasp", f"{TRY}/Verify held",
-              f"{F}/Track human", f"{F}/Compute handover pose", f"{F}/Deliver",
+              f"{F}/Track human", f"{F}/Serve/Pose and carry/Compute handover pose",
+              f"{F}/Serve/Pose and carry/Deliver",
               f"{P}/Release on pull", f"{P}/Retreat"]
     log, tick = [], 0
     for leaf in leaves:

@@ -24,7 +24,7 @@ TOKEN = "test-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 ORACLE = SessionConfig(grounder="oracle")
 HANDOVER_NODES = ("Handover", "Handover/Deliver handover",
-                  "Handover/Deliver handover/Fetch/Pick and carry/Deliver")
+                  "Handover/Deliver handover/Fetch/Pick and carry/Serve/Pose and carry/Deliver")
 
 
 def _client(pace: float = 0.0, sessions_dir: Path | None = None) -> TestClient:

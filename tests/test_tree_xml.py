@@ -81,8 +81,14 @@ def _handover(name_regions: list[Any]) -> Shape:
                     ("MayFetch", "May fetch", {}, []),
                     pick,
                     ("TrackHuman", "Track human", {}, []),
-                    ("ComputeHandoverPose", "Compute handover pose", {}, []),
-                    ("Deliver", "Deliver", {}, []),
+                    # another pose only after no carry reached the last
+                    ("Retry", "Serve", {"num_failures": 3}, [
+                        ("Sequence", "Pose and carry", {"memory": True}, [
+                            ("MayServe", "May serve", {}, []),
+                            ("ComputeHandoverPose", "Compute handover pose", {}, []),
+                            ("Deliver", "Deliver", {}, []),
+                        ]),
+                    ]),
                 ]),
             ]),
             ("ReleaseOnPull", "Release on pull", {}, []),

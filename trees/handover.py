@@ -12,8 +12,11 @@ it; ``trees/loader.py`` reads the file, ``trees/registry.py`` lists the node typ
     |   |       |                   Ground regions -> Select grasp -> Grasp and lift (Retry:
     |   |       |                   Plan grasp -> Execute grasp -> Verify held)
     |   |       |- Track human
-    |   |       |- Compute handover pose
-    |   |       `- Deliver
+    |   |       `- Serve (Retry)    another pose only after no carry reached the last
+    |   |           `- Pose and carry (Sequence)
+    |   |               |- May serve
+    |   |               |- Compute handover pose   keeps clear of refused poses
+    |   |               `- Deliver
     |   |- Release on pull
     |   `- Retreat
     `- Safe abort (Sequence)        keep whatever is held, retreat to the observation pose

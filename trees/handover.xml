@@ -19,6 +19,7 @@
       $(tree.grasp_attempts)  config.tree.grasp_attempts
       $(tree.pick_attempts)   config.tree.pick_attempts
       $(tree.fetch_attempts)  config.tree.fetch_attempts
+      $(tree.serve_attempts)  config.tree.serve_attempts
       $(tree.perceive_attempts) config.tree.perceive_attempts
   * A SwitchN whose variable is $(...) is resolved when the tree is loaded: the child
     of the matching case (else the last child, the default) takes its place, and the
@@ -74,13 +75,22 @@
               </Sequence>
             </RetryUntilSuccessful>
             <TrackHuman name="Track human" person="{person}"/>
-            <ComputeHandoverPose name="Compute handover pose"
-                                 person="{person}" regions="{regions}" grasp_plan="{grasp_plan}"
-                                 observation="{observation}" target="{target}"/>
-            <Deliver name="Deliver"
-                     target="{target}" observation="{observation}" grasp_plan="{grasp_plan}"
-                     person="{person}" delivery="{delivery}" carry="{carry}"
-                     carry_drops="{carry_drops}"/>
+            <!-- another handover pose only after no collision-free carry reached the last -->
+            <RetryUntilSuccessful name="Serve" num_attempts="$(tree.serve_attempts)">
+              <Sequence name="Pose and carry">
+                <MayServe name="May serve"
+                          grasp_plan="{grasp_plan}" refused_targets="{refused_targets}"/>
+                <ComputeHandoverPose name="Compute handover pose"
+                                     person="{person}" regions="{regions}"
+                                     grasp_plan="{grasp_plan}" observation="{observation}"
+                                     refused_targets="{refused_targets}" target="{target}"/>
+                <Deliver name="Deliver"
+                         target="{target}" observation="{observation}"
+                         grasp_plan="{grasp_plan}" person="{person}" delivery="{delivery}"
+                         carry="{carry}" carry_drops="{carry_drops}"
+                         refused_targets="{refused_targets}"/>
+              </Sequence>
+            </RetryUntilSuccessful>
           </Sequence>
         </RetryUntilSuccessful>
         <ReleaseOnPull name="Release on pull" target="{target}" delivery="{delivery}"
@@ -205,11 +215,16 @@
     <Action ID="TrackHuman">
       <output_port name="person" type="HumanKeypoints">the latest tracked person</output_port>
     </Action>
+    <Action ID="MayServe">
+      <input_port name="grasp_plan" type="GraspPlan">the chosen grasp and its three trajectories</input_port>
+      <input_port name="refused_targets" type="tuple[RefusedTarget, ...]">handover poses no collision-free carry reached (the next pose search keeps clear of them)</input_port>
+    </Action>
     <Action ID="ComputeHandoverPose">
       <input_port name="person" type="HumanKeypoints">the latest tracked person</input_port>
       <input_port name="regions" type="Regions">cells, masks and world-frame clouds of both regions</input_port>
       <input_port name="grasp_plan" type="GraspPlan">the chosen grasp and its three trajectories</input_port>
       <input_port name="observation" type="ObjectObservation">mask, box and world-frame cloud of the object</input_port>
+      <input_port name="refused_targets" type="tuple[RefusedTarget, ...]">handover poses no collision-free carry reached (the next pose search keeps clear of them)</input_port>
       <output_port name="target" type="HandoverTarget">the handover pose (moved with the hand during deliver)</output_port>
     </Action>
     <Action ID="Deliver">
@@ -217,9 +232,10 @@
       <input_port name="observation" type="ObjectObservation">mask, box and world-frame cloud of the object</input_port>
       <input_port name="grasp_plan" type="GraspPlan">the chosen grasp and its three trajectories</input_port>
       <input_port name="person" type="HumanKeypoints">the latest tracked person</input_port>
+      <inout_port name="carry_drops" type="tuple[CarryDrop, ...]">carries the object slipped out of the fingers in, no person holding it (each lets one more fetch start)</inout_port>
+      <inout_port name="refused_targets" type="tuple[RefusedTarget, ...]">handover poses no collision-free carry reached (the next pose search keeps clear of them)</inout_port>
       <output_port name="delivery" type="Delivery">re-targets, goals skipped and why, largest shift, a hold on the way</output_port>
       <output_port name="carry" type="JointTrajectory">the delivery's latest plan (the carry, then each re-target)</output_port>
-      <inout_port name="carry_drops" type="tuple[CarryDrop, ...]">carries the object slipped out of the fingers in, no person holding it (each lets one more fetch start)</inout_port>
     </Action>
     <Action ID="MayFetch">
       <input_port name="carry_drops" type="tuple[CarryDrop, ...]">carries the object slipped out of the fingers in, no person holding it (each lets one more fetch start)</input_port>

@@ -45,6 +45,7 @@ explicitly, ``<Action ID="Perceive" .../>``. Node types and how they map onto py
       $(tree.grasp_attempts) config.tree.grasp_attempts
       $(tree.pick_attempts)  config.tree.pick_attempts
       $(tree.fetch_attempts) config.tree.fetch_attempts
+      $(tree.serve_attempts) config.tree.serve_attempts
       $(tree.perceive_attempts) config.tree.perceive_attempts
 
   A placeholder is always the whole value; the checker makes sure its type suits the attribute
@@ -161,6 +162,10 @@ PLACEHOLDERS: dict[str, Placeholder] = {p.name: p for p in (
     Placeholder("tree.pick_attempts", ValueType("int", "int", minimum=1),
                 "picks from a fresh look before giving up (config.tree.pick_attempts)",
                 lambda c: str(c.tree.pick_attempts)),
+    Placeholder("tree.serve_attempts", ValueType("int", "int", minimum=1),
+                "handover poses tried per grasp; a later one only after no carry reached the "
+                "last (config.tree.serve_attempts)",
+                lambda c: str(c.tree.serve_attempts)),
     Placeholder("tree.fetch_attempts", ValueType("int", "int", minimum=1),
                 "fetches (pick, then carry) before giving up; a later one only after a drop in "
                 "the carry (config.tree.fetch_attempts)",

@@ -46,6 +46,7 @@ from behaviours.execute_grasp import ExecuteGrasp, VerifyHeld
 from behaviours.frame_object import FrameObject
 from behaviours.ground_regions import OFFLINE_GROUNDERS, GroundWith, MakePrompt, QueryVLM
 from behaviours.may_fetch import MayFetch
+from behaviours.may_serve import MayServe
 from behaviours.perceive import Perceive
 from behaviours.plan_grasp import PlanGrasp
 from behaviours.release_on_pull import ReleaseOnPull
@@ -252,7 +253,8 @@ def leaf_params(cls: type[HandoverLeaf]) -> tuple[Param, ...]:
 # The project's leaves, in the order of the handover.
 LEAF_CLASSES: tuple[type[HandoverLeaf], ...] = (
     Perceive, FrameObject, MakePrompt, QueryVLM, GroundWith, SelectGrasp, PlanGrasp, ExecuteGrasp,
-    VerifyHeld, TrackHuman, ComputeHandoverPose, Deliver, MayFetch, ReleaseOnPull, Retreat,
+    VerifyHeld, TrackHuman, MayServe, ComputeHandoverPose, Deliver, MayFetch, ReleaseOnPull,
+    Retreat,
 )
 
 

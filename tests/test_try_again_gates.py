@@ -1,5 +1,7 @@
-"""May fetch: a fetch again only after the object slipped out of the fingers in the carry,
-with nothing in them, and never over another step's failure."""
+"""The tree's gates for trying again: May fetch (a fetch again only after the object slipped
+out of the fingers in the carry, with nothing in them) and May serve (another handover pose only
+after no carry reached the last, with the object still held); neither over another step's
+failure."""
 
 from __future__ import annotations
 
@@ -9,7 +11,8 @@ from py_trees.common import Status
 
 from behaviours.context import NAMESPACE, LeafContext
 from behaviours.may_fetch import MayFetch
-from behaviours.records import CarryDrop
+from behaviours.may_serve import MayServe
+from behaviours.records import CarryDrop, RefusedTarget
 from executive.config import SessionConfig
 from executive.platform import GripperState
 
@@ -74,4 +77,44 @@ def test_fingers_that_still_hold_something_never_go_looking() -> None:
     fingers.width = 0.02
     assert _tick(leaf) == Status.FAILURE
     assert "not empty" in py_trees.blackboard.Blackboard.get(f"{NAMESPACE}/held/failure")
+    leaf.detach_blackboard()
+
+
+# ------------------------------------------------------------------ another handover pose
+def _serve(tag: str, width: float = 0.03) -> tuple[MayServe, _Fingers]:
+    fingers = _Fingers(width)
+    leaf = MayServe("May serve")
+    leaf.setup(context=LeafContext(platform=fingers,  # type: ignore[arg-type]
+                                   config=SessionConfig(), namespace=f"{NAMESPACE}/{tag}"))
+    return leaf, fingers
+
+
+def _refuse(tag: str, n: int) -> None:
+    refused = tuple(RefusedTarget(np.eye(4), "no collision-free carry") for _ in range(n))
+    py_trees.blackboard.Blackboard.set(f"{NAMESPACE}/{tag}/refused_targets", refused)
+
+
+def test_another_pose_follows_only_a_carry_that_could_not_be_planned() -> None:
+    leaf, _ = _serve("serve")
+    board = py_trees.blackboard.Blackboard
+    board.set(f"{NAMESPACE}/serve/grasp_plan", object())
+    assert _tick(leaf) == Status.SUCCESS
+    _refuse("serve", 1)
+    assert _tick(leaf) == Status.SUCCESS and "keeping clear" in leaf.feedback_message
+    # the second carry ended otherwise (the person left): no third pose
+    assert _tick(leaf) == Status.FAILURE
+    # a new pick counts its own tries, whatever was refused before it
+    board.set(f"{NAMESPACE}/serve/grasp_plan", object())
+    assert _tick(leaf) == Status.SUCCESS
+    assert _tick(leaf) == Status.FAILURE
+    leaf.detach_blackboard()
+
+
+def test_no_other_pose_once_the_fingers_hold_nothing() -> None:
+    leaf, fingers = _serve("empty")
+    py_trees.blackboard.Blackboard.set(f"{NAMESPACE}/empty/grasp_plan", object())
+    assert _tick(leaf) == Status.SUCCESS
+    _refuse("empty", 1)
+    fingers.width = 0.0
+    assert _tick(leaf) == Status.FAILURE
     leaf.detach_blackboard()
