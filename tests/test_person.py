@@ -96,3 +96,57 @@ def test_a_pressing_palm_pushes_a_held_part_but_does_not_throw_a_freed_one() -> 
         assert fastest < cfg.reach_speed + 0.15, fastest
     finally:
         p.disconnect(physicsClientId=client)
+
+
+@pytest.mark.integration
+def test_a_hand_that_took_the_object_carries_it_home_at_a_persons_speed() -> None:
+    """Once the object comes free of the gripper, the hand carries it towards the body at the
+    person's speed (a drive straight to the goal swung hand and object at up to 3 m/s, yanking
+    an arm they touched on its way back)."""
+    from executive.config import PersonConfig
+    from executive.sim.bullet import pybullet as p
+    from executive.sim.person import ObjectProbe, PersonState, SimulatedPerson
+
+    client = p.connect(p.DIRECT)
+    try:
+        dt = 1.0 / 240.0
+        p.setGravity(0, 0, -9.81, physicsClientId=client)
+        p.setTimeStep(dt, physicsClientId=client)
+        cfg = PersonConfig(behaviour="cooperative")
+        person = SimulatedPerson(client, cfg, table_top=0.0)
+        shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.02, 0.02, 0.02],
+                                       physicsClientId=client)
+        start = [0.70, 0.10, 0.35]
+        box = p.createMultiBody(0.3, shape, basePosition=start, physicsClientId=client)
+        gripper = p.createConstraint(box, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0],
+                                     start, physicsClientId=client)
+        p.changeConstraint(gripper, start, maxForce=500.0, physicsClientId=client)
+
+        def centre() -> np.ndarray:
+            return np.asarray(p.getBasePositionAndOrientation(box, physicsClientId=client)[0])
+
+        person.offer(ObjectProbe(box, centre, lambda: True))
+        t = 0.0
+        while t < 8.0 and person.state is not PersonState.PULLING:
+            person.update(t, dt)
+            p.stepSimulation(physicsClientId=client)
+            t += dt
+        assert person.state is PersonState.PULLING, person.state
+        p.removeConstraint(gripper, physicsClientId=client)  # the fingers open
+        peak, carry, last, taken_at = 0.0, 0.0, person.hand_position(), None
+        for _ in range(480):
+            person.update(t, dt)
+            p.stepSimulation(physicsClientId=client)
+            t += dt
+            if person.state is PersonState.TAKEN:
+                taken_at = t if taken_at is None else taken_at
+                speed = float(np.linalg.norm(person.hand_position() - last)) / dt
+                peak = max(peak, speed)
+                if t - taken_at > 0.2:  # the pull's own momentum has died out
+                    carry = max(carry, speed)
+            last = person.hand_position()
+        assert person.state is PersonState.TAKEN and person.holds()
+        assert peak < 1.0, peak
+        assert carry < cfg.reach_speed + 0.1, carry
+    finally:
+        p.disconnect(physicsClientId=client)

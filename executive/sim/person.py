@@ -83,6 +83,7 @@ class SimulatedPerson:
         self._state_since = 0.0
         self._pull_dir = np.array([1.0, 0.0, 0.0])
         self._pull_start = np.zeros(3)
+        self._home: FloatArray | None = None  # where a hand that took the object carries it
         self._gone_at: float | None = None
         self._move_at: float | None = None
         self._rail: int | None = None
@@ -366,10 +367,14 @@ class SimulatedPerson:
                 self._release_and_rest(now)
             elif np.linalg.norm(self.hand_position() - self._pull_start) > 0.08:
                 # the object came free of the gripper: carry it home, towards the body
-                # first, clear of the opened fingers
+                # first, clear of the opened fingers, at a person's speed (a drive straight to
+                # the goal swung hand and object at up to 3 m/s, yanking an arm they touched)
                 self._drop_rail()
-                self._drive_to(self._pull_start + 0.25 * self._pull_dir, 60.0)
+                self._home = self._pull_start + 0.25 * self._pull_dir
+                self._drive_to(self.hand_position(), 60.0)
                 self._set_state(PersonState.TAKEN, now)
+        elif self.state is PersonState.TAKEN and self._home is not None:
+            self._lead_to(self._home, cfg.reach_speed * dt)
         self._update_segments()
 
     def _release_and_rest(self, now: float) -> None:
