@@ -14,12 +14,11 @@ pytestmark = pytest.mark.integration
 
 # categories that succeed with seed 0 (the closing notes keep the full table)
 CATEGORIES = ["mug", "knife", "hammer", "spatula", "toothbrush"]
-# the handover pose's weight check (perception/handover_pose.py) dips this hammer, picked
-# by its handle 4 cm above the table with a 20-degree lean, 30 deg for its estimated weight: it
-# slips out in the carry (docs/benchmarks.md). The geometric grounder's grasp is handed over.
-DIPPED_HAMMER = pytest.mark.xfail(strict=True, reason="dipped for its weight, it slips")
-CASES = [pytest.param(c, g, marks=DIPPED_HAMMER) if (c, g) == ("hammer", "oracle") else (c, g)
-         for c in CATEGORIES for g in ("oracle", "geometric")]
+# the handover pose's weight check (perception/handover_pose.py) dips the hammer, picked by its
+# handle with the oracle's regions, 30 deg for its estimated weight: it slips out in the carry,
+# lands on the table and is fetched again (docs/benchmarks.md)
+CASES = [(c, g) for c in CATEGORIES for g in ("oracle", "geometric")]
+FETCHED_AGAIN = {("hammer", "oracle")}
 
 
 @pytest.mark.parametrize(("category", "grounder"), CASES)
@@ -31,6 +30,7 @@ def test_full_handover_succeeds(category: str, grounder: str) -> None:
     assert result.person_holds_object is True
     assert result.facts.object_in_gripper is False
     assert result.T_world_grasp is not None and result.handover_pose is not None
+    assert len(result.carry_drops) == ((category, grounder) in FETCHED_AGAIN)
     for name, rec in result.steps.items():
         assert rec.status == "SUCCESS", (name, rec.message)
         assert rec.duration is not None and rec.duration >= 0.0
