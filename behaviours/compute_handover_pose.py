@@ -12,7 +12,7 @@ from behaviours.common import AsyncLeaf, held_points_tool
 from motion.grasp_plan import CARRY_IGNORE
 from motion.ik import IKOptions, solve_ik
 from perception.grasp_load import estimate_load
-from perception.handover_pose import compute_handover_target
+from perception.handover_pose import clear_of, compute_handover_target
 from perception.types import FloatArray, HandoverTarget
 
 # m: a tool pose this near a refused one (no carry reached it) is not offered again; the
@@ -40,11 +40,11 @@ class ComputeHandoverPose(AsyncLeaf):
         robot = self.robot
         ik_opts = IKOptions(restarts=2)
         scene = self.scene
-        refused = [np.asarray(r.T_world_tool, float)[:3, 3] for r in (
-            self.bb.refused_targets if self.bb.exists("refused_targets") else ())]
+        refused = np.array([np.asarray(r.T_world_tool, float)[:3, 3] for r in (
+            self.bb.refused_targets if self.bb.exists("refused_targets") else ())]).reshape(-1, 3)
 
         def reach(T: FloatArray) -> FloatArray | None:
-            if any(np.linalg.norm(T[:3, 3] - p) < REFUSED_CLEARANCE for p in refused):
+            if not clear_of(T, refused, REFUSED_CLEARANCE):
                 return None
             res = solve_ik(robot, T, q_seed=q_seed, options=ik_opts)
             if not res.success or scene.first_contact(res.q, CARRY_IGNORE) is not None:

@@ -91,6 +91,24 @@ class HandoverPoseOptions:
                              f"{self.max_ik!r}")
 
 
+def clear_of(T_world_tool: FloatArray, refused_world: FloatArray, clearance: float) -> bool:
+    """Whether a tool pose keeps ``clearance`` (m) from every refused tool position.
+
+    Parameters
+    ----------
+    T_world_tool : (4, 4) the candidate tool pose, world frame.
+    refused_world : (K, 3) positions of refused tool poses, world frame, m (K may be 0).
+    clearance : m, >= 0.
+    """
+    refused = np.asarray(refused_world, float).reshape(-1, 3)
+    if not (np.isfinite(clearance) and clearance >= 0.0):
+        raise ValueError(f"clearance must be finite and >= 0 m, got {clearance!r}")
+    if not len(refused):
+        return True
+    d = np.linalg.norm(refused - np.asarray(T_world_tool, float)[:3, 3], axis=1)
+    return bool(d.min() >= clearance)
+
+
 def _unit(v: FloatArray, what: str) -> FloatArray:
     n = float(np.linalg.norm(v))
     if not np.isfinite(n) or n < 1e-6:

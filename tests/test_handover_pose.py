@@ -6,6 +6,7 @@ from hypothesis import strategies as st
 from perception.exceptions import NoFeasibleHandoverError
 from perception.handover_pose import (
     HandoverPoseOptions,
+    clear_of,
     closing_axis_lever,
     compute_handover_target,
     handover_direction,
@@ -215,3 +216,30 @@ def test_with_no_posture_servable_the_hand_comes_nearer_the_robot():
     assert "nearer" in str(target.details["relaxed"]) and target.details["nearer_m"] == 0.5
     assert target.hand_point[0] < x_min - 0.01
     assert target.details["ik_queries"] > 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3),
+       st.lists(st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3), max_size=4),
+       st.floats(0.0, 0.3))
+def test_a_pose_is_clear_of_refused_ones_by_its_position_alone(position, refused, clearance):
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # any rotation
+    T[:3, 3] = position
+    pts = np.array(refused, float).reshape(-1, 3)
+    expected = all(np.linalg.norm(np.asarray(position) - q) >= clearance for q in pts)
+    assert clear_of(T, pts, clearance) == expected
+
+
+def test_a_refused_pose_and_its_neighbourhood_are_not_clear():
+    T = np.eye(4)
+    T[:3, 3] = [0.7, 0.1, 0.3]
+    refused = np.array([[0.7, 0.1, 0.3]])
+    assert not clear_of(T, refused, 0.05)
+    T[:3, 3] = [0.74, 0.1, 0.3]
+    assert not clear_of(T, refused, 0.05)
+    T[:3, 3] = [0.76, 0.1, 0.3]
+    assert clear_of(T, refused, 0.05)
+    assert clear_of(T, np.zeros((0, 3)), 0.05)  # nothing refused yet
+    with pytest.raises(ValueError, match="clearance"):
+        clear_of(T, refused, -0.01)
