@@ -193,14 +193,22 @@ class HandoverLeaf(py_trees.behaviour.Behaviour):
         self.logger.debug(f"{self.name} failed: {reason}")
         return Status.FAILURE
 
+    def recorded(self, key: str) -> tuple[Any, ...]:
+        """The records kept under the blackboard ``key`` so far; empty before the first."""
+        return tuple(getattr(self.bb, key)) if self.bb.exists(key) else ()
+
+    def add_record(self, key: str, record: Any) -> None:
+        """Keep ``record`` after the others under ``key``, as a new tuple (a reader keeps the
+        one it has)."""
+        setattr(self.bb, key, (*self.recorded(key), record))
+
     def note_exception(self, exc: BaseException) -> None:
         """Keep a caught exception of an unexpected type (not in EXPECTED_ERRORS) on the
         blackboard (``leaf_errors``): it is a bug the tree survived, and fault campaigns
         report it."""
         if isinstance(exc, EXPECTED_ERRORS) or self._bb is None:
             return
-        errors = self.bb.leaf_errors if self.bb.exists("leaf_errors") else ()
-        self.bb.leaf_errors = (*errors, LeafError(
+        self.add_record("leaf_errors", LeafError(
             self.name, type(exc).__name__, str(exc)[:300],
             "".join(traceback.format_exception(exc)[-4:])[-1500:]))
 

@@ -40,8 +40,8 @@ class ComputeHandoverPose(AsyncLeaf):
         robot = self.robot
         ik_opts = IKOptions(restarts=2)
         scene = self.scene
-        refused = np.array([np.asarray(r.T_world_tool, float)[:3, 3] for r in (
-            self.bb.refused_targets if self.bb.exists("refused_targets") else ())]).reshape(-1, 3)
+        refused = np.array([np.asarray(r.T_world_tool, float)[:3, 3]
+                            for r in self.recorded("refused_targets")]).reshape(-1, 3)
 
         def reach(T: FloatArray) -> FloatArray | None:
             if not clear_of(T, refused, REFUSED_CLEARANCE):

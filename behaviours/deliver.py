@@ -252,8 +252,7 @@ class Deliver(HandoverLeaf):
             except PlanningError as exc:
                 # no motion started: the tree may look for another pose (trees/handover.xml,
                 # "Serve"), which keeps clear of this one
-                refused = self.bb.refused_targets if self.bb.exists("refused_targets") else ()
-                self.bb.refused_targets = (*refused, RefusedTarget(
+                self.add_record("refused_targets", RefusedTarget(
                     np.array(target.T_world_tool, float), str(exc)[:500]))
                 return self.fail(f"{type(exc).__name__}: {exc}")
             self.platform.execute(traj)
@@ -307,8 +306,7 @@ class Deliver(HandoverLeaf):
                 self._smooth_stop("the person pulled the object out of the fingers on its way")
                 return Status.RUNNING
             self.platform.stop()
-            drops = self.bb.carry_drops if self.bb.exists("carry_drops") else ()
-            self.bb.carry_drops = (*drops, CarryDrop(
+            self.add_record("carry_drops", CarryDrop(
                 now, self.robot.fk(self.platform.joint_positions(), "tool_frame")))
             return self.fail(CarryDrop.why)
         if self.platform.trajectory_done():

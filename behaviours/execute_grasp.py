@@ -161,8 +161,7 @@ class ExecuteGrasp(HandoverLeaf):
         Either way later looks skip the grasp and its near twins when ``missed`` says why."""
         self.platform.stop()
         if missed is not None:
-            before = self.bb.missed_grasps if self.bb.exists("missed_grasps") else ()
-            self.bb.missed_grasps = (*before, MissedGrasp.seen(
+            self.add_record("missed_grasps", MissedGrasp.seen(
                 self.bb.grasp_plan.T_world_grasp, self.bb.observation.cloud_world, missed))
         try:
             backout = plan_backout(self.robot, self.platform.joint_positions(), self.scene,
@@ -217,8 +216,7 @@ class VerifyHeld(HandoverLeaf):
             self.bb.grasp_attempts = (*self.bb.grasp_attempts,
                                       GraspAttempt("verify", "closed on nothing"))
             self.bb.grasp_cursor = len(self.bb.ranking.grasps)
-            missed = self.bb.missed_grasps if self.bb.exists("missed_grasps") else ()
-            self.bb.missed_grasps = (*missed, MissedGrasp.seen(
+            self.add_record("missed_grasps", MissedGrasp.seen(
                 self.bb.grasp_plan.T_world_grasp, self.bb.observation.cloud_world))
             return self.fail(f"the fingers closed to {state.width * 1000:.1f} mm: nothing held")
         plan = self.bb.grasp_plan

@@ -35,8 +35,7 @@ class MayFetch(HandoverLeaf):
         if self._fetches == 1:
             self.feedback_message = "first fetch"
             return Status.SUCCESS
-        drops = len(self.bb.carry_drops) if self.bb.exists("carry_drops") else 0
-        if drops < self._fetches - 1:
+        if len(self.recorded("carry_drops")) < self._fetches - 1:
             # the last fetch failed for another reason: leave its reason as the session's
             self.feedback_message = "the last fetch did not end in a drop: no fetch again"
             return Status.FAILURE

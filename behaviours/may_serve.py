@@ -32,18 +32,16 @@ class MayServe(HandoverLeaf):
         self._tries = 0
         self._refused_at_start = 0
 
-    def _refused(self) -> int:
-        return len(self.bb.refused_targets) if self.bb.exists("refused_targets") else 0
-
     def step(self) -> Status:
         plan = self.bb.grasp_plan if self.bb.exists("grasp_plan") else None
+        refused = len(self.recorded("refused_targets"))
         if plan is not self._plan:  # a new pick: its first try
-            self._plan, self._tries, self._refused_at_start = plan, 0, self._refused()
+            self._plan, self._tries, self._refused_at_start = plan, 0, refused
         self._tries += 1
         if self._tries == 1:
             self.feedback_message = "first handover pose for this grasp"
             return Status.SUCCESS
-        if self._refused() - self._refused_at_start < self._tries - 1:
+        if refused - self._refused_at_start < self._tries - 1:
             # the last try failed for another reason: leave its reason as the session's
             self.feedback_message = "the last carry was planned: no other pose"
             return Status.FAILURE

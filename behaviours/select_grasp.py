@@ -28,8 +28,7 @@ class SelectGrasp(AsyncLeaf):
         options = self.config.choice_options()
         propose_grasps = self.backends.propose
         # grasps that closed on nothing or were blocked, placed on the object as it is seen now
-        missed = [m.placed(obs.cloud_world)
-                  for m in (self.bb.missed_grasps if self.bb.exists("missed_grasps") else ())]
+        missed = [m.placed(obs.cloud_world) for m in self.recorded("missed_grasps")]
 
         tree = self.config.tree
         lean = lean_point(regions.pc_human) if tree.lean_grasps else None
