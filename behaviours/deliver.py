@@ -39,7 +39,7 @@ from motion.grasp_plan import CARRY_IGNORE, plan_carry
 from motion.ik import IKOptions, pose_error, solve_ik
 from motion.retarget import JointRetargeter, RetargetOptions
 from motion.speed_zone import retarget_within_zone
-from perception.pointcloud import transform_points
+from perception.pointcloud import nearest_distance, transform_points
 from perception.pull_detection import PullDetector, PullDetectorOptions, PullSample
 from perception.types import FloatArray, HumanKeypoints
 
@@ -150,9 +150,7 @@ class Deliver(HandoverLeaf):
         held = self.scene.held_points
         if held is None or not len(held):
             return False
-        d = np.linalg.norm(transform_points(T_world_tool, held) - np.asarray(wrist, float),
-                           axis=1)
-        return float(d.min()) <= PULLED_OUT_REACH
+        return nearest_distance(transform_points(T_world_tool, held), wrist) <= PULLED_OUT_REACH
 
     # ------------------------------------------------------------------ helpers
     def _make_retargeter(self, options: RetargetOptions | None = None) -> JointRetargeter:

@@ -33,7 +33,7 @@ from behaviours.common import HandoverLeaf
 from behaviours.deliver import PULLED_OUT_WINDOW, TAKE_HOLD_DISTANCE
 from behaviours.execute_grasp import VerifyHeld
 from behaviours.records import Delivery, Release
-from perception.pointcloud import transform_points
+from perception.pointcloud import nearest_distance, transform_points
 from perception.pull_detection import (
     PullDetector,
     PullDetectorOptions,
@@ -237,8 +237,7 @@ class ReleaseOnPull(HandoverLeaf):
             held_world = transform_points(robot.fk(q, "tool_frame"), held)
             bottom = float(held_world[:, 2].min()) - self.table_top
             if person is not None:
-                to_object = float(np.linalg.norm(
-                    held_world - np.asarray(person.wrist, float), axis=1).min())
+                to_object = nearest_distance(held_world, person.wrist)
         return PullSample(
             t=now, force=self.platform.wrench().force, q=q,
             handle=np.asarray(self.bb.target.hand_point, float),

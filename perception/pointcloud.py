@@ -45,6 +45,15 @@ def transform_points(T_a_b: FloatArray, points_b: FloatArray) -> FloatArray:
     return points_b @ T_a_b[:3, :3].T + T_a_b[:3, 3]
 
 
+def nearest_distance(points: FloatArray, point: FloatArray) -> float:
+    """Distance from ``point`` to the nearest of (N, 3) ``points`` (one frame), m; inf when
+    there are none."""
+    pts = np.asarray(points, float).reshape(-1, 3)
+    if not len(pts):
+        return float("inf")
+    return float(np.linalg.norm(pts - np.asarray(point, float), axis=1).min())
+
+
 def mask_bbox(mask: NDArray[np.bool_]) -> tuple[int, int, int, int]:
     """(col0, row0, col1, row1) of a non-empty mask, max exclusive."""
     rows, cols = np.nonzero(mask)

@@ -4,7 +4,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from perception.exceptions import ObjectNotFoundError
-from perception.pointcloud import backproject, mask_bbox, observe_object, transform_points
+from perception.pointcloud import (
+    backproject,
+    mask_bbox,
+    nearest_distance,
+    observe_object,
+    transform_points,
+)
 from perception.types import CameraIntrinsics, RGBDFrame
 
 K = CameraIntrinsics(fx=615.0, fy=615.0, cx=320.0, cy=240.0, width=640, height=480)
@@ -71,3 +77,10 @@ def test_empty_mask_and_missing_depth_raise() -> None:
         observe_object(_frame(depth), mask, "mug")
     with pytest.raises(ObjectNotFoundError):
         mask_bbox(np.zeros((4, 4), bool))
+
+
+def test_nearest_distance_is_to_the_closest_point_and_inf_without_points() -> None:
+    pts = np.array([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.0, 0.5, 0.0]])
+    assert nearest_distance(pts, [0.25, 0.0, 0.0]) == pytest.approx(0.05)
+    assert nearest_distance(pts, [0.0, 0.0, 0.2]) == pytest.approx(0.2)
+    assert nearest_distance(np.zeros((0, 3)), [0.0, 0.0, 0.0]) == float("inf")
