@@ -5,6 +5,8 @@ failure."""
 
 from __future__ import annotations
 
+from typing import TypeVar
+
 import numpy as np
 import py_trees
 from py_trees.common import Status
@@ -25,12 +27,20 @@ class _Fingers:
         return GripperState(width=self.width, closing=True, moving=False)
 
 
-def _leaf(tag: str, width: float = 0.0) -> tuple[MayFetch, _Fingers]:
+Gate = TypeVar("Gate", MayFetch, MayServe)
+
+
+def _gate(cls: type[Gate], tag: str, width: float) -> tuple[Gate, _Fingers]:
+    """A gate set up on its own namespace over fingers ``width`` m apart."""
     fingers = _Fingers(width)
-    leaf = MayFetch("May fetch")
+    leaf = cls("May fetch" if cls is MayFetch else "May serve")
     leaf.setup(context=LeafContext(platform=fingers,  # type: ignore[arg-type]
                                    config=SessionConfig(), namespace=f"{NAMESPACE}/{tag}"))
     return leaf, fingers
+
+
+def _leaf(tag: str, width: float = 0.0) -> tuple[MayFetch, _Fingers]:
+    return _gate(MayFetch, tag, width)
 
 
 def _drop(tag: str, n: int) -> None:
@@ -82,11 +92,7 @@ def test_fingers_that_still_hold_something_never_go_looking() -> None:
 
 # ------------------------------------------------------------------ another handover pose
 def _serve(tag: str, width: float = 0.03) -> tuple[MayServe, _Fingers]:
-    fingers = _Fingers(width)
-    leaf = MayServe("May serve")
-    leaf.setup(context=LeafContext(platform=fingers,  # type: ignore[arg-type]
-                                   config=SessionConfig(), namespace=f"{NAMESPACE}/{tag}"))
-    return leaf, fingers
+    return _gate(MayServe, tag, width)
 
 
 def _refuse(tag: str, n: int) -> None:
