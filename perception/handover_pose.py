@@ -149,7 +149,10 @@ def tool_orientations(
         perp = np.cross(v, [1.0, 0.0, 0.0])
         if np.linalg.norm(perp) < 1e-6:
             perp = np.cross(v, [0.0, 1.0, 0.0])
-        base = Rotation.from_rotvec(np.pi * perp / np.linalg.norm(perp))
+        flip = Rotation.from_rotvec(np.pi * perp / np.linalg.norm(perp))
+        # within the band, -v is up to ~4.5e-5 rad off d: turn it the rest of the way
+        fix, _ = Rotation.align_vectors(d[None, :], flip.apply(v)[None, :])
+        base = fix * flip
     else:
         base, _ = Rotation.align_vectors(d[None, :], v[None, :])
     out = []
