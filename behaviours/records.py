@@ -14,7 +14,7 @@ from typing import Any, Literal
 
 __all__ = ["CarryDrop", "Delivery", "GraspAttempt", "GraspSource", "GroundingAttempt",
            "HttpAttempt", "LeafError", "MissedGrasp", "RefusedTarget", "Release",
-           "RetreatOutcome"]
+           "RetreatContact", "RetreatOutcome"]
 
 AttemptStage = Literal["plan", "execute", "verify"]
 
@@ -377,11 +377,40 @@ class Release:
 
 
 @dataclass(frozen=True)
+class RetreatContact:
+    """A contact the retreat felt (`motion.contact_watch`): the arm stopped, then moved off.
+
+    Attributes
+    ----------
+    t
+        When, s (the platform's clock).
+    move
+        The move that met it ("back", "home", "up" or "escape").
+    force_change
+        The wrist force change that tripped the watch, world frame, N.
+    threshold
+        The threshold it passed, N.
+    """
+
+    t: float
+    move: str
+    force_change: tuple[float, float, float]
+    threshold: float
+
+    def to_json(self) -> dict[str, Any]:
+        return {"t": self.t, "move": self.move, "force_change": list(self.force_change),
+                "threshold": self.threshold}
+
+
+@dataclass(frozen=True)
 class RetreatOutcome:
-    """Whether the arm got home after the handover (or a safe abort), and if not why."""
+    """Whether the arm got home after the handover (or a safe abort), and if not why; and
+    the contacts it stopped for on the way."""
 
     retreated: bool
     reason: str = ""
+    contacts: tuple[RetreatContact, ...] = ()
 
     def to_json(self) -> dict[str, Any]:
-        return {"retreated": self.retreated, "reason": self.reason}
+        return {"retreated": self.retreated, "reason": self.reason,
+                "contacts": [c.to_json() for c in self.contacts]}

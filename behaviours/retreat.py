@@ -1,16 +1,22 @@
 """Retreat: back off along the tool axis, then return to the observation pose (the moves
-are planned by `motion.retreat.RetreatPlanner`; this leaf runs them with their deadlines)."""
+are planned by `motion.retreat.RetreatPlanner`; this leaf runs them with their deadlines, and
+stops them on a contact `motion.contact_watch.ContactWatch` feels)."""
 
 from __future__ import annotations
 
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
-from behaviours.records import RetreatOutcome
+from behaviours.records import RetreatContact, RetreatOutcome
+from motion.contact_watch import Contact, ContactWatch
 from motion.exceptions import MotionError
 from motion.retreat import RetreatOptions, RetreatPlanner
 from motion.speed_zone import held_reach
 from motion.trajectory import JointTrajectory
+
+# contacts a retreat moves off before it stays where it is: a second one means the way off
+# the first met something too
+MAX_CONTACTS = 2
 
 
 class Retreat(HandoverLeaf):
@@ -21,6 +27,12 @@ class Retreat(HandoverLeaf):
     (blocked, or an arm lagging its trajectory), the arm stops and stays where it is, still,
     with whatever it holds: that is the safe state, so the step succeeds and says so (the
     ``retreat`` key and the feedback).
+
+    Every move is watched for a contact (the wrist force changing by more than the arm's own
+    motion explains): an object still caught in the open fingers, dragged along with the
+    hand holding it. The arm then stops and moves a few centimetres off the contact, across
+    the fingers' width or up, whichever the push allows, and plans home again from there; a
+    contact on that way too, or no free way off, and it stays where it is.
     """
 
     writes = ("retreat",)
@@ -37,6 +49,9 @@ class Retreat(HandoverLeaf):
                    and self.planner.at_home(self.platform.joint_positions()))
         self._moves: list[str] = [] if at_home else ["back", "home"]
         self._active = False
+        self._watch = ContactWatch()
+        self._contacts: list[RetreatContact] = []
+        self._push: Contact | None = None
 
     @property
     def planner(self) -> RetreatPlanner:
@@ -58,37 +73,66 @@ class Retreat(HandoverLeaf):
                     traj = self._plan(self._moves[0])
                 except MotionError as exc:
                     self.platform.stop()
-                    self.bb.retreat = RetreatOutcome(False, str(exc))
-                    self.feedback_message = f"staying where it is: {exc}"
-                    return Status.SUCCESS
+                    return self._stay(str(exc))
                 if traj is None:
                     self._moves.pop(0)
                     continue
                 self.platform.execute(traj)
                 self._active = True
+                self._watch.reset()
                 self._deadline = self.platform.motion_time() + traj.duration + \
                     self.config.tree.tracking_margin
             if not self.platform.trajectory_done():
+                contact = self._watch.update(self.platform.now(), self.platform.wrench().force,
+                                             self.platform.joint_positions())
+                if contact is not None:
+                    return self._met(contact)
                 if self.platform.motion_time() > self._deadline:
                     # blocked or lagging: pushing on is no safer than stopping where it is
                     self.platform.stop()
-                    reason = (f"the arm did not finish the {self._moves[0]} move in time "
-                              "(blocked or lagging): stopped where it is")
-                    self.bb.retreat = RetreatOutcome(False, reason)
-                    self.feedback_message = reason
-                    return Status.SUCCESS
+                    return self._stay(f"the arm did not finish the {self._moves[0]} move in "
+                                      "time (blocked or lagging): stopped where it is")
                 self.feedback_message = f"retreating ({self._moves[0]})"
                 return Status.RUNNING
             self._moves.pop(0)
             self._active = False
-        self.bb.retreat = RetreatOutcome(True)
-        self.feedback_message = "retreated"
+        self.bb.retreat = RetreatOutcome(True, contacts=tuple(self._contacts))
+        self.feedback_message = ("retreated" if not self._contacts else
+                                 f"retreated, moving off {len(self._contacts)} contact(s)")
+        return Status.SUCCESS
+
+    def _met(self, contact: Contact) -> Status:
+        """Stop on a contact; move off it (then home) or stay where it is."""
+        self.platform.stop()
+        move = self._moves[0]
+        self._contacts.append(RetreatContact(
+            t=contact.t, move=move,
+            force_change=(float(contact.change[0]), float(contact.change[1]),
+                          float(contact.change[2])),
+            threshold=contact.threshold))
+        what = (f"a contact on the {move} move ({contact.magnitude:.0f} N over "
+                f"{contact.threshold:.0f} N)")
+        if len(self._contacts) >= MAX_CONTACTS:
+            return self._stay(f"{what}, after moving off another: stopped where it is")
+        self._push = contact
+        self._moves = ["escape", "home"]
+        self._active = False
+        self.feedback_message = f"{what}: stopped, moving off it"
+        return Status.RUNNING
+
+    def _stay(self, reason: str) -> Status:
+        self.bb.retreat = RetreatOutcome(False, reason, contacts=tuple(self._contacts))
+        self.feedback_message = f"staying where it is: {reason}"
         return Status.SUCCESS
 
     def _plan(self, move: str) -> JointTrajectory | None:
         q = self.platform.joint_positions()
         if move == "back":
             return self.planner.back_off(q)  # None: no straight way back, go home directly
+        if move == "escape":
+            if self._push is None:
+                raise MotionError("a move off a contact with no contact felt")
+            return self.planner.escape(q, self._push.direction)
         planned, traj = self.planner.home(q)
         if planned == "up":  # blocked straight home (low over the table): rise, then home
             self._moves.insert(0, "up")

@@ -42,6 +42,8 @@ class RetreatOptions:
     ----------
     back_off
         How far the tool backs off along its approach axis first, m.
+    escape
+        How far a move away from a contact goes, m (across the open fingers' width, or up).
     rise
         How far it rises when the way home is blocked, m.
     line_steps
@@ -55,6 +57,7 @@ class RetreatOptions:
     """
 
     back_off: float = 0.08
+    escape: float = 0.04
     rise: float = 0.10
     line_steps: int = 6
     line_velocity_scale: float = 0.3
@@ -62,7 +65,7 @@ class RetreatOptions:
     home_tolerance: float = 0.02
 
     def __post_init__(self) -> None:
-        for name in ("back_off", "rise", "line_velocity_scale", "home_velocity_scale",
+        for name in ("back_off", "escape", "rise", "line_velocity_scale", "home_velocity_scale",
                      "home_tolerance"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
@@ -112,6 +115,38 @@ class RetreatPlanner:
         except MotionError:
             return None
         return self._timed(path)
+
+    def escape(self, q: FloatArray, push_world: FloatArray) -> JointTrajectory:
+        """A short straight move off a contact the arm felt pushing it along ``push_world``
+        (world frame): across the open fingers' width either way, or straight up, whichever
+        eases the push most (along it, never against it) and is free. Open parallel fingers
+        leave an object free to pass across their width; back along the approach is the way
+        that met the contact. MotionError when none is free."""
+        T = self.robot.fk(q, "tool_frame")
+        push = np.asarray(push_world, float).reshape(3)
+        n = float(np.linalg.norm(push))
+        if not (np.isfinite(n) and n > 0.0):
+            raise ValueError(f"escape: the push must be a finite non-zero vector, got {push}")
+        push = push / n
+        ways = [("across the fingers", T[:3, 1]), ("across the fingers", -T[:3, 1]),
+                ("up", np.array([0.0, 0.0, 1.0]))]
+        ways.sort(key=lambda way: -float(way[1] @ push))
+        tried: list[str] = []
+        for what, d in ways:
+            if float(d @ push) < 0.0:  # against the push: pressing harder on what it met
+                tried.append(f"{what} presses on the contact")
+                continue
+            T_to = T.copy()
+            T_to[:3, 3] += self.options.escape * d
+            try:
+                path = cartesian_line(self.robot, q, T, T_to, self.options.line_steps)
+                self.scene.check_path(path, "the move off a contact", ignore=BACK_OFF_IGNORE,
+                                      escape=True)
+            except MotionError as exc:
+                tried.append(f"{what}: {exc}")
+                continue
+            return self._timed(path)
+        raise MotionError("no free move off the contact (" + "; ".join(tried) + ")")
 
     def rise(self, q: FloatArray) -> JointTrajectory:
         """Straight up by ``options.rise``; MotionError when that is blocked too."""

@@ -77,3 +77,14 @@ def test_contact_graspnet_handover_succeeds() -> None:
     result = run_simulated(SessionConfig(object="mug", seed=0, grasps="cgn"))
     assert result.outcome == "success", result.reason
     assert result.grasp_source is not None and result.grasp_source.backend == "cgn"
+
+
+def test_a_retreat_stops_on_an_object_caught_in_the_open_fingers() -> None:
+    # the hammer at seed 0 is released with its head against the finger nearer the person,
+    # who goes on pulling: backing off used to drag the hammer and their hand 10 cm at up to
+    # 270 N, and the arm sprang after its setpoint at 4.85 m/s when the contact let go
+    result = run_simulated(SessionConfig(object="hammer", seed=0))
+    assert result.outcome == "success", result.reason
+    assert result.retreat is not None and result.retreat.contacts, result.retreat
+    assert result.facts.peak_tool_speed < 0.5
+    assert result.facts.object_in_gripper is False

@@ -84,8 +84,42 @@ def test_a_blocked_rise_names_why_home_was_blocked(monkeypatch: pytest.MonkeyPat
         RetreatPlanner(MODEL, scene).home(_handover_q())
 
 
-@pytest.mark.parametrize("field", ["back_off", "rise", "home_tolerance"])
+@pytest.mark.parametrize("field", ["back_off", "escape", "rise", "home_tolerance"])
 @pytest.mark.parametrize("value", [0.0, -1.0, float("nan"), float("inf")])
 def test_options_refuse_bad_values(field: str, value: float) -> None:
     with pytest.raises(ValueError, match=field):
         RetreatOptions(**{field: value})
+
+
+def test_an_escape_eases_the_push_and_never_presses_on_it() -> None:
+    q = _handover_q()
+    T0 = MODEL.fk(q, "tool_frame")
+    planner = RetreatPlanner(MODEL, CollisionScene(MODEL), RetreatOptions(escape=0.04))
+    for push in (T0[:3, 1], -T0[:3, 1], np.array([0.0, 0.0, 1.0]),
+                 T0[:3, 1] + np.array([0.0, 0.0, 0.3])):
+        traj = planner.escape(q, push)
+        moved = MODEL.fk(traj.positions[-1], "tool_frame")[:3, 3] - T0[:3, 3]
+        assert np.linalg.norm(moved) == pytest.approx(0.04, abs=2e-3)
+        assert moved @ push > 0.0  # along the push: off the contact
+        # across the fingers' width or straight up, never along the closing or approach axis
+        d = moved / np.linalg.norm(moved)
+        assert abs(d @ T0[:3, 1]) > 0.99 or d[2] > 0.99
+
+
+def test_an_escape_with_every_way_blocked_names_them(monkeypatch: pytest.MonkeyPatch) -> None:
+    scene = CollisionScene(MODEL)
+
+    def blocked(path: np.ndarray, what: str = "path", **kwargs: object) -> None:
+        raise MotionError("the fingers hit the shelf")
+
+    monkeypatch.setattr(scene, "check_path", blocked)
+    q = _handover_q()
+    T0 = MODEL.fk(q, "tool_frame")
+    with pytest.raises(MotionError, match="no free move off the contact.*shelf.*presses"):
+        RetreatPlanner(MODEL, scene).escape(q, T0[:3, 1])
+
+
+@pytest.mark.parametrize("push", [np.zeros(3), np.array([np.nan, 0.0, 0.0])])
+def test_an_escape_refuses_a_push_that_is_no_direction(push: np.ndarray) -> None:
+    with pytest.raises(ValueError, match="push"):
+        RetreatPlanner(MODEL, CollisionScene(MODEL)).escape(_handover_q(), push)

@@ -1,0 +1,109 @@
+"""The retreat's contact watch (motion/contact_watch.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from motion.contact_watch import ContactWatch, ContactWatchOptions
+
+DT = 1.0 / 30.0
+Q0 = np.zeros(7)
+
+
+def _feed(watch: ContactWatch, forces: list[np.ndarray], qs: list[np.ndarray] | None = None):
+    found = []
+    for i, f in enumerate(forces):
+        q = Q0 if qs is None else qs[i]
+        c = watch.update(i * DT, f, q)
+        if c is not None:
+            found.append(c)
+    return found
+
+
+def test_a_force_there_from_the_start_is_no_contact() -> None:
+    # an object resting on an open finger: 15 N all along
+    found = _feed(ContactWatch(), [np.array([12.7, 9.0, -15.3])] * 60)
+    assert found == []
+
+
+def test_a_rising_push_trips_after_the_hold_time() -> None:
+    watch = ContactWatch(ContactWatchOptions(threshold=20.0, hold_time=0.05))
+    forces = [np.array([0.0, 1.5 * i, 0.0]) for i in range(30)]  # 45 N/s
+    found = _feed(watch, forces)
+    assert found, "a 45 N/s push over 1 s must trip a 20 N watch"
+    first = found[0]
+    assert first.magnitude > 20.0
+    np.testing.assert_allclose(first.direction, [0.0, 1.0, 0.0], atol=1e-9)
+    # the change must first pass the threshold (t > 0.44 s), then last the hold time
+    assert 0.44 + 0.05 - 1e-9 <= first.t <= 0.44 + 0.05 + 2 * DT
+
+
+def test_a_one_sample_spike_does_not_trip() -> None:
+    forces = [np.zeros(3)] * 10 + [np.array([80.0, 0.0, 0.0])] + [np.zeros(3)] * 10
+    assert _feed(ContactWatch(ContactWatchOptions(hold_time=0.05)), forces) == []
+
+
+def test_the_arms_own_motion_raises_the_threshold() -> None:
+    # 25 N over 0.5 s while a joint turns 0.5 rad: within 20 N + 25 N/rad x 0.5 rad
+    n = 16
+    forces = [np.array([25.0 * i / (n - 1), 0.0, 0.0]) for i in range(n)]
+    qs = [np.r_[0.5 * i / (n - 1), np.zeros(6)] for i in range(n)]
+    assert _feed(ContactWatch(ContactWatchOptions(shift_per_rad=25.0)), forces, qs) == []
+    # the arm still, the same change is a contact
+    assert _feed(ContactWatch(ContactWatchOptions(shift_per_rad=25.0)), forces)
+
+
+def test_reset_forgets_the_reference() -> None:
+    watch = ContactWatch(ContactWatchOptions(hold_time=0.0))
+    assert watch.update(0.0, np.zeros(3), Q0) is None
+    watch.reset()
+    assert watch.update(0.1, np.array([50.0, 0.0, 0.0]), Q0) is None  # its own reference now
+    assert watch.update(0.2, np.array([50.0, 0.0, 0.0]), Q0) is None
+
+
+@pytest.mark.parametrize("bad", [
+    (float("nan"), np.zeros(3)), (0.0, np.array([np.inf, 0.0, 0.0]))])
+def test_non_finite_readings_are_refused(bad: tuple[float, np.ndarray]) -> None:
+    with pytest.raises(ValueError, match="finite"):
+        ContactWatch().update(bad[0], bad[1], Q0)
+
+
+def test_time_going_back_is_refused() -> None:
+    watch = ContactWatch()
+    watch.update(1.0, np.zeros(3), Q0)
+    with pytest.raises(ValueError, match="time went back"):
+        watch.update(0.5, np.zeros(3), Q0)
+
+
+@pytest.mark.parametrize("field,value", [
+    ("threshold", 0.0), ("threshold", float("nan")), ("window", -1.0),
+    ("shift_per_rad", -1.0), ("hold_time", float("inf"))])
+def test_options_refuse_bad_values(field: str, value: float) -> None:
+    with pytest.raises(ValueError, match=field):
+        ContactWatchOptions(**{field: value})
+
+
+@settings(max_examples=60, deadline=None)
+@given(offset=st.lists(st.floats(-200.0, 200.0), min_size=3, max_size=3),
+       noise=st.floats(0.0, 5.0), seed=st.integers(0, 2**16))
+def test_a_steady_force_with_small_noise_never_trips(
+        offset: list[float], noise: float, seed: int) -> None:
+    # whatever force is already on the wrist, noise well under the threshold is no contact
+    rng = np.random.default_rng(seed)
+    forces = [np.asarray(offset) + rng.uniform(-noise, noise, 3) for _ in range(90)]
+    assert _feed(ContactWatch(ContactWatchOptions(threshold=20.0)), forces) == []
+
+
+@settings(max_examples=60, deadline=None)
+@given(step=st.lists(st.floats(-100.0, 100.0), min_size=3, max_size=3))
+def test_a_step_above_the_threshold_always_trips(step: list[float]) -> None:
+    s = np.asarray(step)
+    if np.linalg.norm(s) <= 21.0:
+        s = s / max(np.linalg.norm(s), 1e-9) * 21.0 if np.linalg.norm(s) > 1e-6 else \
+            np.array([21.0, 0.0, 0.0])
+    forces = [np.zeros(3)] * 5 + [s] * 10
+    found = _feed(ContactWatch(ContactWatchOptions(threshold=20.0, hold_time=0.05)), forces)
+    assert found and found[0].magnitude == pytest.approx(float(np.linalg.norm(s)))
