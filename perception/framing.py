@@ -110,7 +110,29 @@ def reframed_cameras(frame: RGBDFrame, observation: ObjectObservation,
     if ray[2] > -1e-6:  # the ray does not come down to the object
         return []
     target = eye + ray * ((height - eye[2]) / ray[2])
+    return cameras_looking_at(T, target, opts)
+
+
+def cameras_looking_at(T_world_camera: FloatArray, target_world: FloatArray,
+                       options: FramingOptions | None = None) -> list[FloatArray]:
+    """Camera poses (T_world_camera, 4x4) that look at ``target_world`` (m), best first:
+
+    1. the camera's orientation, its axis through the target, backed off to
+       ``options.back_off`` times its distance now (at most ``options.max_distance``);
+    2. turned to look at the target from where the camera is, then backed off the same;
+    3. turned to look at it from where the camera is.
+
+    Empty when the camera is at the target.
+    """
+    opts = options or FramingOptions()
+    T = as_pose(T_world_camera, "T_world_camera")
+    target = np.asarray(target_world, dtype=float).reshape(3)
+    if not np.all(np.isfinite(target)):
+        raise ValueError(f"the point to look at must be finite, got {target}")
+    eye = T[:3, 3]
     distance = float(np.linalg.norm(target - eye))
+    if distance < 1e-6:
+        return []
     farther = min(max(distance * opts.back_off, distance), max(opts.max_distance, distance))
     R_turned = _turned_to(T[:3, :3], (target - eye) / distance)
     poses = []

@@ -15,7 +15,7 @@ from motion.camera_view import CAMERA_FRAME, plan_camera_view
 from motion.collision import CollisionScene
 from motion.exceptions import PlanningError
 from motion.robot import RobotModel
-from perception.framing import FramingOptions, cut_sides, reframed_cameras
+from perception.framing import FramingOptions, cameras_looking_at, cut_sides, reframed_cameras
 from perception.types import CameraIntrinsics, ObjectObservation, RGBDFrame
 
 K = CameraIntrinsics(fx=615.0, fy=615.0, cx=320.0, cy=240.0, width=640, height=480)
@@ -171,3 +171,38 @@ def test_the_tree_takes_a_second_look_at_a_hammer_the_first_view_cut() -> None:
                                MODEL.fk(MODEL.observe, CAMERA_FRAME), atol=1e-3)
     finally:
         session.close()
+
+
+def test_a_point_on_the_table_is_looked_at_from_the_same_side() -> None:
+    # where a dropped object fell: to the side of the table the camera looks at
+    T0 = _frame().T_world_camera
+    target = np.array([0.62, 0.40, 0.0])
+    poses = cameras_looking_at(T0, target)
+    assert len(poses) == 3
+    same, turned_back, turned = poses
+    for T in poses:
+        assert _on_axis(T, target) < 1e-9
+        assert (target - T[:3, 3]) @ T[:3, 2] > 0.0  # in front of the camera, not behind
+        assert np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3)) and np.linalg.det(T[:3, :3]) > 0
+    np.testing.assert_allclose(same[:3, :3], T0[:3, :3])
+    np.testing.assert_allclose(turned[:3, 3], EYE, atol=1e-9)
+    first = np.linalg.norm(target - EYE)
+    # backed off 1.3 times, up to FramingOptions.max_distance
+    assert np.linalg.norm(target - turned_back[:3, 3]) == pytest.approx(min(1.3 * first, 0.8))
+
+
+@given(st.floats(0.2, 0.9), st.floats(-0.6, 0.6), st.floats(-0.05, 0.2))
+def test_any_point_below_the_camera_gives_rigid_poses_that_see_it(
+        x: float, y: float, z: float) -> None:
+    target = np.array([x, y, z])
+    for T in cameras_looking_at(_frame().T_world_camera, target):
+        assert _on_axis(T, target) < 1e-7
+        assert (target - T[:3, 3]) @ T[:3, 2] > 0.0
+        np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-9)
+
+
+def test_looking_at_the_camera_itself_or_nowhere() -> None:
+    T0 = _frame().T_world_camera
+    assert cameras_looking_at(T0, EYE) == []
+    with pytest.raises(ValueError, match="finite"):
+        cameras_looking_at(T0, np.array([np.nan, 0.0, 0.0]))

@@ -88,3 +88,15 @@ def test_a_retreat_stops_on_an_object_caught_in_the_open_fingers() -> None:
     assert result.retreat is not None and result.retreat.contacts, result.retreat
     assert result.facts.peak_tool_speed < 0.5
     assert result.facts.object_in_gripper is False
+
+
+def test_an_object_that_fell_out_of_view_is_looked_for_where_it_fell() -> None:
+    # the bottle at seed 2 slips out in the carry and rolls to (0.64, 0.42) m, which the
+    # observation pose does not see: the camera looks below the drop, and it is handed over
+    result = run_simulated(SessionConfig(object="bottle", seed=2))
+    assert result.outcome == "success", result.reason
+    assert len(result.carry_drops) == 1
+    looks = [t for t in result.transitions if t.path.endswith("/Look where it fell")
+             and t.new in ("SUCCESS", "FAILURE")]
+    assert [t.new for t in looks] == ["SUCCESS"], looks
+    assert looks[0].message.startswith("found where it fell"), looks[0].message

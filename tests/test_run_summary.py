@@ -52,7 +52,7 @@ def test_node_activity_counts_runs_halts_and_time_running() -> None:
 
 def _session_log() -> list[Transition]:
     """The leaves of a handover in order, each RUNNING for a while, Plan grasp twice."""
-    leaves = [f"{PICK}/Go to observe", f"{PICK}/Look/Perceive",
+    leaves = [f"{PICK}/Go to observe", f"{PICK}/Find object/Look/Perceive",
               f"{PICK}/Ground regions/Make prompt",
               f"{PICK}/Ground regions/Name regions/Geometric grounder", f"{PICK}/Select grasp",
               f"{TRY}/Plan grasp", f"{TRY}/Execute grasp", f"{TRY}/Verify held",

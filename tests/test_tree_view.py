@@ -79,7 +79,7 @@ def test_unicode_statuses_mark_the_right_nodes(root):
     statuses = {
         "Handover": ("RUNNING", ""),
         "Handover/Deliver handover": ("RUNNING", ""),
-        f"{PICK}/Look/Perceive": ("SUCCESS", "9827 points in the mask"),
+        f"{PICK}/Find object/Look/Perceive": ("SUCCESS", "9827 points in the mask"),
         f"{PICK}/Ground regions": ("FAILURE", "no region\nnamed"),
     }
     text = render_tree(root, "unicode", statuses)
@@ -133,7 +133,7 @@ def test_dot_shapes_by_kind(root):
 
 def test_dot_colours_by_status(root):
     statuses = {
-        f"{PICK}/Look/Perceive": ("SUCCESS", 'said "hi"'),
+        f"{PICK}/Find object/Look/Perceive": ("SUCCESS", 'said "hi"'),
         f"{PICK}/Select grasp": ("FAILURE", ""),
         "Handover/Deliver handover": ("RUNNING", ""),
     }
@@ -181,7 +181,7 @@ def test_images_need_graphviz(root, fmt, monkeypatch):
 
 @pytest.mark.skipif(shutil.which("dot") is None, reason="Graphviz's dot is not installed")
 def test_images_with_real_graphviz(root):
-    statuses = {f"{PICK}/Look/Perceive": ("SUCCESS", "ok")}
+    statuses = {f"{PICK}/Find object/Look/Perceive": ("SUCCESS", "ok")}
     svg = render_tree(root, "svg", statuses)
     assert isinstance(svg, str)
     assert svg.startswith("<?xml") or "<svg" in svg
@@ -347,7 +347,7 @@ def test_replay_of_the_handover_tree_shape(root):
     structure = tree_shape(root)
     transitions = [
         Transition(1, 0.1, "Handover", "Handover", "Selector", "INVALID", "RUNNING", ""),
-        Transition(1, 0.1, f"{PICK}/Look/Perceive", "Perceive", "Perceive",
+        Transition(1, 0.1, f"{PICK}/Find object/Look/Perceive", "Perceive", "Perceive",
                    "INVALID", "RUNNING", "capturing"),
     ]
     text = replay_at(structure, transitions, 0.2)
@@ -387,7 +387,7 @@ def test_dot_has_a_legend_of_shapes_and_statuses(root):
 
 def test_activity_counts_runs_and_time_in_renderings_and_replays(root):
     structure = tree_shape(root)
-    perceive = f"{PICK}/Look/Perceive"
+    perceive = f"{PICK}/Find object/Look/Perceive"
     log = [Transition(1, 0.0, perceive, "Perceive", "Perceive", "INVALID", "RUNNING", ""),
            Transition(4, 0.3, perceive, "Perceive", "Perceive", "RUNNING", "FAILURE", "no"),
            Transition(5, 0.4, perceive, "Perceive", "Perceive", "FAILURE", "RUNNING", ""),

@@ -55,8 +55,12 @@ def _handover(name_regions: list[Any]) -> Shape:
     pick: Shape = ("Retry", "Pick", {"num_failures": 2}, [
         ("Sequence", "Look and pick", {"memory": True}, [
             ("Retreat", "Go to observe", {"back_off": 0.08}, []),
-            ("Retry", "Look", {"num_failures": 3}, [
-                ("Perceive", "Perceive", {}, []),
+            # and, when the observation pose does not show it after a drop, a look where it fell
+            ("Selector", "Find object", {"memory": True}, [
+                ("Retry", "Look", {"num_failures": 3}, [
+                    ("Perceive", "Perceive", {}, []),
+                ]),
+                ("LookWhereDropped", "Look where it fell", {}, []),
             ]),
             ("FrameObject", "Frame object", {}, []),
             ("Sequence", "Ground regions", {"memory": True}, [

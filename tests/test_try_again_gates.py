@@ -124,3 +124,20 @@ def test_no_other_pose_once_the_fingers_hold_nothing() -> None:
     fingers.width = 0.0
     assert _tick(leaf) == Status.FAILURE
     leaf.detach_blackboard()
+
+
+def test_with_nothing_dropped_there_is_no_other_place_to_look() -> None:
+    # Look where it fell, the fallback of the look from the observation pose: without a drop
+    # it fails at once, moves nothing and leaves the look's own reason as the session's
+    from behaviours.look_where_dropped import LookWhereDropped
+
+    leaf = LookWhereDropped("Look where it fell")
+    leaf.setup(context=LeafContext(platform=_Fingers(0.0),  # type: ignore[arg-type]
+                                   config=SessionConfig(), namespace=f"{NAMESPACE}/nowhere"))
+    py_trees.blackboard.Blackboard.set(f"{NAMESPACE}/nowhere/failure",
+                                       "Perceive: ObjectNotFoundError: no pixels")
+    assert _tick(leaf) == Status.FAILURE  # type: ignore[arg-type]
+    assert "no other place" in leaf.feedback_message
+    assert py_trees.blackboard.Blackboard.get(f"{NAMESPACE}/nowhere/failure") == \
+        "Perceive: ObjectNotFoundError: no pixels"
+    leaf.detach_blackboard()

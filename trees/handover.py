@@ -8,7 +8,8 @@ it; ``trees/loader.py`` reads the file, ``trees/registry.py`` lists the node typ
     |   |- Fetch (Retry)            again only after the object slipped out in the carry
     |   |   `- Pick and carry (Sequence)
     |   |       |- May fetch        the first fetch; a later one after a drop, fingers empty
-    |   |       |- Pick (Retry)     Go to observe -> Look (Perceive) -> Frame object ->
+    |   |       |- Pick (Retry)     Go to observe -> Find object (Look (Perceive), else
+    |   |       |                   Look where it fell after a drop) -> Frame object ->
     |   |       |                   Ground regions -> Select grasp -> Grasp and lift (Retry:
     |   |       |                   Plan grasp -> Execute grasp -> Verify held)
     |   |       |- Track human

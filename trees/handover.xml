@@ -44,10 +44,15 @@
             <RetryUntilSuccessful name="Pick" num_attempts="$(tree.pick_attempts)">
               <Sequence name="Look and pick">
                 <Retreat name="Go to observe" retreat="{retreat}"/>
-                <RetryUntilSuccessful name="Look" num_attempts="$(tree.perceive_attempts)">
-                  <Perceive name="Perceive"
-                            object_name="{object_name}" frame="{frame}" observation="{observation}"/>
-                </RetryUntilSuccessful>
+                <!-- an object that fell where the observation pose does not see is looked for there -->
+                <Fallback name="Find object">
+                  <RetryUntilSuccessful name="Look" num_attempts="$(tree.perceive_attempts)">
+                    <Perceive name="Perceive"
+                              object_name="{object_name}" frame="{frame}" observation="{observation}"/>
+                  </RetryUntilSuccessful>
+                  <LookWhereDropped name="Look where it fell" object_name="{object_name}"
+                                    carry_drops="{carry_drops}" frame="{frame}" observation="{observation}"/>
+                </Fallback>
                 <!-- an object the view cut at the image border gets a second look from further back -->
                 <FrameObject name="Frame object"
                              object_name="{object_name}" frame="{frame}" observation="{observation}"/>
@@ -154,6 +159,12 @@
   <TreeNodesModel>
     <Action ID="Perceive">
       <input_port name="object_name" type="str">the requested object's class name</input_port>
+      <output_port name="frame" type="RGBDFrame">the frame perceive used</output_port>
+      <output_port name="observation" type="ObjectObservation">mask, box and world-frame cloud of the object</output_port>
+    </Action>
+    <Action ID="LookWhereDropped">
+      <input_port name="object_name" type="str">the requested object's class name</input_port>
+      <input_port name="carry_drops" type="tuple[CarryDrop, ...]">carries the object slipped out of the fingers in, no person holding it (each lets one more fetch start)</input_port>
       <output_port name="frame" type="RGBDFrame">the frame perceive used</output_port>
       <output_port name="observation" type="ObjectObservation">mask, box and world-frame cloud of the object</output_port>
     </Action>

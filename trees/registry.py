@@ -45,6 +45,7 @@ from behaviours.deliver import Deliver
 from behaviours.execute_grasp import ExecuteGrasp, VerifyHeld
 from behaviours.frame_object import FrameObject
 from behaviours.ground_regions import OFFLINE_GROUNDERS, GroundWith, MakePrompt, QueryVLM
+from behaviours.look_where_dropped import LookWhereDropped
 from behaviours.may_fetch import MayFetch
 from behaviours.may_serve import MayServe
 from behaviours.perceive import Perceive
@@ -252,9 +253,9 @@ def leaf_params(cls: type[HandoverLeaf]) -> tuple[Param, ...]:
 
 # The project's leaves, in the order of the handover.
 LEAF_CLASSES: tuple[type[HandoverLeaf], ...] = (
-    Perceive, FrameObject, MakePrompt, QueryVLM, GroundWith, SelectGrasp, PlanGrasp, ExecuteGrasp,
-    VerifyHeld, TrackHuman, MayServe, ComputeHandoverPose, Deliver, MayFetch, ReleaseOnPull,
-    Retreat,
+    Perceive, LookWhereDropped, FrameObject, MakePrompt, QueryVLM, GroundWith, SelectGrasp,
+    PlanGrasp, ExecuteGrasp, VerifyHeld, TrackHuman, MayServe, ComputeHandoverPose, Deliver,
+    MayFetch, ReleaseOnPull, Retreat,
 )
 
 
