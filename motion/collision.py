@@ -266,6 +266,7 @@ class CollisionScene:
         self._pd = self._pm.createData()
         self._last_joint = self._pm.getJointId("joint_7")
         self._T_joint7_tool = self._frame_in_joint7("tool_frame")
+        self._finger_sweep = self._fingers_swept()
         self._obstacles: dict[str, tuple[coal.CollisionGeometry, pin.SE3]] = {}
         self._clouds: dict[str, FloatArray] = {}
         self._held: coal.CollisionGeometry | None = None
@@ -273,6 +274,28 @@ class CollisionScene:
         self._active_cache: dict[tuple[tuple[str, str], ...], np.ndarray] = {}
         self._dirty = True
         self._build()
+
+    def _fingers_swept(self) -> tuple[coal.Box, pin.SE3]:
+        """The box the two fingers sweep between fully open and closed, on joint 7: the
+        collision shapes have them open, and a wrist camera sees closed fingers in between."""
+        corners = []
+        frame: pin.SE3 | None = None
+        for g in self._arm_geom.geometryObjects:
+            if _link_of(g.name) not in FINGERS:
+                continue
+            if not isinstance(g.geometry, coal.Box) or g.parentJoint != self._last_joint:
+                raise ValueError(f"{g.name}: expected a box on joint_7 for a finger")
+            frame = g.placement if frame is None else frame
+            half = np.asarray(g.geometry.halfSide)
+            signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).T.reshape(-1, 3)
+            corners.append((signs * half) @ g.placement.rotation.T + g.placement.translation)
+        if frame is None or len(corners) != 2:
+            raise ValueError("the gripper model must have two box fingers on joint_7")
+        # the corners in the first finger's axes (both fingers share them), then their box
+        local = (np.vstack(corners) - frame.translation) @ frame.rotation
+        lo, hi = local.min(axis=0), local.max(axis=0)
+        centre = pin.SE3(frame.rotation, frame.translation + frame.rotation @ ((lo + hi) / 2))
+        return coal.Box(*(hi - lo)), centre
 
     def _frame_in_joint7(self, frame: str) -> pin.SE3:
         f = self._pm.frames[self._pm.getFrameId(frame)]
@@ -431,7 +454,8 @@ class CollisionScene:
     def outside_robot(self, points_world: FloatArray, q: FloatArray,
                       padding: float = 0.02) -> FloatArray:
         """The points (world frame, m) that lie outside every arm shape, grown by ``padding``,
-        at ``q``: a wrist camera sees the gripper, which is no obstacle to itself."""
+        at ``q``, and outside the box the fingers sweep from open to closed: a wrist camera
+        sees the gripper, which is no obstacle to itself, at any finger width."""
         pts = np.asarray(points_world, float).reshape(-1, 3)
         if len(pts) == 0:
             return pts
@@ -442,6 +466,10 @@ class CollisionScene:
         for g, M in zip(self._arm_geom.geometryObjects, gd.oMg, strict=True):
             local = (pts - M.translation) @ M.rotation
             keep &= ~_inside(g.geometry, local, padding)
+        # the fingers at whatever width they are (closed on nothing after a drop, say)
+        box, on_joint = self._finger_sweep
+        M = self._pd.oMi[self._last_joint] * on_joint
+        keep &= ~_inside(box, (pts - M.translation) @ M.rotation, padding)
         return pts[keep]
 
     # ------------------------------------------------------------------ queries

@@ -161,6 +161,40 @@ def test_outside_robot_drops_points_on_the_arm(scene: CollisionScene) -> None:
     assert len(kept) == len(far)
 
 
+def test_outside_robot_drops_fingers_closed_between_the_open_shapes(
+        scene: CollisionScene) -> None:
+    # after a drop the fingers are closed on nothing, in the middle of the gripper, where the
+    # collision shapes (locked fully open) are not: the camera saw them as a column of
+    # "other objects" under the gripper, and every grasp's pre-grasp move collided with it
+    import pybullet as pb
+
+    from motion.robot import URDF_PATH
+
+    q = MODEL.observe
+    T = MODEL.fk(q, "tool_frame")
+    client = pb.connect(pb.DIRECT)
+    try:
+        robot = pb.loadURDF(str(URDF_PATH), useFixedBase=True, physicsClientId=client)
+        names = {pb.getJointInfo(robot, j, physicsClientId=client)[1].decode(): j
+                 for j in range(pb.getNumJoints(robot, physicsClientId=client))}
+        for name, j in names.items():
+            if name.startswith("joint_"):
+                pb.resetJointState(robot, j, q[int(name.split("_")[1]) - 1],
+                                   physicsClientId=client)
+            elif "finger" in name:
+                pb.resetJointState(robot, j, 0.0, physicsClientId=client)  # closed
+        fingers = []
+        for name in ("finger_left_joint", "finger_right_joint"):
+            lo, hi = pb.getAABB(robot, names[name], physicsClientId=client)
+            fingers.append(np.random.default_rng(0).uniform(lo, hi, size=(200, 3)))
+    finally:
+        pb.disconnect(client)
+    closed = np.vstack(fingers)
+    far = T[:3, 3] + 0.10 * T[:3, 2] + _ball(np.zeros(3), 0.01)  # 10 cm beyond the pads
+    kept = scene.outside_robot(np.vstack([closed, far]), q)
+    assert len(kept) == len(far)
+
+
 @pytest.mark.parametrize("bad", [np.zeros((0, 3)), np.zeros((5, 2)), np.full((4, 3), np.nan)])
 def test_bad_clouds_are_refused(scene: CollisionScene, bad: np.ndarray) -> None:
     with pytest.raises(ValueError):
