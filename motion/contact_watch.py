@@ -42,7 +42,7 @@ class ContactWatchOptions:
         The change must stay above the threshold this long, s (a one-sample spike does not).
     """
 
-    threshold: float = 20.0
+    threshold: float = 30.0
     shift_per_rad: float = 25.0
     window: float = 0.5
     hold_time: float = 0.05

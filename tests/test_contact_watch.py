@@ -51,9 +51,10 @@ def test_the_arms_own_motion_raises_the_threshold() -> None:
     n = 16
     forces = [np.array([25.0 * i / (n - 1), 0.0, 0.0]) for i in range(n)]
     qs = [np.r_[0.5 * i / (n - 1), np.zeros(6)] for i in range(n)]
-    assert _feed(ContactWatch(ContactWatchOptions(shift_per_rad=25.0)), forces, qs) == []
+    opts = ContactWatchOptions(threshold=20.0, shift_per_rad=25.0)
+    assert _feed(ContactWatch(opts), forces, qs) == []
     # the arm still, the same change is a contact
-    assert _feed(ContactWatch(ContactWatchOptions(shift_per_rad=25.0)), forces)
+    assert _feed(ContactWatch(opts), forces)
 
 
 def test_reset_forgets_the_reference() -> None:

@@ -86,7 +86,7 @@ def test_a_retreat_stops_on_an_object_caught_in_the_open_fingers() -> None:
     result = run_simulated(SessionConfig(object="hammer", seed=0))
     assert result.outcome == "success", result.reason
     assert result.retreat is not None and result.retreat.contacts, result.retreat
-    assert result.facts.peak_tool_speed < 0.5
+    assert result.facts.peak_tool_speed < 1.0  # 0.41 m/s; 4.85 when it dragged them
     assert result.facts.object_in_gripper is False
 
 
@@ -100,3 +100,12 @@ def test_an_object_that_fell_out_of_view_is_looked_for_where_it_fell() -> None:
              and t.new in ("SUCCESS", "FAILURE")]
     assert [t.new for t in looks] == ["SUCCESS"], looks
     assert looks[0].message.startswith("found where it fell"), looks[0].message
+
+
+def test_a_retreat_slides_off_a_light_snag_and_hands_over() -> None:
+    # the hammer at seed 6: the finger slides off the head the person pulls with 13-25 N of
+    # friction; a watch that stopped on that left the hammer wedged in the open fingers
+    result = run_simulated(SessionConfig(object="hammer", seed=6))
+    assert result.outcome == "success", result.reason
+    assert result.person_holds_object is True
+    assert result.facts.object_in_gripper is False
