@@ -118,6 +118,10 @@ class TreeConfig(_Model):
         True, description="rank last the grasps a person's pull would jam in the open fingers")
     approach_side_first: bool = Field(
         True, description="rank behind the grasps that approach from the person's side")
+    presentable_first: bool = Field(
+        True, description="rank behind the grasps whose approach points back against the "
+                          "direction from the robot's part to the person's (the handover "
+                          "would present them facing the robot)")
     lean_grasps: bool = Field(
         True, description="the sampler also tries approaches leaning towards the middle of "
                           "the person's region (docs/benchmarks.md, \"Candidates on new "
@@ -269,7 +273,8 @@ def tree_switches(tree: TreeConfig) -> dict[str, bool]:
 # the zero-shot switches before they were turned on by default (2026-12-21): a results file
 # whose header records no ``tree_switches`` was run with these off
 SWITCHES_BEFORE = {"approach_side_first": False, "lean_grasps": False,
-                   "thin_part_grasps": False, "widen_ranking": False}
+                   "thin_part_grasps": False, "widen_ranking": False,
+                   "presentable_first": False}
 
 
 def recorded_switches(header: dict[str, Any]) -> dict[str, bool]:
@@ -324,7 +329,8 @@ class SessionConfig(_Model):
 
         return HandoverChoiceOptions(
             mode=self.selection, min_quality=self.tree.min_grasp_quality,
-            approach_side=self.tree.approach_side_first, widen=self.tree.widen_ranking,
+            approach_side=self.tree.approach_side_first,
+            presentable=self.tree.presentable_first, widen=self.tree.widen_ranking,
             releasable=self.tree.releasable_first,
             load=self.grip.load_options() if self.grip.enabled else None)
 

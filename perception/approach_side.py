@@ -10,6 +10,15 @@ come down on top of a lying tool, with the handle level with the grasp (p near 0
 `approach_side_first` moves the grasps whose p, computed on the grounded PC_human (never on
 ground truth), is at most ``p_min`` behind the others, keeping the score's order within each
 group, as `perception.release_exit.releasable_first` does for blocked exits.
+
+`presentable_first` asks the same of the object as a whole, the way the handover pose serves
+it: the pose search turns the direction from the robot's part to the person's (the regions'
+centroids) towards the person (`perception.handover_pose`), so a grasp whose approach axis makes
+more than 90 degrees with that direction is presented with the gripper facing back at the
+robot and the wrist on the person's side of the object, which the arm seldom reaches. p can
+pass while that direction does not: the person's part lies beyond the plane through the grasp
+point, but the robot's part lies further along the approach still (a lying screwdriver taken
+at its shaft by a steep approach leaning towards the handle, seed 5).
 """
 
 from __future__ import annotations
@@ -55,6 +64,40 @@ def approach_side_first(ranking: GraspRanking, pc_human: FloatArray,
         return ranking, 0
     share = approach_side_share(np.stack([g.T_world_grasp for g in ranking.grasps]), pc_human)
     behind = share <= p_min
+    if not behind.any() or behind.all():
+        return ranking, 0
+    return ranking.moved_behind(behind), int(behind.sum())
+
+
+def presentation_cosine(poses_world: FloatArray, pc_human: FloatArray,
+                        pc_robot: FloatArray) -> FloatArray:
+    """For (K, 4, 4) grasp poses T_world_grasp, the (K,) cosine between each approach axis
+    and the direction from PC_robot's centroid to PC_human's ((N, 3) world-frame clouds, m);
+    zeros when either cloud is empty or the centroids coincide."""
+    poses = np.asarray(poses_world, dtype=float)
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
+        raise ValueError(f"poses_world must have shape (K, 4, 4), got {poses.shape}")
+    h = np.asarray(pc_human, dtype=float).reshape(-1, 3)
+    r = np.asarray(pc_robot, dtype=float).reshape(-1, 3)
+    if len(h) == 0 or len(r) == 0:
+        return np.zeros(len(poses))
+    v = h.mean(axis=0) - r.mean(axis=0)
+    n = float(np.linalg.norm(v))
+    if not np.isfinite(n) or n < 1e-6:
+        return np.zeros(len(poses))
+    return np.asarray(poses[:, :3, 2] @ (v / n), dtype=float)
+
+
+def presentable_first(ranking: GraspRanking, pc_human: FloatArray,
+                      pc_robot: FloatArray) -> tuple[GraspRanking, int]:
+    """The ranking with the grasps whose approach axis points back against the robot-to-person
+    direction of the object (`presentation_cosine` below 0) moved behind the others (stable),
+    and how many were moved."""
+    if not ranking.grasps:
+        return ranking, 0
+    cos = presentation_cosine(np.stack([g.T_world_grasp for g in ranking.grasps]),
+                              pc_human, pc_robot)
+    behind = cos < 0.0
     if not behind.any() or behind.all():
         return ranking, 0
     return ranking.moved_behind(behind), int(behind.sum())

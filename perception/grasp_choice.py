@@ -7,7 +7,8 @@ worth trying, then the tree's preferences, each a stable reordering.
    optionally widened (A3 only): after G_robot, every other grasp outside G_human in the
    same score's order (the paper's A2 set), so a part the coarse grounding named neither the
    person's nor the robot's still offers its grasps.
-3. Optionally, grasps that approach from the person's side are moved behind the others
+3. Optionally, grasps that approach from the person's side are moved behind the others, and
+   then those the handover pose would present with the gripper facing back at the robot
    (`perception.approach_side`).
 4. Optionally, grasps whose open fingers a person's pull would jam against are moved last
    (`perception.release_exit`).
@@ -25,7 +26,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from perception.approach_side import approach_side_first
+from perception.approach_side import approach_side_first, presentable_first
 from perception.exceptions import NoGraspError
 from perception.grasp_load import LoadOptions, holdable_first
 from perception.grasp_selection import SelectionMode, rank_grasps
@@ -40,6 +41,8 @@ class HandoverChoiceOptions:
     mode : the selection rule (paper's "A3" by default; see `rank_grasps`)
     min_quality : quality floor in [0, 1] of the candidates ranked first
     approach_side : move grasps approaching from the person's side behind the others
+    presentable : move grasps whose approach points back against the robot-to-person
+        direction of the object behind the others
     widen : (mode A3) rank the grasps outside both regions after G_robot's, as A2 would
     releasable : move grasps a pull would jam in the open fingers last
     load : the gripper and friction model for grip forces; None: no forces, no reordering
@@ -51,6 +54,7 @@ class HandoverChoiceOptions:
     mode: SelectionMode = "A3"
     min_quality: float = 0.4
     approach_side: bool = False
+    presentable: bool = False
     widen: bool = False
     releasable: bool = True
     load: LoadOptions | None = None
@@ -117,6 +121,11 @@ def handover_ranking(grasps: Sequence[Grasp], regions: Regions, seed: int,
         ranking, moved = approach_side_first(ranking, regions.pc_human)
         if moved:
             notes.append(f"{moved} grasps approaching from the person's side ranked behind")
+    if opts.presentable:
+        ranking, moved = presentable_first(ranking, regions.pc_human, regions.pc_robot)
+        if moved:
+            notes.append(f"{moved} grasps the handover would present facing the robot ranked "
+                         "behind")
     if opts.releasable:
         ranking, moved = releasable_first(ranking, regions.pc_human, regions.pc_robot)
         if moved:

@@ -17,6 +17,8 @@ from perception.approach_side import (
     P_MIN,
     approach_side_first,
     approach_side_share,
+    presentable_first,
+    presentation_cosine,
 )
 from perception.exceptions import NoGraspError
 from perception.grasp_choice import HandoverChoiceOptions, handover_ranking
@@ -472,3 +474,44 @@ def test_ranked_from_is_what_the_indices_refer_to(options):
     floor = options.get("min_quality", 0.4)
     if len(ranked_from) < len(grasps):
         assert all(g.quality >= floor for g in ranked_from)
+
+
+
+def test_the_presentation_cosine_is_the_approach_against_robot_to_person():
+    poses = np.stack([pose([-0.1, 0.0, 0.0], ALONG_X), pose([-0.1, 0.0, 0.0], -ALONG_X),
+                      pose([-0.1, 0.0, 0.0], DOWN),
+                      pose([-0.1, 0.0, 0.0], [0.5, 0.0, -np.sqrt(0.75)])])
+    np.testing.assert_allclose(presentation_cosine(poses, PC_HUMAN, PC_ROBOT),
+                               [1.0, -1.0, 0.0, 0.5], atol=1e-12)
+    np.testing.assert_array_equal(presentation_cosine(poses, np.zeros((0, 3)), PC_ROBOT),
+                                  np.zeros(4))
+    np.testing.assert_array_equal(presentation_cosine(poses, PC_ROBOT, PC_ROBOT), np.zeros(4))
+    with pytest.raises(ValueError, match="poses_world"):
+        presentation_cosine(np.eye(4), PC_HUMAN, PC_ROBOT)
+
+
+def test_a_grasp_presented_facing_the_robot_is_moved_behind_though_its_side_passes():
+    # above and past the end of the person's part, leaning back towards the robot: the
+    # person's part lies beyond its plane (p = 1), yet the handover would turn the part to the
+    # person with the gripper facing back at the robot (a lying screwdriver at seed 5)
+    facing_back = Grasp(T_world_grasp=pose([0.3, 0.0, 0.05], [-0.45, 0.0, -0.89]), width=0.03)
+    leaning_on = Grasp(T_world_grasp=pose([-0.1, 0.0, 0.05], [0.45, 0.0, -0.89]), width=0.03)
+    assert share(facing_back.T_world_grasp, PC_HUMAN) == 1.0
+    out, moved = presentable_first(ranking_of([facing_back, leaning_on]), PC_HUMAN, PC_ROBOT)
+    assert moved == 1 and out.grasps == [leaning_on, facing_back]
+    # none or all facing back: left as it is
+    ranking = ranking_of([facing_back])
+    assert presentable_first(ranking, PC_HUMAN, PC_ROBOT) == (ranking, 0)
+    empty = ranking_of([])
+    assert presentable_first(empty, PC_HUMAN, PC_ROBOT) == (empty, 0)
+
+
+def test_the_tree_ranking_notes_the_grasps_it_moved_for_the_presentation():
+    back = grasp([-0.2, 0.0, 0.0], [-0.5, 0.0, -np.sqrt(0.75)])
+    on = grasp([-0.1, 0.0, 0.0], [0.5, 0.0, -np.sqrt(0.75)])
+    ranking, _ = rank([*HUMAN_GRASPS, on, back], presentable=False)
+    assert ranking.grasps[0] is back
+    ranking, _ = rank([*HUMAN_GRASPS, on, back], presentable=True)
+    assert [id(g) for g in ranking.grasps] == [id(on), id(back)]
+    assert "1 grasps the handover would present facing the robot ranked behind" in \
+        (ranking.fallback or "")
