@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
+import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
@@ -9,6 +12,7 @@ from behaviours.perceive import perceive_in, refill_scene
 from executive.platform import CameraError
 from motion.camera_view import plan_camera_view
 from motion.exceptions import MotionError
+from motion.planning_scene import populate_scene
 from perception.exceptions import PerceptionError
 from perception.framing import cut_sides, reframed_cameras
 from perception.types import ObjectObservation
@@ -22,10 +26,14 @@ def _cuts(observation: ObjectObservation) -> int:
 class FrameObject(HandoverLeaf):
     """Takes a second look, from further back, at an object the first view cut at its border.
 
-    Only with ``tree.second_look`` (off by default: see docs/benchmarks.md). The camera keeps
-    its orientation, its axis through the cut part and backed off (`perception.framing`); the
+    With ``tree.second_look`` (off by default: see docs/benchmarks.md) the camera keeps its
+    orientation, its axis through the cut part and backed off (`perception.framing`); the
     object is perceived again, and the view that cuts it on fewer sides (or, as often, shows
-    more of it) is kept. It never fails the tree: a second look that cannot be planned,
+    more of it) is kept. Without it, ``tree.complete_cut_view`` (on) takes the same look but
+    keeps the first view for everything chosen on it (regions, grasps) and adds what the second
+    shows to the model of the object's extent alone (`ObjectObservation.completion_world`): a
+    cut handle is otherwise missing from what the carry plans around and the separation guard
+    keeps from the person. It never fails the tree: a second look that cannot be planned,
     finished in time or perceived keeps the first view and says so.
     """
 
@@ -35,6 +43,7 @@ class FrameObject(HandoverLeaf):
     def initialise(self) -> None:
         self._moving = False
         self._deadline = 0.0
+        self._q_first = np.zeros(0)
 
     def _keep_first(self, why: str) -> Status:
         self.feedback_message = f"kept the first view: {why}"
@@ -42,7 +51,8 @@ class FrameObject(HandoverLeaf):
 
     def step(self) -> Status:
         first: ObjectObservation = self.bb.observation
-        if not self._moving and not self.config.tree.second_look:
+        tree = self.config.tree
+        if not self._moving and not (tree.second_look or tree.complete_cut_view):
             self.feedback_message = "no second look (tree.second_look is off)"
             return Status.SUCCESS
         if not self._moving:
@@ -50,6 +60,8 @@ class FrameObject(HandoverLeaf):
             if not poses:
                 self.feedback_message = "the object is in full view"
                 return Status.SUCCESS
+            # where the first frame was taken: its view of the gripper is filtered there
+            self._q_first = self.platform.joint_positions()
             try:
                 traj = plan_camera_view(self.robot, self.scene, self.platform.joint_positions(),
                                         poses, self.config.tree.speed_scale,
@@ -74,6 +86,8 @@ class FrameObject(HandoverLeaf):
             second = perceive_in(self, frame)
         except (CameraError, PerceptionError) as exc:
             return self._keep_first(f"no second view: {exc}")
+        if not tree.second_look:
+            return self._complete(first, second)
         if (_cuts(second), -len(second.cloud_world)) > (_cuts(first), -len(first.cloud_world)):
             return self._keep_first(f"the second ({len(second.cloud_world)} points, box "
                                     f"{second.bbox}) showed less of it")
@@ -83,4 +97,15 @@ class FrameObject(HandoverLeaf):
         self.feedback_message = (f"second look: {len(second.cloud_world)} points, box "
                                  f"{second.bbox} (first {len(first.cloud_world)}, "
                                  f"{first.bbox})")
+        return Status.SUCCESS
+
+    def _complete(self, first: ObjectObservation, second: ObjectObservation) -> Status:
+        """Keep the first view, its model of the object completed by the second's points."""
+        completed = replace(first, completion_world=np.asarray(second.cloud_world, float).copy())
+        self.bb.observation = completed
+        people = self.platform.people()
+        populate_scene(self.scene, completed, self._q_first, people[0] if people else None)
+        self.feedback_message = (f"kept the first view ({len(first.cloud_world)} points, box "
+                                 f"{first.bbox}); its model completed by {len(second.cloud_world)}"
+                                 f" points from a second (box {second.bbox})")
         return Status.SUCCESS

@@ -136,6 +136,11 @@ class TreeConfig(_Model):
         False, description="look again from further back at an object the view cuts at the "
                            "image border (off: it helped the library's large objects, not the "
                            "held-out thin ones; docs/benchmarks.md)")
+    complete_cut_view: bool = Field(
+        True, description="without second_look, still look again at an object the view cuts, "
+                          "and add what that view shows to the model of its extent only (the "
+                          "collision scene, the held object, the separation guard); regions "
+                          "and grasps stay those of the first view")
 
 
 class MotionConfig(_Model):
@@ -274,7 +279,8 @@ def tree_switches(tree: TreeConfig) -> dict[str, bool]:
 # whose header records no ``tree_switches`` was run with these off
 SWITCHES_BEFORE = {"approach_side_first": False, "lean_grasps": False,
                    "thin_part_grasps": False, "widen_ranking": False,
-                   "presentable_first": False}
+                   # ... and those that came later still (2026-12-21, on by default)
+                   "presentable_first": False, "complete_cut_view": False}
 
 
 def recorded_switches(header: dict[str, Any]) -> dict[str, bool]:

@@ -47,7 +47,10 @@ def populate_scene(
     if table_centre_xy is None:
         table_centre_xy = (float(frame.T_world_camera[0, 3]), float(frame.T_world_camera[1, 3]))
     scene.set_table(observation.support_height, table_centre_xy)
-    scene.set_cloud(TARGET, solid_columns(observation.cloud_world, observation.support_height))
+    # the object's whole seen extent, a second view's completion included: the fingers and the
+    # held object are checked against it
+    scene.set_cloud(TARGET, solid_columns(observation.model_cloud_world,
+                                          observation.support_height))
     seen = scene.outside_robot(
         obstacle_cloud(frame, observation.mask, observation.support_height), np.asarray(q))
     if len(seen):

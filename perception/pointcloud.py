@@ -134,11 +134,13 @@ def voxel_thin(points: FloatArray, voxel: float) -> FloatArray:
 
 
 def filled_object_cloud(observation: ObjectObservation) -> FloatArray:
-    """The object's world-frame cloud with the unseen underside filled in (m): every point is
-    also dropped onto the surface the object rests on, so the cloud bounds its volume."""
-    under = observation.cloud_world.copy()
+    """The object's world-frame cloud (with a second view's completion, if any) with the unseen
+    underside filled in (m): every point is also dropped onto the surface the object rests on,
+    so the cloud bounds its volume."""
+    seen = observation.model_cloud_world
+    under = seen.copy()
     under[:, 2] = observation.support_height
-    return np.vstack([observation.cloud_world, under])
+    return np.vstack([seen, under])
 
 
 def obstacle_cloud(

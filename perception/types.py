@@ -69,7 +69,10 @@ class ObjectObservation:
     """The detected object: its mask, box and point cloud.
 
     ``cloud_world`` is (N, 3) in the world frame; ``pixels`` is (N, 2) integer (row, col) of each
-    point in the frame, so region masks can select points.
+    point in the frame, so region masks can select points. ``completion_world`` (M, 3), world
+    frame, holds what a second view showed of the object where this frame's border cut it: it
+    completes the model of the object's extent (the collision scene, the held object), and
+    nothing chosen on this frame (regions, grasps) looks at it.
     """
 
     name: str
@@ -79,6 +82,14 @@ class ObjectObservation:
     pixels: NDArray[np.int64]
     support_height: float  # z of the supporting surface under the object, world frame, m
     frame: RGBDFrame
+    completion_world: FloatArray | None = None
+
+    @property
+    def model_cloud_world(self) -> FloatArray:
+        """Every point seen of the object, world frame (m): this frame's and the completion's."""
+        if self.completion_world is None or len(self.completion_world) == 0:
+            return self.cloud_world
+        return np.vstack([self.cloud_world, self.completion_world])
 
 
 @dataclass(frozen=True)

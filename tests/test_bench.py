@@ -112,17 +112,20 @@ def test_ablation_tree_switches_reach_the_tree_and_its_resume_check() -> None:
     check_resumable(opts, config)
     with pytest.raises(AblationError, match="lean_grasps off"):
         check_resumable(AblationOptions(), config)
-    # a results file from before the switches: run with the four zero-shot ones off
+    # a results file from before the switches: run with the four zero-shot ones off, and the
+    # two that came later
     old = {k: v for k, v in config_json(AblationOptions()).items()
            if k not in ("tree", "tree_switches")}
+    later = ("no-presentable_first", "no-complete_cut_view")
     all_off = ("no-approach_side_first", "no-lean_grasps", "no-thin_part_grasps",
-               "no-widen_ranking")
+               "no-widen_ranking", *later)
     check_resumable(AblationOptions(tree=all_off), old)
     with pytest.raises(AblationError, match="other tree switches: approach_side_first off"):
         check_resumable(AblationOptions(), old)
     # ... and one from before they were on by default, with two turned on
     old["tree"] = ["lean_grasps", "thin_part_grasps"]
-    check_resumable(AblationOptions(tree=("no-approach_side_first", "no-widen_ranking")), old)
+    check_resumable(AblationOptions(tree=("no-approach_side_first", "no-widen_ranking",
+                                          *later)), old)
     with pytest.raises(AblationError, match="widen_ranking off"):
         check_resumable(AblationOptions(), old)
 

@@ -140,16 +140,45 @@ def _frame_object_outcome(config: Any) -> tuple[Any, Any]:
 
 
 @pytest.mark.integration
-def test_without_the_option_the_tree_keeps_the_first_view() -> None:
-    from executive.config import SessionConfig
+def test_without_either_option_the_tree_keeps_the_first_view() -> None:
+    from executive.config import SessionConfig, TreeConfig
 
-    session, node = _frame_object_outcome(SessionConfig(object="hammer", seed=0))
+    session, node = _frame_object_outcome(SessionConfig(
+        object="hammer", seed=0, tree=TreeConfig(complete_cut_view=False)))
     try:
         assert node.status.value == "SUCCESS"
         assert "second_look is off" in node.feedback_message
         obs = session.value("observation")
         K = obs.frame.intrinsics
         assert cut_sides(obs.bbox, K.width, K.height) != ()  # still cut, as seen first
+        assert obs.completion_world is None
+    finally:
+        session.close()
+
+
+@pytest.mark.integration
+def test_by_default_a_cut_view_is_kept_and_its_model_completed() -> None:
+    # the hammer at seed 8 runs out of the image at its left: the second look's points join
+    # the collision model of the object (and so the held object's), nothing else
+    from executive.config import SessionConfig
+    from motion.planning_scene import TARGET
+
+    session, node = _frame_object_outcome(SessionConfig(object="hammer", seed=8))
+    try:
+        assert node.status.value == "SUCCESS"
+        assert node.feedback_message.startswith("kept the first view"), node.feedback_message
+        obs = session.value("observation")
+        K = obs.frame.intrinsics
+        assert cut_sides(obs.bbox, K.width, K.height) != ()  # the first view, still cut
+        np.testing.assert_allclose(obs.frame.T_world_camera,
+                                   MODEL.fk(MODEL.observe, CAMERA_FRAME), atol=1e-3)
+        assert obs.completion_world is not None and len(obs.completion_world) > 1000
+        model = session.scene._clouds[TARGET]  # solid columns of both views' points
+        first = obs.cloud_world
+        # the second view shows more of the object beyond the first's extent on some side
+        beyond = np.maximum(model.max(axis=0) - first.max(axis=0),
+                            first.min(axis=0) - model.min(axis=0))
+        assert beyond[:2].max() > 0.02, beyond
     finally:
         session.close()
 

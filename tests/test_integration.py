@@ -109,3 +109,14 @@ def test_a_retreat_slides_off_a_light_snag_and_hands_over() -> None:
     assert result.outcome == "success", result.reason
     assert result.person_holds_object is True
     assert result.facts.object_in_gripper is False
+
+
+def test_a_handle_the_view_cut_is_kept_from_the_persons_body() -> None:
+    # the hammer at seed 8 runs out of the image: its handle's end was missing from the held
+    # object's model, and the true handle came within 0.015 m of the torso while the guard's
+    # model stayed 0.084 m away. The second look's points complete the model
+    result = run_simulated(SessionConfig(object="hammer", seed=8))
+    assert result.outcome == "success", result.reason
+    assert not [v for v in result.safety.violations if v.kind == "separation"]
+    assert result.safety.min_body_distance is not None
+    assert result.safety.min_body_distance > 0.05

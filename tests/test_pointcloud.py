@@ -84,3 +84,37 @@ def test_nearest_distance_is_to_the_closest_point_and_inf_without_points() -> No
     assert nearest_distance(pts, [0.25, 0.0, 0.0]) == pytest.approx(0.05)
     assert nearest_distance(pts, [0.0, 0.0, 0.2]) == pytest.approx(0.2)
     assert nearest_distance(np.zeros((0, 3)), [0.0, 0.0, 0.0]) == float("inf")
+
+
+def test_a_second_views_completion_joins_the_model_of_the_extent_only() -> None:
+    # the first view saw half of a bar, the second the rest: the model (and the filled cloud
+    # the held object is built from) spans both; the first view's own cloud is untouched
+    from motion.collision import CollisionScene
+    from motion.planning_scene import TARGET, populate_scene
+    from motion.robot import RobotModel
+    from perception.pointcloud import filled_object_cloud
+    from perception.types import CameraIntrinsics, ObjectObservation, RGBDFrame
+
+    K = CameraIntrinsics(fx=600.0, fy=600.0, cx=80.0, cy=60.0, width=160, height=120)
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # looking straight down
+    T[:3, 3] = [0.5, 0.0, 0.6]
+    frame = RGBDFrame(np.zeros((120, 160, 3), np.uint8), np.zeros((120, 160), np.float32), K,
+                      T, 0.0)
+    xs = np.linspace(0.40, 0.50, 11)
+    seen = np.column_stack([xs, np.zeros(11), np.full(11, 0.02)])
+    rest = seen + [0.10, 0.0, 0.0]
+    first = ObjectObservation("bar", np.zeros((120, 160), bool), (0, 10, 60, 20), seen,
+                              np.zeros((11, 2), np.int64), 0.0, frame)
+    assert first.model_cloud_world is first.cloud_world
+    done = ObjectObservation("bar", first.mask, first.bbox, seen, first.pixels, 0.0, frame,
+                             completion_world=rest)
+    np.testing.assert_allclose(done.model_cloud_world, np.vstack([seen, rest]))
+    filled = filled_object_cloud(done)
+    assert filled[:, 0].max() == pytest.approx(0.60) and filled[:, 2].min() == 0.0
+    model = RobotModel()
+    scene = CollisionScene(model)
+    populate_scene(scene, done, model.observe)
+    assert scene._clouds[TARGET][:, 0].max() > 0.58
+    populate_scene(scene, first, model.observe)
+    assert scene._clouds[TARGET][:, 0].max() < 0.52
