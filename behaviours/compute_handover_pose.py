@@ -46,6 +46,8 @@ class ComputeHandoverPose(AsyncLeaf):
         def reach(T: FloatArray) -> FloatArray | None:
             if not clear_of(T, refused, REFUSED_CLEARANCE):
                 return None
+            if not robot.may_reach(T):  # out of the arm's reach: no IK to try (and fail)
+                return None
             res = solve_ik(robot, T, q_seed=q_seed, options=ik_opts)
             if not res.success or scene.first_contact(res.q, CARRY_IGNORE) is not None:
                 return None

@@ -131,6 +131,7 @@ class RobotModel:
         self.home: np.ndarray = _HOME.copy()
         self.observe: np.ndarray = _OBSERVE.copy()
         self._frame_ids: dict[str, int] = {}
+        self._reach = self._wrist_reach()
 
     # ------------------------------------------------------------------ conversions
     def to_pin(self, q: np.ndarray) -> np.ndarray:
@@ -163,6 +164,37 @@ class RobotModel:
             fid = self.pin_model.getFrameId(frame)
             self._frame_ids[frame] = fid
         return fid
+
+    # ------------------------------------------------------------------ reach
+    def _wrist_reach(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """The wrist centre in the tool frame, the shoulder in base_link, and how far apart
+        they can ever be, m (with the slack their small offsets from the axes they turn about
+        allow)."""
+        model = self.pin_model
+        q = self.observe
+        T_tool = self.fk(q, "tool_frame")
+        wrist = np.linalg.inv(T_tool) @ np.r_[self.fk(q, "joint_6")[:3, 3], 1.0]
+        shoulder = self.fk(q, "joint_2")[:3, 3]
+        # the chain from the shoulder (joint 2) to the wrist (joint 6) stretched straight: the
+        # sum of its joint-to-joint offsets bounds every configuration's distance
+        stretched = sum(float(np.linalg.norm(model.jointPlacements[j].translation))
+                        for j in range(model.getJointId("joint_3"),
+                                       model.getJointId("joint_6") + 1))
+        # joint 7 turns the wrist centre about the tool axis, joint 1 the shoulder about the
+        # base's: both circles' diameters count, and a millimetre
+        slack = 2.0 * float(np.hypot(*wrist[:2])) + 2.0 * float(np.hypot(*shoulder[:2])) + 1e-3
+        return wrist[:3].copy(), shoulder.copy(), stretched + slack
+
+    def may_reach(self, T_base_tool: np.ndarray) -> bool:
+        """A necessary condition for an IK solution of the tool at ``T_base_tool`` (4, 4): the
+        wrist centre it implies lies within the arm's stretched length of the shoulder.
+        False means no configuration reaches it; True promises nothing."""
+        T = np.asarray(T_base_tool, dtype=float)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise ValueError(f"expected a finite (4, 4) pose, got shape {T.shape}")
+        wrist_in_tool, shoulder, reach = self._reach
+        wrist = T[:3, :3] @ wrist_in_tool + T[:3, 3]
+        return bool(np.linalg.norm(wrist - shoulder) <= reach)
 
     # ------------------------------------------------------------------ kinematics
     def fk(self, q: np.ndarray, frame: str = "tool_frame") -> np.ndarray:

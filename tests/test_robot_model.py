@@ -10,6 +10,8 @@ import numpy as np
 import pinocchio as pin
 import pybullet as p
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from motion.robot import ARM_JOINTS, FINGER_JOINTS, URDF_PATH, RobotModel, wrap_angle
 
@@ -299,3 +301,27 @@ def test_fk_agrees_with_kinova_reference(model: RobotModel) -> None:
         np.testing.assert_allclose(
             model.fk(q, "camera_color_frame"), data.oMf[cid].homogeneous, atol=1e-3
         )
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-1.0, 1.0), min_size=7, max_size=7))
+def test_may_reach_never_refuses_a_pose_the_arm_reaches(u: list[float]) -> None:
+    from motion.robot import RobotModel
+
+    model = RobotModel()
+    lo = np.where(np.isfinite(model.q_lower), model.q_lower, -np.pi)
+    hi = np.where(np.isfinite(model.q_upper), model.q_upper, np.pi)
+    q = lo + (np.asarray(u) + 1.0) / 2.0 * (hi - lo)
+    assert model.may_reach(model.fk(q))
+
+
+def test_may_reach_refuses_a_pose_beyond_the_stretched_arm() -> None:
+    from motion.robot import RobotModel
+
+    model = RobotModel()
+    T = model.fk(model.observe)
+    far = T.copy()
+    far[:3, 3] = [1.3, 0.0, 0.3]  # 1.3 m out: the stretched arm with the tool is ~1.03 m
+    assert not model.may_reach(far)
+    with pytest.raises(ValueError, match="finite"):
+        model.may_reach(np.full((4, 4), np.nan))
