@@ -8,7 +8,7 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
-from behaviours.perceive import perceive_in, refill_scene
+from behaviours.perceive import CameraMove, perceive_in, refill_scene
 from executive.platform import CameraError
 from motion.camera_view import plan_camera_view
 from motion.exceptions import MotionError
@@ -41,8 +41,7 @@ class FrameObject(HandoverLeaf):
     writes = ("frame", "observation")
 
     def initialise(self) -> None:
-        self._moving = False
-        self._deadline = 0.0
+        self._move = CameraMove()
         self._q_first = np.zeros(0)
 
     def _keep_first(self, why: str) -> Status:
@@ -52,10 +51,10 @@ class FrameObject(HandoverLeaf):
     def step(self) -> Status:
         first: ObjectObservation = self.bb.observation
         tree = self.config.tree
-        if not self._moving and not (tree.second_look or tree.complete_cut_view):
+        if not self._move.started and not (tree.second_look or tree.complete_cut_view):
             self.feedback_message = "no second look (tree.second_look is off)"
             return Status.SUCCESS
-        if not self._moving:
+        if not self._move.started:
             poses = reframed_cameras(first.frame, first)
             if not poses:
                 self.feedback_message = "the object is in full view"
@@ -68,18 +67,13 @@ class FrameObject(HandoverLeaf):
                                         speed_limit=self.zone)
             except MotionError as exc:
                 return self._keep_first(str(exc))
-            self.platform.execute(traj)
-            self._moving = True
-            self._deadline = (self.platform.motion_time() + traj.duration
-                              + self.config.tree.tracking_margin)
-        if not self.platform.trajectory_done():
-            if self.platform.motion_time() > self._deadline:
-                self.platform.stop()
-                return self._keep_first("the arm did not reach the second look in time")
-            self.feedback_message = "moving back for a second look"
-            return Status.RUNNING
-        if not self.platform.arm_still(0.02):
-            self.feedback_message = "waiting for the arm to settle"
+            self._move.start(self, traj)
+        state = self._move.state(self)
+        if state == "late":
+            return self._keep_first("the arm did not reach the second look in time")
+        if state != "there":
+            self.feedback_message = ("moving back for a second look" if state == "moving"
+                                     else "waiting for the arm to settle")
             return Status.RUNNING
         try:
             frame = self.platform.capture()

@@ -14,7 +14,7 @@ import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
-from behaviours.perceive import perceive_in, refill_scene
+from behaviours.perceive import CameraMove, perceive_in, refill_scene
 from executive.platform import CameraError
 from motion.camera_view import CAMERA_FRAME, plan_camera_view
 from motion.exceptions import MotionError
@@ -32,12 +32,11 @@ class LookWhereDropped(HandoverLeaf):
     writes = ("frame", "observation")
 
     def initialise(self) -> None:
-        self._moving = False
-        self._deadline = 0.0
+        self._move = CameraMove()
         self._target: np.ndarray | None = None
 
     def step(self) -> Status:
-        if not self._moving:
+        if not self._move.started:
             drops = self.recorded("carry_drops")
             if not drops:
                 # nothing fell: the look from the observation pose said why it failed
@@ -53,19 +52,14 @@ class LookWhereDropped(HandoverLeaf):
             except MotionError as exc:
                 return self.fail(f"not seen from the observation pose, and no look where it "
                                  f"fell ({self._where()}): {exc}")
-            self.platform.execute(traj)
-            self._moving = True
-            self._deadline = (self.platform.motion_time() + traj.duration
-                              + self.config.tree.tracking_margin)
-        if not self.platform.trajectory_done():
-            if self.platform.motion_time() > self._deadline:
-                self.platform.stop()
-                return self.fail(f"the arm did not reach the look where it fell "
-                                 f"({self._where()}) in time")
-            self.feedback_message = f"moving to look where it fell ({self._where()})"
-            return Status.RUNNING
-        if not self.platform.arm_still(0.02):
-            self.feedback_message = "waiting for the arm to settle"
+            self._move.start(self, traj)
+        state = self._move.state(self)
+        if state == "late":
+            return self.fail(f"the arm did not reach the look where it fell "
+                             f"({self._where()}) in time")
+        if state != "there":
+            self.feedback_message = (f"moving to look where it fell ({self._where()})"
+                                     if state == "moving" else "waiting for the arm to settle")
             return Status.RUNNING
         try:
             frame = self.platform.capture()
@@ -86,5 +80,5 @@ class LookWhereDropped(HandoverLeaf):
         return f"x {self._target[0]:.2f} m, y {self._target[1]:.2f} m"
 
     def terminate(self, new_status: Status) -> None:
-        if new_status == Status.INVALID and self._moving and self._platform is not None:
+        if new_status == Status.INVALID and self._move.started and self._platform is not None:
             self.platform.stop()

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
 from executive.platform import CameraError
 from motion.planning_scene import populate_scene
+from motion.trajectory import JointTrajectory
 from perception.pointcloud import observe_object
 from perception.types import ObjectObservation, RGBDFrame
 
@@ -23,6 +26,32 @@ def refill_scene(leaf: HandoverLeaf, observation: ObjectObservation) -> int:
     people = leaf.platform.people()
     return populate_scene(leaf.scene, observation, leaf.platform.joint_positions(),
                           people[0] if people else None)
+
+
+class CameraMove:
+    """The move of the wrist camera to another view, for the leaves that look again from
+    elsewhere (Frame object, Look where it fell): started with a planned trajectory, then
+    asked each tick whether the arm is there and still."""
+
+    def __init__(self) -> None:
+        self.started = False
+        self._deadline = 0.0
+
+    def start(self, leaf: HandoverLeaf, trajectory: JointTrajectory) -> None:
+        leaf.platform.execute(trajectory)
+        self.started = True
+        self._deadline = (leaf.platform.motion_time() + trajectory.duration
+                          + leaf.config.tree.tracking_margin)
+
+    def state(self, leaf: HandoverLeaf) -> Literal["moving", "late", "settling", "there"]:
+        """"late" (and the arm stopped) when it did not get there in time."""
+        platform = leaf.platform
+        if not platform.trajectory_done():
+            if platform.motion_time() > self._deadline:
+                platform.stop()
+                return "late"
+            return "moving"
+        return "there" if platform.arm_still(0.02) else "settling"
 
 
 class Perceive(HandoverLeaf):
