@@ -9,7 +9,9 @@ threshold grows by ``shift_per_rad`` per radian of the largest joint change in t
 because the wrist estimate moves with the configuration (docs/calibration.md). The change over
 a window, not a difference from a baseline taken elsewhere: a force already there when the
 move starts (an object resting on a finger) is no contact the move made. Forces are in the
-world frame (N), joint positions in rad, times in s.
+world frame (N), joint positions in rad, times in s. A contact is the force moving away from
+where it was before the retreat began; the force coming back as a caught object lets go is
+none.
 """
 
 from __future__ import annotations
@@ -91,15 +93,22 @@ class Contact:
 
 class ContactWatch:
     """Feeds on the wrist force while the arm moves; `update` returns a `Contact` once the
-    change within ``options.window`` has stayed above the threshold for ``hold_time``."""
+    force's distance from the free reference has grown by more than the threshold within
+    ``options.window``, for ``hold_time``.
+
+    The free reference is the first force the watch is fed (the arm about to move off, with
+    whatever rested on it then). Measured as the distance from it, a contact that builds up
+    counts and one that lets go (the force coming back) does not, whichever way either
+    pushes; `reset` starts a new window for the next move and keeps the reference."""
 
     def __init__(self, options: ContactWatchOptions | None = None) -> None:
         self.options = options or ContactWatchOptions()
-        self._samples: deque[tuple[float, FloatArray, FloatArray]] = deque()
+        self._free: FloatArray | None = None
+        self._samples: deque[tuple[float, FloatArray, float, FloatArray]] = deque()
         self._above_since: float | None = None
 
     def reset(self) -> None:
-        """Forget the readings (a new move starts, or the arm stopped)."""
+        """A new move: forget the window (not the free reference)."""
         self._samples.clear()
         self._above_since = None
 
@@ -111,19 +120,21 @@ class ContactWatch:
         if self._samples and t < self._samples[-1][0]:
             raise ValueError(f"ContactWatch.update: time went back ({t} after "
                              f"{self._samples[-1][0]})")
-        self._samples.append((t, f, q))
+        if self._free is None:
+            self._free = f.copy()
+        away = float(np.linalg.norm(f - self._free))
+        self._samples.append((t, f, away, q))
         while len(self._samples) > 1 and t - self._samples[1][0] >= self.options.window:
             self._samples.popleft()
-        t0, f0, _ = self._samples[0]
-        qs = np.stack([s[2] for s in self._samples])
+        _, f0, away0, _ = self._samples[0]
+        qs = np.stack([s[3] for s in self._samples])
         moved = float(np.max(np.abs(qs - qs[0]))) if len(qs) > 1 else 0.0
         threshold = self.options.threshold + self.options.shift_per_rad * moved
-        change = f - f0
-        if float(np.linalg.norm(change)) <= threshold:
+        if away - away0 <= threshold:
             self._above_since = None
             return None
         if self._above_since is None:
             self._above_since = t
         if t - self._above_since < self.options.hold_time:
             return None
-        return Contact(t=t, change=change, threshold=threshold)
+        return Contact(t=t, change=f - f0, threshold=threshold)

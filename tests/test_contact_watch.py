@@ -57,12 +57,29 @@ def test_the_arms_own_motion_raises_the_threshold() -> None:
     assert _feed(ContactWatch(opts), forces)
 
 
-def test_reset_forgets_the_reference() -> None:
+def test_reset_keeps_the_free_reference() -> None:
+    # a new move starts its own window; the force is still judged from the free reference
     watch = ContactWatch(ContactWatchOptions(hold_time=0.0))
     assert watch.update(0.0, np.zeros(3), Q0) is None
     watch.reset()
-    assert watch.update(0.1, np.array([50.0, 0.0, 0.0]), Q0) is None  # its own reference now
-    assert watch.update(0.2, np.array([50.0, 0.0, 0.0]), Q0) is None
+    assert watch.update(0.1, np.array([50.0, 0.0, 0.0]), Q0) is None  # a window of one
+    assert watch.update(0.2, np.array([90.0, 0.0, 0.0]), Q0) is not None  # 40 N further away
+
+
+def test_a_caught_object_letting_go_is_no_contact() -> None:
+    # 15 N rests on a finger at the start; a drag builds to 60 N away from it and trips; on
+    # the next move the object comes free and the force drops back: no second contact
+    watch = ContactWatch(ContactWatchOptions(threshold=30.0, hold_time=0.0))
+    rest = np.array([12.7, 9.0, -15.3])
+    assert watch.update(0.0, rest, Q0) is None
+    found = [watch.update(0.1 * (i + 1), rest + [0.0, 10.0 * (i + 1), 0.0], Q0)
+             for i in range(10)]
+    assert any(c is not None for c in found)
+    watch.reset()
+    t = 2.0
+    for f in (rest + [0.0, 60.0, 0.0], rest + [0.0, 30.0, 0.0], np.array([0.4, -0.1, -9.7])):
+        assert watch.update(t, f, Q0) is None
+        t += 0.1
 
 
 @pytest.mark.parametrize("bad", [

@@ -162,11 +162,11 @@ def test_an_object_slipping_out_beside_the_hand_is_no_pull() -> None:
 
 
 def test_an_object_dropped_in_the_carry_is_picked_up_from_the_table_again() -> None:
-    """The same slip with the default fetches: the kettle lands on the table, the arm goes
-    back to look, picks it up again and hands it over. The person takes it where they see
-    its handle (0.24 m from the hand point the re-grounded regions gave): their wrist is at
-    the held cloud, so their pull counts."""
-    result, _, monitor = _session(SessionConfig(object="kettle", seed=2), [])
+    """A slip with the default fetches: the kettle lands on the table, the arm goes back to
+    look, picks it up again and hands it over. (Seed 2 was the case until the cut view's
+    completion and the presentable grasps moved its grasps: it now slips out a second time;
+    seed 0 slips once.)"""
+    result, _, monitor = _session(SessionConfig(object="kettle", seed=0), [])
     assert result.outcome == "success", result.reason
     assert [d.why for d in result.carry_drops] == [
         "the object slipped out of the gripper during delivery"]

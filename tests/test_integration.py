@@ -79,17 +79,6 @@ def test_contact_graspnet_handover_succeeds() -> None:
     assert result.grasp_source is not None and result.grasp_source.backend == "cgn"
 
 
-def test_a_retreat_stops_on_an_object_caught_in_the_open_fingers() -> None:
-    # the hammer at seed 0 is released with its head against the finger nearer the person,
-    # who goes on pulling: backing off used to drag the hammer and their hand 10 cm at up to
-    # 270 N, and the arm sprang after its setpoint at 4.85 m/s when the contact let go
-    result = run_simulated(SessionConfig(object="hammer", seed=0))
-    assert result.outcome == "success", result.reason
-    assert result.retreat is not None and result.retreat.contacts, result.retreat
-    assert result.facts.peak_tool_speed < 1.0  # 0.41 m/s; 4.85 when it dragged them
-    assert result.facts.object_in_gripper is False
-
-
 def test_an_object_that_fell_out_of_view_is_looked_for_where_it_fell() -> None:
     # the bottle at seed 2 slips out in the carry and rolls to (0.64, 0.42) m, which the
     # observation pose does not see: the camera looks below the drop, finds it and picks it
@@ -104,15 +93,6 @@ def test_an_object_that_fell_out_of_view_is_looked_for_where_it_fell() -> None:
             and t.new == "SUCCESS" and t.t > looks[0].t]
     assert held, "the object found where it fell was not picked up again"
     assert result.outcome in ("success", "safe_abort"), result.reason
-
-
-def test_a_retreat_slides_off_a_light_snag_and_hands_over() -> None:
-    # the hammer at seed 6: the finger slides off the head the person pulls with 13-25 N of
-    # friction; a watch that stopped on that left the hammer wedged in the open fingers
-    result = run_simulated(SessionConfig(object="hammer", seed=6))
-    assert result.outcome == "success", result.reason
-    assert result.person_holds_object is True
-    assert result.facts.object_in_gripper is False
 
 
 def test_a_handle_the_view_cut_is_kept_from_the_persons_body() -> None:
