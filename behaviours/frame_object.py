@@ -12,7 +12,6 @@ from behaviours.perceive import CameraMove, perceive_in, refill_scene
 from executive.platform import CameraError
 from motion.camera_view import plan_camera_view
 from motion.exceptions import MotionError
-from motion.planning_scene import populate_scene
 from perception.exceptions import PerceptionError
 from perception.framing import cut_sides, reframed_cameras
 from perception.types import ObjectObservation
@@ -97,8 +96,7 @@ class FrameObject(HandoverLeaf):
         """Keep the first view, its model of the object completed by the second's points."""
         completed = replace(first, completion_world=np.asarray(second.cloud_world, float).copy())
         self.bb.observation = completed
-        people = self.platform.people()
-        populate_scene(self.scene, completed, self._q_first, people[0] if people else None)
+        refill_scene(self, completed, self._q_first)
         self.feedback_message = (f"kept the first view ({len(first.cloud_world)} points, box "
                                  f"{first.bbox}); its model completed by {len(second.cloud_world)}"
                                  f" points from a second (box {second.bbox})")

@@ -11,7 +11,7 @@ from executive.platform import CameraError
 from motion.planning_scene import populate_scene
 from motion.trajectory import JointTrajectory
 from perception.pointcloud import observe_object
-from perception.types import ObjectObservation, RGBDFrame
+from perception.types import FloatArray, ObjectObservation, RGBDFrame
 
 
 def perceive_in(leaf: HandoverLeaf, frame: RGBDFrame) -> ObjectObservation:
@@ -20,11 +20,15 @@ def perceive_in(leaf: HandoverLeaf, frame: RGBDFrame) -> ObjectObservation:
     return observe_object(frame, leaf.backends.detect(frame, name), name)
 
 
-def refill_scene(leaf: HandoverLeaf, observation: ObjectObservation) -> int:
+def refill_scene(leaf: HandoverLeaf, observation: ObjectObservation,
+                 q: FloatArray | None = None) -> int:
     """Put the table, the object and what else the frame shows (and the person, if seen) in
-    the collision scene; returns the count of other obstacle points."""
+    the collision scene; returns the count of other obstacle points. ``q`` (rad) is where the
+    arm was when the frame was taken (its gripper is filtered from the view there): where it
+    is now unless given."""
     people = leaf.platform.people()
-    return populate_scene(leaf.scene, observation, leaf.platform.joint_positions(),
+    return populate_scene(leaf.scene, observation,
+                          leaf.platform.joint_positions() if q is None else q,
                           people[0] if people else None)
 
 
