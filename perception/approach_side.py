@@ -69,23 +69,32 @@ def approach_side_first(ranking: GraspRanking, pc_human: FloatArray,
     return ranking.moved_behind(behind), int(behind.sum())
 
 
-def presentation_cosine(poses_world: FloatArray, pc_human: FloatArray,
-                        pc_robot: FloatArray) -> FloatArray:
-    """For (K, 4, 4) grasp poses T_world_grasp, the (K,) cosine between each approach axis
-    and the direction from PC_robot's centroid to PC_human's ((N, 3) world-frame clouds, m);
-    zeros when either cloud is empty or the centroids coincide."""
-    poses = np.asarray(poses_world, dtype=float)
-    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
-        raise ValueError(f"poses_world must have shape (K, 4, 4), got {poses.shape}")
+def robot_to_person(pc_human: FloatArray, pc_robot: FloatArray) -> FloatArray | None:
+    """The unit direction from PC_robot's centroid to PC_human's ((N, 3) world-frame clouds,
+    m): the way a person pulls the object, and the way the handover pose turns it; None when
+    either cloud is empty or the centroids coincide."""
     h = np.asarray(pc_human, dtype=float).reshape(-1, 3)
     r = np.asarray(pc_robot, dtype=float).reshape(-1, 3)
     if len(h) == 0 or len(r) == 0:
-        return np.zeros(len(poses))
+        return None
     v = h.mean(axis=0) - r.mean(axis=0)
     n = float(np.linalg.norm(v))
     if not np.isfinite(n) or n < 1e-6:
+        return None
+    return np.asarray(v / n, dtype=float)
+
+
+def presentation_cosine(poses_world: FloatArray, pc_human: FloatArray,
+                        pc_robot: FloatArray) -> FloatArray:
+    """For (K, 4, 4) grasp poses T_world_grasp, the (K,) cosine between each approach axis
+    and `robot_to_person`; zeros when that has no direction."""
+    poses = np.asarray(poses_world, dtype=float)
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
+        raise ValueError(f"poses_world must have shape (K, 4, 4), got {poses.shape}")
+    v = robot_to_person(pc_human, pc_robot)
+    if v is None:
         return np.zeros(len(poses))
-    return np.asarray(poses[:, :3, 2] @ (v / n), dtype=float)
+    return np.asarray(poses[:, :3, 2] @ v, dtype=float)
 
 
 def presentable_first(ranking: GraspRanking, pc_human: FloatArray,

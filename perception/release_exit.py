@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from perception.approach_side import robot_to_person
 from perception.types import FloatArray, GraspRanking
 
 MAX_COS = float(np.cos(np.radians(50.0)))
@@ -28,16 +29,9 @@ def exit_blocked(poses_world: FloatArray, pc_human: FloatArray, pc_robot: FloatA
     towards the person's region (centroids of the (N, 3) world-frame clouds, m) runs into a
     finger or the palm. All False when either cloud is empty or they coincide."""
     poses = np.asarray(poses_world, float).reshape(-1, 4, 4)
-    h = np.asarray(pc_human, float).reshape(-1, 3)
-    r = np.asarray(pc_robot, float).reshape(-1, 3)
-    blocked = np.zeros(len(poses), dtype=bool)
-    if len(h) == 0 or len(r) == 0:
-        return blocked
-    v = h.mean(axis=0) - r.mean(axis=0)
-    n = float(np.linalg.norm(v))
-    if not np.isfinite(n) or n < 1e-6:
-        return blocked
-    v /= n
+    v = robot_to_person(pc_human, pc_robot)
+    if v is None:
+        return np.zeros(len(poses), dtype=bool)
     along_closing = np.abs(poses[:, :3, 0] @ v)
     into_palm = -(poses[:, :3, 2] @ v)
     return (along_closing > max_cos) | (into_palm > max_cos)
