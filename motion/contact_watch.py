@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from perception.types import FloatArray
+from perception.validation import check_float
 
 __all__ = ["Contact", "ContactWatch", "ContactWatchOptions"]
 
@@ -51,15 +52,9 @@ class ContactWatchOptions:
 
     def __post_init__(self) -> None:
         for name in ("threshold", "window"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"ContactWatchOptions.{name} must be finite and > 0, "
-                                 f"got {value!r}")
+            check_float("ContactWatchOptions", name, getattr(self, name), 0.0, low_open=True)
         for name in ("shift_per_rad", "hold_time"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"ContactWatchOptions.{name} must be finite and >= 0, "
-                                 f"got {value!r}")
+            check_float("ContactWatchOptions", name, getattr(self, name), 0.0)
 
 
 @dataclass(frozen=True)
