@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motion.collision import GRIPPER, HELD, PERSON_HAND, CollisionScene
+from motion.collision import GRIPPER, HELD, PERSON_HAND, CollisionScene, Ignore
 from motion.exceptions import MotionError, PlanningError
 from motion.grasp_plan import plan_carry
 from motion.robot import RobotModel
@@ -106,12 +106,10 @@ class RetreatPlanner:
     def back_off(self, q: FloatArray) -> JointTrajectory | None:
         """Straight back along the tool's z axis; None when no straight way back is free."""
         T = self.robot.fk(q, "tool_frame")
-        T_back = T.copy()
-        T_back[:3, 3] -= self.options.back_off * T[:3, 2]
         try:
-            path = cartesian_line(self.robot, q, T, T_back, self.options.line_steps)
             # the fingers leave the person's hand (or the object they let go of)
-            self.scene.check_path(path, "the back-off", ignore=BACK_OFF_IGNORE, escape=True)
+            path = self._line(q, -self.options.back_off * T[:3, 2], "the back-off",
+                              BACK_OFF_IGNORE)
         except MotionError:
             return None
         return self._timed(path)
@@ -136,12 +134,9 @@ class RetreatPlanner:
             if float(d @ push) < 0.0:  # against the push: pressing harder on what it met
                 tried.append(f"{what} presses on the contact")
                 continue
-            T_to = T.copy()
-            T_to[:3, 3] += self.options.escape * d
             try:
-                path = cartesian_line(self.robot, q, T, T_to, self.options.line_steps)
-                self.scene.check_path(path, "the move off a contact", ignore=BACK_OFF_IGNORE,
-                                      escape=True)
+                path = self._line(q, self.options.escape * d, "the move off a contact",
+                                  BACK_OFF_IGNORE)
             except MotionError as exc:
                 tried.append(f"{what}: {exc}")
                 continue
@@ -150,12 +145,8 @@ class RetreatPlanner:
 
     def rise(self, q: FloatArray) -> JointTrajectory:
         """Straight up by ``options.rise``; MotionError when that is blocked too."""
-        T = self.robot.fk(q, "tool_frame")
-        T_up = T.copy()
-        T_up[2, 3] += self.options.rise
         try:
-            path = cartesian_line(self.robot, q, T, T_up, self.options.line_steps)
-            self.scene.check_path(path, "the rise", ignore=AWAY, escape=True)
+            path = self._line(q, np.array([0.0, 0.0, self.options.rise]), "the rise", AWAY)
         except MotionError as exc:
             raise MotionError(f"no collision-free way home ({self._home_error}); "
                               f"rising first: {exc}") from None
@@ -179,6 +170,17 @@ class RetreatPlanner:
             self._home_error = str(exc)
             self._rose = True
             return "up", self.rise(q)
+
+    def _line(self, q: FloatArray, offset_world: FloatArray, what: str,
+              ignore: Ignore) -> FloatArray:
+        """Joint waypoints of the tool's straight move by ``offset_world`` (m) from ``q``,
+        checked as a move out of a tight spot; MotionError when it is not free."""
+        T = self.robot.fk(q, "tool_frame")
+        T_to = T.copy()
+        T_to[:3, 3] += offset_world
+        path = cartesian_line(self.robot, q, T, T_to, self.options.line_steps)
+        self.scene.check_path(path, what, ignore=ignore, escape=True)
+        return path
 
     def _timed(self, path: FloatArray) -> JointTrajectory:
         return time_optimal(path, self.robot.v_max, self.robot.a_max,
