@@ -19,7 +19,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from perception.types import FloatArray, ObjectObservation, RGBDFrame
-from perception.validation import as_pose
+from perception.validation import as_pose, as_vector
 
 SIDES = ("left", "top", "right", "bottom")
 
@@ -126,9 +126,7 @@ def cameras_looking_at(T_world_camera: FloatArray, target_world: FloatArray,
     """
     opts = options or FramingOptions()
     T = as_pose(T_world_camera, "T_world_camera")
-    target = np.asarray(target_world, dtype=float).reshape(3)
-    if not np.all(np.isfinite(target)):
-        raise ValueError(f"the point to look at must be finite, got {target}")
+    target = as_vector(target_world, "target_world", 3)
     eye = T[:3, 3]
     distance = float(np.linalg.norm(target - eye))
     if distance < 1e-6:
