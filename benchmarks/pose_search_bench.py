@@ -21,8 +21,8 @@ import os
 import statistics
 import sys
 import time
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -34,26 +34,39 @@ from perception.exceptions import NoFeasibleHandoverError  # noqa: E402
 BOUND_S = 1.0
 
 
-def time_search(category: str, seed: int, repeats: int) -> dict[str, Any]:
+@dataclass(frozen=True)
+class SearchTiming:
+    """One session's first pose search: its wall times (s), whether it found a pose, how many
+    distinct tool poses it asked IK for, or why there was no search to time."""
+
+    category: str
+    seed: int
+    times_s: tuple[float, ...] = ()
+    found: bool | None = None
+    ik_queries: float | None = None
+    error: str = ""
+
+
+def time_search(category: str, seed: int, repeats: int) -> SearchTiming:
     """The first pose search of the session, timed; a row with its reason when the session
     never reached it or the search raised something else."""
     from behaviours.compute_handover_pose import ComputeHandoverPose
 
-    row: dict[str, Any] = {"category": category, "seed": seed, "times_s": [], "found": None,
-                           "ik_queries": None, "error": ""}
     try:
         session = simulated_session(SessionConfig(object=category, seed=seed))
     except Exception as exc:  # noqa: BLE001 - a benchmark row, never a crash
-        row["error"] = f"{type(exc).__name__}: {exc}"
-        return row
+        return SearchTiming(category, seed, error=f"{type(exc).__name__}: {exc}")
+    times: list[float] = []
+    found: bool | None = None
+    queries: float | None = None
     try:
         leaf = next(n for n in session.root.iterate() if isinstance(n, ComputeHandoverPose))
         for _ in range(20_000):
             if leaf.status.value == "RUNNING" or not session.tick_once():
                 break
         if leaf.status.value != "RUNNING":
-            row["error"] = "the session did not reach the pose search"
-            return row
+            return SearchTiming(category, seed, error="the session did not reach the pose "
+                                                      "search")
         work = leaf.job()  # its inputs, taken now
         # let the session's own search end first: timed beside it, each would slow the other
         for _ in range(20_000):
@@ -63,16 +76,16 @@ def time_search(category: str, seed: int, repeats: int) -> dict[str, Any]:
             t0 = time.perf_counter()
             try:
                 target = work()
-                row["found"] = True
-                row["ik_queries"] = target.details.get("ik_queries")
+                found, queries = True, float(target.details.get("ik_queries", float("nan")))
             except NoFeasibleHandoverError:
-                row["found"] = False
-            row["times_s"].append(time.perf_counter() - t0)
+                found = False
+            times.append(time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001
-        row["error"] = f"{type(exc).__name__}: {exc}"
+        return SearchTiming(category, seed, tuple(times), found, queries,
+                            f"{type(exc).__name__}: {exc}")
     finally:
         session.platform.close()
-    return row
+    return SearchTiming(category, seed, tuple(times), found, queries)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -91,19 +104,20 @@ def main(argv: list[str] | None = None) -> int:
         for seed in seeds:
             row = time_search(cat, seed, max(1, a.repeats))
             rows.append(row)
-            ts = row["times_s"]
+            ts = row.times_s
             print(f"{cat:12s} seed {seed:<3d} "
-                  + (f"{'found' if row['found'] else 'none ':5s} median {statistics.median(ts):.3f}"
-                     f" s  max {max(ts):.3f} s" if ts else f"-     {row['error'][:80]}"),
+                  + (f"{'found' if row.found else 'none ':5s} median {statistics.median(ts):.3f}"
+                     f" s  max {max(ts):.3f} s" if ts else f"-     {row.error[:80]}"),
                   flush=True)
-    timed = [r for r in rows if r["times_s"]]
+    timed = [r for r in rows if r.times_s]
     print(f"\n{'category':12s} {'n':>3s} {'median s':>9s} {'max s':>7s} {'none':>5s}")
     for cat in cats:
-        ts = [t for r in timed if r["category"] == cat for t in r["times_s"]]
-        if ts:
-            none = sum(1 for r in timed if r["category"] == cat and r["found"] is False)
-            print(f"{cat:12s} {len(ts):3d} {statistics.median(ts):9.3f} {max(ts):7.3f} {none:5d}")
-    every = [max(r["times_s"]) for r in timed]
+        of_cat = [t for r in timed if r.category == cat for t in r.times_s]
+        if of_cat:
+            none = sum(1 for r in timed if r.category == cat and r.found is False)
+            print(f"{cat:12s} {len(of_cat):3d} {statistics.median(of_cat):9.3f} "
+                  f"{max(of_cat):7.3f} {none:5d}")
+    every = [max(r.times_s) for r in timed]
     over = sum(1 for t in every if t > BOUND_S)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     if every:
@@ -111,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{max(every):.3f} s, {over} over {BOUND_S:.0f} s; "
               f"{len(rows) - len(timed)} sessions without a search; load average {load:.1f}")
     if a.json:
-        Path(a.json).write_text(json.dumps({"rows": rows, "bound_s": BOUND_S,
+        Path(a.json).write_text(json.dumps({"rows": [asdict(r) for r in rows], "bound_s": BOUND_S,
                                             "load_average": load}, indent=1))
     return 0
 
