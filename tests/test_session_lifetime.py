@@ -5,6 +5,8 @@ other."""
 from __future__ import annotations
 
 import asyncio
+import ctypes
+import gc
 import threading
 import time
 
@@ -110,6 +112,18 @@ def _short(object_name: str, seed: int, seconds: float = 3.0) -> SessionConfig:
 
 
 def _rss_mib() -> float:
+    """Resident memory, MiB, after glibc hands its free heap pages back.
+
+    Without the trim the reading is the allocator's, not the sessions': glibc keeps freed
+    pages in its per-thread arenas, and one process's reading jumped by 25-30 MiB between
+    consecutive sessions with nothing held (measured: 277-306 MiB untrimmed, 241.6 to 246.3
+    MiB trimmed over sessions 10-50).
+    """
+    gc.collect()
+    try:
+        ctypes.CDLL(None).malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc: read it as it is
+        pass
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * 4096 / 2**20
 
