@@ -6,6 +6,7 @@
 
     python benchmarks/handover_sweep.py --person moves_hand
     python benchmarks/handover_sweep.py --seeds 0,1,2 --grounders auto --grip load
+    python benchmarks/handover_sweep.py --seeds 0,1,2 --grounders auto --tree holdable_first
 
 Prints one line per episode (with the peak tool speed within 0.5 m of the person, the speed,
 separation and contact violations the monitor saw, how far the object slipped in the fingers
@@ -62,16 +63,17 @@ class SweepRow:
     other_poses: int  # handover poses refused because no carry reached them
 
 
-def _episode(args: tuple[str, int, str, str, str, str]) -> SweepRow:
-    from executive.config import GripConfig, PersonConfig, SessionConfig, SimConfig
+def _episode(args: tuple[str, int, str, str, str, str, tuple[str, ...]]) -> SweepRow:
+    from executive.config import GripConfig, PersonConfig, SessionConfig, SimConfig, TreeConfig
     from executive.sim.session import run_simulated
 
-    category, seed, grounder, grasps, person, grip = args
+    category, seed, grounder, grasps, person, grip, switches = args
     sim_fields, from_load = _grip(grip)
     t0 = time.perf_counter()
     result = run_simulated(SessionConfig(
         object=category, seed=seed, grasps=grasps, grounder=grounder,  # type: ignore[arg-type]
         grip=GripConfig(enabled=from_load),
+        tree=TreeConfig(**{n.removeprefix("no-"): not n.startswith("no-") for n in switches}),
         sim=SimConfig(person=PersonConfig(behaviour=person),  # type: ignore[arg-type]
                       **sim_fields)))  # type: ignore[arg-type]
     s = result.safety
@@ -87,6 +89,7 @@ def _episode(args: tuple[str, int, str, str, str, str]) -> SweepRow:
 
 def main() -> None:
     from executive.bench.cli import wilson
+    from executive.config import tree_switch_names
     from executive.sim.object_library import CATEGORIES
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -97,13 +100,20 @@ def main() -> None:
     parser.add_argument("--person", default="cooperative", help="simulated person behaviour")
     parser.add_argument("--grip", default="position",
                         help="position | load | force:N (see the module docstring)")
+    parser.add_argument("--tree", default="",
+                        help="comma-separated tree switches to turn on, no-<switch> to turn "
+                             "off (default: the configuration's own)")
     parser.add_argument("--jobs", type=int, default=2)
     a = parser.parse_args()
     _grip(a.grip)  # refuse a bad value before any session
+    switches = tuple(t.strip() for t in a.tree.split(",") if t.strip())
+    unknown = [n for n in switches if n.removeprefix("no-") not in tree_switch_names()]
+    if unknown:
+        parser.error(f"unknown tree switches {unknown}; known: {tree_switch_names()}")
     objects = a.categories.split(",")
     seeds = [int(s) for s in a.seeds.split(",")]
     grounders = a.grounders.split(",")
-    runs = [(o, s, g, a.grasps, a.person, a.grip)
+    runs = [(o, s, g, a.grasps, a.person, a.grip, switches)
             for o in objects for s in seeds for g in grounders]
     wins: dict[tuple[str, str], int] = defaultdict(int)
     rows: list[SweepRow] = []

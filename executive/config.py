@@ -118,6 +118,10 @@ class TreeConfig(_Model):
         True, description="rank last the grasps a person's pull would jam in the open fingers")
     approach_side_first: bool = Field(
         True, description="rank behind the grasps that approach from the person's side")
+    holdable_first: bool = Field(
+        False, description="with grip.enabled off, rank last the grasps whose estimated load "
+                          "needs more pad force than the gripper closes with when none is "
+                          "asked for (sim.grip_force), by grip.* (perception/grasp_load.py)")
     presentable_first: bool = Field(
         True, description="rank behind the grasps whose approach points back against the "
                           "direction from the robot's part to the person's (the handover "
@@ -280,7 +284,8 @@ def tree_switches(tree: TreeConfig) -> dict[str, bool]:
 SWITCHES_BEFORE = {"approach_side_first": False, "lean_grasps": False,
                    "thin_part_grasps": False, "widen_ranking": False,
                    # ... and those that came later still (2026-12-21, on by default)
-                   "presentable_first": False, "complete_cut_view": False}
+                   "presentable_first": False, "complete_cut_view": False,
+                   "holdable_first": False}
 
 
 def recorded_switches(header: dict[str, Any]) -> dict[str, bool]:
@@ -338,7 +343,20 @@ class SessionConfig(_Model):
             approach_side=self.tree.approach_side_first,
             presentable=self.tree.presentable_first, widen=self.tree.widen_ranking,
             releasable=self.tree.releasable_first,
-            load=self.grip.load_options() if self.grip.enabled else None)
+            load=self._load_options(), command_forces=self.grip.enabled)
+
+    def _load_options(self) -> LoadOptions | None:
+        """The load model grasps are ranked with: the gripper's range when the force is set
+        from the load, else its one force when none is asked for (`TreeConfig.holdable_first`)."""
+        if self.grip.enabled:
+            return self.grip.load_options()
+        if self.tree.holdable_first:
+            from dataclasses import replace
+
+            opts = self.grip.load_options()
+            return replace(opts, min_force=min(opts.min_force, self.sim.grip_force),
+                           max_force=self.sim.grip_force)
+        return None
 
     @property
     def resolved_grounder(self) -> Literal["oracle", "vlm", "geometric"]:

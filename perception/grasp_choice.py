@@ -46,6 +46,9 @@ class HandoverChoiceOptions:
     widen : (mode A3) rank the grasps outside both regions after G_robot's, as A2 would
     releasable : move grasps a pull would jam in the open fingers last
     load : the gripper and friction model for grip forces; None: no forces, no reordering
+    command_forces : with ``load``, command each grasp's needed force; off, only rank last
+        the grasps that need more than ``load.max_force``, the force the gripper closes
+        with when none is asked for
     twin_distance : a grasp whose point is this close to a missed one's, m, ...
     twin_angle_deg : ... with approach and closing axes this close (the closing axis either
         way), deg, is its near twin
@@ -58,6 +61,7 @@ class HandoverChoiceOptions:
     widen: bool = False
     releasable: bool = True
     load: LoadOptions | None = None
+    command_forces: bool = True
     twin_distance: float = 0.02
     twin_angle_deg: float = 30.0
 
@@ -132,7 +136,7 @@ def handover_ranking(grasps: Sequence[Grasp], regions: Regions, seed: int,
             notes.append(f"{moved} grasps a pull would jam against a finger or the palm ranked "
                          "last")
     if load is not None and opts.load is not None:
-        ranking, moved = holdable_first(ranking, load, opts.load)
+        ranking, moved = holdable_first(ranking, load, opts.load, opts.command_forces)
         if moved:
             notes.append(f"{moved} grasps that need more than {opts.load.max_force:.0f} N to "
                          f"hold {load.mass:.2f} kg ranked last")

@@ -116,13 +116,16 @@ def needed_grip_force(T_world_grasp: FloatArray, load: LoadEstimate,
 
 
 def holdable_first(ranking: GraspRanking, load: LoadEstimate,
-                   options: LoadOptions | None = None) -> tuple[GraspRanking, int]:
-    """Put the grasps that need more than the gripper's force behind the others (each group
-    in its order), and give every grasp its commanded force: the needed one within the
-    gripper's range. Returns the new ranking and how many grasps were moved."""
+                   options: LoadOptions | None = None,
+                   command: bool = True) -> tuple[GraspRanking, int]:
+    """Put the grasps that need more than the gripper's force (``options.max_force``) behind
+    the others (each group in its order). With ``command``, give every grasp its commanded
+    force too: the needed one within the gripper's range; without, the gripper closes with
+    its own force and ``options.max_force`` should be that force. Returns the new ranking and
+    how many grasps were moved."""
     opts = options or LoadOptions()
     needed = np.array([needed_grip_force(g.T_world_grasp, load, opts) for g in ranking.grasps])
     behind = needed > opts.max_force
-    forces = np.clip(needed, opts.min_force, opts.max_force)
+    forces = np.clip(needed, opts.min_force, opts.max_force) if command else None
     ranked = replace(ranking, grip_forces=forces, load=load)
     return ranked.moved_behind(behind), int(behind.sum())

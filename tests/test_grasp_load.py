@@ -118,6 +118,34 @@ def test_grasps_that_cannot_hold_go_last_and_every_grasp_gets_a_force_in_range()
     assert again.grip_force(2) == forces[0]
 
 
+def test_ranking_against_the_grippers_own_force_moves_grasps_but_commands_none() -> None:
+    opts = LoadOptions(min_force=20.0, max_force=30.0)  # the force it closes with: 30 N
+    load = LoadEstimate(mass=0.5, com_world=np.array([0.5, 0.0, 0.0]), volume=1e-3)
+    grasps = [Grasp(_grasp_at((0.5, 0.0, 0.05)), 0.03),   # 5 cm off: ~49 N, more than 30
+              Grasp(_grasp_at((0.5, 0.0, 0.0)), 0.03)]    # through it: ~6 N
+    ranking = GraspRanking(grasps=grasps, scores=np.array([2.0, 1.0]), n_candidates=2,
+                           n_human=0, n_robot=2, ranked_indices=(4, 5))
+    ranked, moved = holdable_first(ranking, load, opts, command=False)
+    assert moved == 1 and ranked.ranked_indices == (5, 4)
+    assert ranked.grip_forces is None and ranked.grip_force(0) is None
+    assert ranked.load is load
+
+
+def test_the_configuration_ranks_against_the_sim_grip_force_when_the_force_is_not_set() -> None:
+    from executive.config import GripConfig, SessionConfig, SimConfig, TreeConfig
+
+    off = SessionConfig().choice_options()
+    assert off.load is None  # the default: no load model at all
+    on = SessionConfig(tree=TreeConfig(holdable_first=True),
+                       sim=SimConfig(grip_force=12.0)).choice_options()
+    assert on.load is not None and not on.command_forces
+    assert on.load.max_force == 12.0 and on.load.min_force == 12.0
+    commanded = SessionConfig(grip=GripConfig(enabled=True),
+                              tree=TreeConfig(holdable_first=True)).choice_options()
+    assert commanded.command_forces and commanded.load is not None
+    assert commanded.load.max_force == 235.0  # the gripper's range, whatever the switch
+
+
 @pytest.mark.parametrize("field,value", [("density", 0.0), ("friction", -1.0),
                                          ("torsion", math.nan), ("safety", 0.5)])
 def test_options_refuse_values_out_of_range(field: str, value: float) -> None:
