@@ -83,8 +83,9 @@ class Retreat(HandoverLeaf):
                 self._deadline = self.platform.motion_time() + traj.duration + \
                     self.config.tree.tracking_margin
             if not self.platform.trajectory_done():
+                # the commanded joints: a drag that moves the arm must not widen the threshold
                 contact = self._watch.update(self.platform.now(), self.platform.wrench().force,
-                                             self.platform.joint_positions())
+                                             self.platform.setpoint()[0])
                 if contact is not None:
                     return self._met(contact)
                 if self.platform.motion_time() > self._deadline:

@@ -12,6 +12,13 @@ move starts (an object resting on a finger) is no contact the move made. Forces 
 world frame (N), joint positions in rad, times in s. A contact is the force moving away from
 where it was before the retreat began; the force coming back as a caught object lets go is
 none.
+
+A drag that builds slowly never passes the windowed test: the hammer at seed 0, with its
+head hooked behind a finger, raised the wrist force from 22 N to 105 N over 1.8 s, under 30 N
+in any half second, and the arm sprang at 4 m/s when it came free. So a move's force is also
+judged from where it was when that move began (``build_up``), and the allowance for the
+arm's motion counts the commanded joints, not the measured ones: an arm dragged by what it
+caught must not raise its own threshold.
 """
 
 from __future__ import annotations
@@ -43,15 +50,20 @@ class ContactWatchOptions:
         How far back the reference force is taken, s.
     hold_time
         The change must stay above the threshold this long, s (a one-sample spike does not).
+    build_up
+        How much further the force may get from the free reference than it was when the
+        move began, however slowly, N; it grows by ``shift_per_rad`` per radian the joints
+        are from where they were then.
     """
 
     threshold: float = 30.0
     shift_per_rad: float = 25.0
     window: float = 0.5
     hold_time: float = 0.05
+    build_up: float = 40.0
 
     def __post_init__(self) -> None:
-        for name in ("threshold", "window"):
+        for name in ("threshold", "window", "build_up"):
             check_float("ContactWatchOptions", name, getattr(self, name), 0.0, low_open=True)
         for name in ("shift_per_rad", "hold_time"):
             check_float("ContactWatchOptions", name, getattr(self, name), 0.0)
@@ -94,20 +106,32 @@ class ContactWatch:
     The free reference is the first force the watch is fed (the arm about to move off, with
     whatever rested on it then). Measured as the distance from it, a contact that builds up
     counts and one that lets go (the force coming back) does not, whichever way either
-    pushes; `reset` starts a new window for the next move and keeps the reference."""
+    pushes; `reset` starts a new window for the next move and keeps the reference.
+
+    Each move also has its own start, the first force and joints fed after `reset`: a force
+    whose distance from the free reference grows by more than ``build_up`` (plus the
+    motion's allowance) from the move's start is a contact however slowly it got there. A
+    move that starts pressed on something (the move off a contact) is judged from that
+    press, so easing it is no new contact."""
 
     def __init__(self, options: ContactWatchOptions | None = None) -> None:
         self.options = options or ContactWatchOptions()
         self._free: FloatArray | None = None
+        self._start: tuple[FloatArray, FloatArray] | None = None
         self._samples: deque[tuple[float, FloatArray, float, FloatArray]] = deque()
         self._above_since: float | None = None
 
     def reset(self) -> None:
-        """A new move: forget the window (not the free reference)."""
+        """A new move: forget the window and the move's start (not the free reference)."""
         self._samples.clear()
+        self._start = None
         self._above_since = None
 
     def update(self, t: float, force: FloatArray, q: FloatArray) -> Contact | None:
+        """Feed one reading: the wrist force (world frame, N) and the commanded joint
+        positions (rad; the setpoint, so a push that moves the arm does not widen the
+        threshold) at time ``t`` (s). Returns the contact once one has held for
+        ``hold_time``, else None."""
         f = np.asarray(force, float).reshape(3)
         q = np.asarray(q, float).ravel()
         if not (np.all(np.isfinite(f)) and np.all(np.isfinite(q)) and math.isfinite(t)):
@@ -117,6 +141,8 @@ class ContactWatch:
                              f"{self._samples[-1][0]})")
         if self._free is None:
             self._free = f.copy()
+        if self._start is None:
+            self._start = (f.copy(), q.copy())
         away = float(np.linalg.norm(f - self._free))
         self._samples.append((t, f, away, q))
         while len(self._samples) > 1 and t - self._samples[1][0] >= self.options.window:
@@ -125,11 +151,19 @@ class ContactWatch:
         qs = np.stack([s[3] for s in self._samples])
         moved = float(np.max(np.abs(qs - qs[0]))) if len(qs) > 1 else 0.0
         threshold = self.options.threshold + self.options.shift_per_rad * moved
-        if away - away0 <= threshold:
+        f_start, q_start = self._start
+        from_start = float(np.max(np.abs(q - q_start))) if q.shape == q_start.shape else 0.0
+        built_threshold = self.options.build_up + self.options.shift_per_rad * from_start
+        quick = away - away0 > threshold
+        # away from the free reference, as the window's test: a contact letting go is none
+        built = away - float(np.linalg.norm(f_start - self._free)) > built_threshold
+        if not (quick or built):
             self._above_since = None
             return None
         if self._above_since is None:
             self._above_since = t
         if t - self._above_since < self.options.hold_time:
             return None
-        return Contact(t=t, change=f - f0, threshold=threshold)
+        if quick:
+            return Contact(t=t, change=f - f0, threshold=threshold)
+        return Contact(t=t, change=f - f_start, threshold=built_threshold)

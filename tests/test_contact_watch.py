@@ -82,6 +82,40 @@ def test_a_caught_object_letting_go_is_no_contact() -> None:
         t += 0.1
 
 
+def test_a_slow_drag_trips_the_build_up_however_slowly_it_came() -> None:
+    # 20 N per half second, never 30 N in the window: 22 N to 105 N over 2 s, as the hammer's
+    # hooked head built; the build-up of 40 N from the move's start trips it
+    watch = ContactWatch(ContactWatchOptions(threshold=30.0, build_up=40.0, hold_time=0.05))
+    n = 61
+    forces = [np.array([12.4, 9.3, -15.6]) + np.array([0.0, 1.0, -1.0]) * 1.4 * i / np.sqrt(2)
+              for i in range(n)]  # 1.4 N per step of 1/30 s: 21 N per half second
+    found = _feed(watch, forces)
+    assert found, "a drag of 84 N over 2 s must trip"
+    assert found[0].threshold == pytest.approx(40.0)
+    assert 40.0 < found[0].magnitude < 50.0
+
+
+def test_a_push_that_moves_the_arm_does_not_widen_the_build_up() -> None:
+    # the watch is fed the commanded joints: still while the measured arm is dragged
+    slow = [np.array([0.0, 1.0 * i, 0.0]) for i in range(60)]
+    commanded = [Q0] * 60
+    assert _feed(ContactWatch(ContactWatchOptions(hold_time=0.0)), slow, commanded)
+    # a commanded 2 rad swing allows 40 + 50 N: the same drag is then the arm's own motion
+    swung = [np.r_[2.0 * i / 59, np.zeros(6)] for i in range(60)]
+    assert _feed(ContactWatch(ContactWatchOptions(hold_time=0.0)), slow, swung) == []
+
+
+def test_a_move_that_starts_pressed_and_eases_is_no_contact() -> None:
+    # the move off a contact starts at 70 N from the free reference and comes free
+    watch = ContactWatch(ContactWatchOptions(hold_time=0.0))
+    assert watch.update(0.0, np.zeros(3), Q0) is None
+    watch.reset()
+    t = 0.1
+    for f in np.linspace(70.0, 0.0, 30):
+        assert watch.update(t, np.array([0.0, f, 0.0]), Q0) is None
+        t += DT
+
+
 @pytest.mark.parametrize("bad", [
     (float("nan"), np.zeros(3)), (0.0, np.array([np.inf, 0.0, 0.0]))])
 def test_non_finite_readings_are_refused(bad: tuple[float, np.ndarray]) -> None:
@@ -97,7 +131,7 @@ def test_time_going_back_is_refused() -> None:
 
 
 @pytest.mark.parametrize("field,value", [
-    ("threshold", 0.0), ("threshold", float("nan")), ("window", -1.0),
+    ("threshold", 0.0), ("threshold", float("nan")), ("window", -1.0), ("build_up", 0.0),
     ("shift_per_rad", -1.0), ("hold_time", float("inf"))])
 def test_options_refuse_bad_values(field: str, value: float) -> None:
     with pytest.raises(ValueError, match=field):

@@ -61,6 +61,9 @@ class _Arm:
     def joint_positions(self) -> np.ndarray:
         return self.q.copy()
 
+    def setpoint(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.q.copy(), np.zeros(7), np.zeros(7)
+
     def wrench(self) -> Wrench:
         return Wrench(force=self.force(self), torque=np.zeros(3), stamp=self.t)
 
