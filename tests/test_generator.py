@@ -323,3 +323,29 @@ def test_an_object_dropped_balanced_on_an_edge_falls_before_it_counts_as_resting
         p.stepSimulation(physicsClientId=table)
     _, q1 = p.getBasePositionAndOrientation(spawned.body_id, physicsClientId=table)
     assert abs(float(np.dot(q0, q1))) > math.cos(math.radians(0.5) / 2.0)  # stays put
+
+
+def _window(kicked_share: float, drift: float, n: int = 61, dt: float = 1.0 / 240.0):
+    """A settle window of ``n`` steps: link centres drifting ``drift`` m/s, the base not
+    turning, and ``kicked_share`` of the steps kicked to twice the rest speed (solver
+    jitter); the rest at a quarter of it."""
+    from collections import deque
+
+    steps = deque()
+    for i in range(n):
+        kicked = (i * kicked_share) % 1.0 + kicked_share >= 1.0
+        steps.append((np.array([[0.3 + drift * i * dt, 0.0, 0.01]]), (0.0, 0.0, 0.0, 1.0),
+                      2.0 if kicked else 0.25))
+    return steps
+
+
+def test_a_body_that_does_not_move_rests_however_often_its_contacts_kick_it() -> None:
+    from executive.sim.spawning import REST_SPEED, _rested
+
+    dt = 1.0 / 240.0
+    # the paddle: 27 % of steps kicked, 0.01 mm/s of drift; refused as "still moving at 0 mm/s"
+    assert _rested(_window(0.27, 1e-5), dt)
+    # the same kicks on a body that creeps at half the rest speed: not at rest
+    assert not _rested(_window(0.27, 0.5 * REST_SPEED), dt)
+    # one step in five kicked: at rest whether it creeps or not, as before
+    assert _rested(_window(0.2, 0.5 * REST_SPEED), dt)

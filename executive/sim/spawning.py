@@ -54,6 +54,10 @@ REST_SPEED = 0.005  # m/s, fastest link speed that counts as still
 REST_SPIN = 0.05  # rad/s, fastest turning that counts as still
 REST_HOLD = 0.25  # s, how long it must stay still to have come to rest
 REST_SLOW_SHARE = 0.75  # of the steps in that time slow enough: one-step solver jitter passes
+# a body that moved less than this share of the rest speeds over the whole hold has not moved,
+# whatever its per-step velocities say: a flat paddle's contacts kicked 27 % of its steps
+# while it moved 0.01 mm/s, and it was refused as "still moving at 0 mm/s"
+REST_STILL_SHARE = 0.1
 NUDGE_SAME = math.radians(0.5)  # rad, back within this of where it first rested after a nudge
 _NUDGE_AXIS = np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0)  # horizontal; nudged at REST_SPIN
 REST_BOUND = 3.0  # s, simulated time it may take
@@ -274,8 +278,10 @@ def _rested(window: deque[tuple[np.ndarray, tuple[float, ...], float]], dt: floa
     (motion < 1) at three steps in four, and slow and not speeding up at the end (the median
     motion of the last quarter at most 0.5, and at most the whole window's + 0.1; the first
     quarter may still hold the landing). A contact's solver jitter kicks the
-    velocity of a body that does not move for one step in several: it does not count. A tool
-    balanced where it was dropped starts to tip over slowly and ever faster: that does.
+    velocity of a body that does not move for one step in several: it does not count, nor,
+    on a body that moved less than a tenth of the rest speeds over the window
+    (`REST_STILL_SHARE`), does it matter how many steps it kicks. A tool balanced where it was
+    dropped starts to tip over slowly and ever faster: that does.
     """
     span = (len(window) - 1) * dt
     coms0, q0, _ = window[0]
@@ -284,8 +290,10 @@ def _rested(window: deque[tuple[np.ndarray, tuple[float, ...], float]], dt: floa
     turned = 2.0 * math.acos(min(1.0, abs(float(np.dot(q0, q1)))))
     motion = np.array([m for _, _, m in list(window)[1:]])
     quarter = max(1, len(motion) // 4)
+    still = (moved < REST_STILL_SHARE * REST_SPEED * span
+             and turned < REST_STILL_SHARE * REST_SPIN * span)
     return bool(moved < REST_SPEED * span and turned < REST_SPIN * span
-                and np.mean(motion < 1.0) >= REST_SLOW_SHARE
+                and (still or np.mean(motion < 1.0) >= REST_SLOW_SHARE)
                 and np.median(motion[-quarter:]) <= min(0.5, np.median(motion) + 0.1))
 
 
