@@ -390,16 +390,20 @@ class RetreatContact:
         The wrist force change that tripped the watch, world frame, N.
     threshold
         The threshold it passed, N.
+    lag
+        When the arm lagging its setpoint tripped the watch, the joint tracking error, rad;
+        0 for a force contact.
     """
 
     t: float
     move: str
     force_change: tuple[float, float, float]
     threshold: float
+    lag: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
         return {"t": self.t, "move": self.move, "force_change": list(self.force_change),
-                "threshold": self.threshold}
+                "threshold": self.threshold, "lag": self.lag}
 
 
 @dataclass(frozen=True)

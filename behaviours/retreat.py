@@ -4,6 +4,7 @@ stops them on a contact `motion.contact_watch.ContactWatch` feels)."""
 
 from __future__ import annotations
 
+import numpy as np
 from py_trees.common import Status
 
 from behaviours.common import HandoverLeaf
@@ -13,6 +14,7 @@ from motion.exceptions import MotionError
 from motion.retreat import RetreatOptions, RetreatPlanner
 from motion.speed_zone import held_reach
 from motion.trajectory import JointTrajectory
+from perception.types import FloatArray
 
 # contacts a retreat moves off before it stays where it is: a second one means the way off
 # the first met something too
@@ -51,7 +53,7 @@ class Retreat(HandoverLeaf):
         self._active = False
         self._watch = ContactWatch()
         self._contacts: list[RetreatContact] = []
-        self._push: Contact | None = None
+        self._push: FloatArray | None = None  # world frame: how the contact pushed the tool
 
     @property
     def planner(self) -> RetreatPlanner:
@@ -84,10 +86,12 @@ class Retreat(HandoverLeaf):
                     self.config.tree.tracking_margin
             if not self.platform.trajectory_done():
                 # the commanded joints: a drag that moves the arm must not widen the threshold
+                q_cmd = self.platform.setpoint()[0]
+                q_now = self.platform.joint_positions()
                 contact = self._watch.update(self.platform.now(), self.platform.wrench().force,
-                                             self.platform.setpoint()[0])
+                                             q_cmd, float(np.max(np.abs(q_now - q_cmd))))
                 if contact is not None:
-                    return self._met(contact)
+                    return self._met(contact, self._push_of(contact, q_now, q_cmd))
                 if self.platform.motion_time() > self._deadline:
                     # blocked or lagging: pushing on is no safer than stopping where it is
                     self.platform.stop()
@@ -102,20 +106,33 @@ class Retreat(HandoverLeaf):
                                  f"retreated, moving off {len(self._contacts)} contact(s)")
         return Status.SUCCESS
 
-    def _met(self, contact: Contact) -> Status:
-        """Stop on a contact; move off it (then home) or stay where it is."""
-        self.platform.stop()
+    def _push_of(self, contact: Contact, q_now: FloatArray, q_cmd: FloatArray) -> FloatArray:
+        """The way the contact pushes the tool, world frame: the force change, or, when the
+        arm lagging its setpoint tripped the watch, the way the tool was held back from
+        where it was sent (the force change may be small and point anywhere)."""
+        if contact.lag:
+            held_back = (self.robot.fk(q_now, "tool_frame")[:3, 3]
+                         - self.robot.fk(q_cmd, "tool_frame")[:3, 3])
+            if float(np.linalg.norm(held_back)) > 1e-4:
+                return held_back
+        return np.asarray(contact.change, float)
+
+    def _met(self, contact: Contact, push: FloatArray) -> Status:
+        """Stop on a contact; move off it along ``push`` (then home) or stay where it is."""
+        self.platform.stop()  # holds where the arm is, not where it was sent: no spring
         move = self._moves[0]
         self._contacts.append(RetreatContact(
             t=contact.t, move=move,
             force_change=(float(contact.change[0]), float(contact.change[1]),
                           float(contact.change[2])),
-            threshold=contact.threshold))
-        what = (f"a contact on the {move} move ({contact.magnitude:.0f} N over "
+            threshold=contact.threshold, lag=contact.lag))
+        what = (f"a contact on the {move} move (the arm {contact.lag:.2f} rad behind its "
+                "setpoint)" if contact.lag else
+                f"a contact on the {move} move ({contact.magnitude:.0f} N over "
                 f"{contact.threshold:.0f} N)")
         if len(self._contacts) >= MAX_CONTACTS:
             return self._stay(f"{what}, after moving off another: stopped where it is")
-        self._push = contact
+        self._push = push
         self._moves = ["escape", "home"]
         self._active = False
         self.feedback_message = f"{what}: stopped, moving off it"
@@ -133,7 +150,7 @@ class Retreat(HandoverLeaf):
         if move == "escape":
             if self._push is None:
                 raise MotionError("a move off a contact with no contact felt")
-            return self.planner.escape(q, self._push.direction)
+            return self.planner.escape(q, self._push)
         planned, traj = self.planner.home(q)
         if planned == "up":  # blocked straight home (low over the table): rise, then home
             self._moves.insert(0, "up")

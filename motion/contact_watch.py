@@ -19,6 +19,12 @@ in any half second, and the arm sprang at 4 m/s when it came free. So a move's f
 judged from where it was when that move began (``build_up``), and the allowance for the
 arm's motion counts the commanded joints, not the measured ones: an arm dragged by what it
 caught must not raise its own threshold.
+
+A position-controlled arm held back by what it pressed on lags its setpoint, whatever the
+wrist reads: the frying pan at seed 7, hooked on a finger while the person took it home,
+held joint 6 0.75 rad behind its setpoint with the wrist force under the build-up, and the
+arm sprang at 4 m/s when the pan came free. A lag of more than ``max_lag`` (the simulated
+arm tracks within 0.002 rad, 0.015 rad with a held load) is a contact too.
 """
 
 from __future__ import annotations
@@ -54,6 +60,9 @@ class ContactWatchOptions:
         How much further the force may get from the free reference than it was when the
         move began, however slowly, N; it grows by ``shift_per_rad`` per radian the joints
         are from where they were then.
+    max_lag
+        The largest joint tracking error (measured behind commanded) that is no contact,
+        rad.
     """
 
     threshold: float = 30.0
@@ -61,9 +70,10 @@ class ContactWatchOptions:
     window: float = 0.5
     hold_time: float = 0.05
     build_up: float = 40.0
+    max_lag: float = 0.05
 
     def __post_init__(self) -> None:
-        for name in ("threshold", "window", "build_up"):
+        for name in ("threshold", "window", "build_up", "max_lag"):
             check_float("ContactWatchOptions", name, getattr(self, name), 0.0, low_open=True)
         for name in ("shift_per_rad", "hold_time"):
             check_float("ContactWatchOptions", name, getattr(self, name), 0.0)
@@ -81,12 +91,16 @@ class Contact:
         The force change from the window's reference, world frame, N (the push the arm
         feels: moving along it eases the contact, against it presses harder).
     threshold
-        The threshold it passed, N.
+        The threshold it passed, N (the force threshold of the move when it was the lag).
+    lag
+        The joint tracking error when it was the arm lagging its setpoint that tripped the
+        watch, rad; 0 for a force contact.
     """
 
     t: float
     change: FloatArray
     threshold: float
+    lag: float = 0.0
 
     @property
     def magnitude(self) -> float:
@@ -127,15 +141,18 @@ class ContactWatch:
         self._start = None
         self._above_since = None
 
-    def update(self, t: float, force: FloatArray, q: FloatArray) -> Contact | None:
-        """Feed one reading: the wrist force (world frame, N) and the commanded joint
+    def update(self, t: float, force: FloatArray, q: FloatArray,
+               lag: float = 0.0) -> Contact | None:
+        """Feed one reading: the wrist force (world frame, N), the commanded joint
         positions (rad; the setpoint, so a push that moves the arm does not widen the
-        threshold) at time ``t`` (s). Returns the contact once one has held for
-        ``hold_time``, else None."""
+        threshold) and the largest joint tracking error ``lag`` (rad) at time ``t`` (s).
+        Returns the contact once one has held for ``hold_time``, else None."""
         f = np.asarray(force, float).reshape(3)
         q = np.asarray(q, float).ravel()
-        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(q)) and math.isfinite(t)):
-            raise ValueError("ContactWatch.update: the time, force and joints must be finite")
+        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(q)) and math.isfinite(t)
+                and math.isfinite(lag)):
+            raise ValueError("ContactWatch.update: the time, force, joints and lag must be "
+                             "finite")
         if self._samples and t < self._samples[-1][0]:
             raise ValueError(f"ContactWatch.update: time went back ({t} after "
                              f"{self._samples[-1][0]})")
@@ -157,7 +174,8 @@ class ContactWatch:
         quick = away - away0 > threshold
         # away from the free reference, as the window's test: a contact letting go is none
         built = away - float(np.linalg.norm(f_start - self._free)) > built_threshold
-        if not (quick or built):
+        lagging = abs(lag) > self.options.max_lag
+        if not (quick or built or lagging):
             self._above_since = None
             return None
         if self._above_since is None:
@@ -166,4 +184,6 @@ class ContactWatch:
             return None
         if quick:
             return Contact(t=t, change=f - f0, threshold=threshold)
-        return Contact(t=t, change=f - f_start, threshold=built_threshold)
+        if built:
+            return Contact(t=t, change=f - f_start, threshold=built_threshold)
+        return Contact(t=t, change=f - f_start, threshold=built_threshold, lag=abs(lag))

@@ -116,6 +116,17 @@ def test_a_move_that_starts_pressed_and_eases_is_no_contact() -> None:
         t += DT
 
 
+def test_an_arm_lagging_its_setpoint_trips_with_the_force_steady() -> None:
+    watch = ContactWatch(ContactWatchOptions(max_lag=0.05, hold_time=0.05))
+    force = np.array([3.0, -2.0, -15.0])
+    # a held load's 0.015 rad of tracking error is no contact
+    assert all(watch.update(i * DT, force, Q0, lag=0.015) is None for i in range(30))
+    found = [watch.update((30 + i) * DT, force, Q0, lag=0.2) for i in range(5)]
+    tripped = [c for c in found if c is not None]
+    assert tripped and tripped[0].lag == pytest.approx(0.2)
+    assert tripped[0].magnitude == pytest.approx(0.0)
+
+
 @pytest.mark.parametrize("bad", [
     (float("nan"), np.zeros(3)), (0.0, np.array([np.inf, 0.0, 0.0]))])
 def test_non_finite_readings_are_refused(bad: tuple[float, np.ndarray]) -> None:
@@ -132,7 +143,7 @@ def test_time_going_back_is_refused() -> None:
 
 @pytest.mark.parametrize("field,value", [
     ("threshold", 0.0), ("threshold", float("nan")), ("window", -1.0), ("build_up", 0.0),
-    ("shift_per_rad", -1.0), ("hold_time", float("inf"))])
+    ("max_lag", 0.0), ("shift_per_rad", -1.0), ("hold_time", float("inf"))])
 def test_options_refuse_bad_values(field: str, value: float) -> None:
     with pytest.raises(ValueError, match=field):
         ContactWatchOptions(**{field: value})

@@ -27,10 +27,13 @@ DT = 1.0 / 30.0
 class _Arm:
     """Follows each trajectory to the letter; ``force(arm)`` gives the wrist force (N)."""
 
-    def __init__(self, q: np.ndarray, force: Callable[[_Arm], np.ndarray]) -> None:
+    def __init__(self, q: np.ndarray, force: Callable[[_Arm], np.ndarray],
+                 blocked_after: float = np.inf) -> None:
         self.t = 0.0
         self.q = q.copy()
+        self.cmd = q.copy()
         self.force = force
+        self.blocked_after = blocked_after  # s into the first move: the arm stops following
         self.traj: JointTrajectory | None = None
         self.t0 = 0.0
         self.moves: list[JointTrajectory] = []
@@ -45,7 +48,9 @@ class _Arm:
     def step(self) -> None:
         self.t += DT
         if self.traj is not None:
-            self.q = self.traj.sample(min(self.t - self.t0, self.traj.duration))[0]
+            self.cmd = self.traj.sample(min(self.t - self.t0, self.traj.duration))[0]
+            if not (len(self.moves) == 1 and self.t - self.t0 > self.blocked_after):
+                self.q = self.cmd.copy()
 
     def execute(self, traj: JointTrajectory) -> None:
         self.traj, self.t0 = traj, self.t
@@ -57,12 +62,13 @@ class _Arm:
     def stop(self) -> None:
         self.stops += 1
         self.traj = None
+        self.cmd = self.q.copy()  # holds where the arm is
 
     def joint_positions(self) -> np.ndarray:
         return self.q.copy()
 
     def setpoint(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return self.q.copy(), np.zeros(7), np.zeros(7)
+        return self.cmd.copy(), np.zeros(7), np.zeros(7)
 
     def wrench(self) -> Wrench:
         return Wrench(force=self.force(self), torque=np.zeros(3), stamp=self.t)
@@ -145,3 +151,18 @@ def test_a_second_contact_leaves_the_arm_where_it_is() -> None:
     assert len(outcome.contacts) == 2 and outcome.contacts[0].move == "back"
     assert "stopped where it is" in outcome.reason
     assert arm.traj is None  # stopped, nothing moving
+
+
+def test_an_arm_held_back_from_its_setpoint_is_a_contact_whatever_the_wrist_reads() -> None:
+    # the first move is blocked after 0.3 s, the wrist force steady: the lag trips the watch,
+    # the arm holds where it is, moves off the way it was held back, then goes home
+    arm = _Arm(_start(), lambda arm: np.array([5.0, -3.0, -12.0]), blocked_after=0.3)
+    leaf = _retreat(arm, "blocked")
+    assert _run(leaf, arm) == Status.SUCCESS
+    outcome = leaf.bb.retreat
+    assert outcome.retreated, outcome
+    assert len(outcome.contacts) == 1
+    contact = outcome.contacts[0]
+    assert contact.lag > 0.05 and contact.move == "back"
+    assert np.linalg.norm(contact.force_change) < 1.0  # nothing the force watch would see
+    assert arm.stops >= 1 and len(arm.moves) >= 3
