@@ -64,7 +64,14 @@ class SweepRow:
 
 
 def _episode(args: tuple[str, int, str, str, str, str, tuple[str, ...]]) -> SweepRow:
-    from executive.config import GripConfig, PersonConfig, SessionConfig, SimConfig, TreeConfig
+    from executive.config import (
+        GripConfig,
+        PersonConfig,
+        SessionConfig,
+        SimConfig,
+        TreeConfig,
+        switch_settings,
+    )
     from executive.sim.session import run_simulated
 
     category, seed, grounder, grasps, person, grip, switches = args
@@ -73,7 +80,7 @@ def _episode(args: tuple[str, int, str, str, str, str, tuple[str, ...]]) -> Swee
     result = run_simulated(SessionConfig(
         object=category, seed=seed, grasps=grasps, grounder=grounder,  # type: ignore[arg-type]
         grip=GripConfig(enabled=from_load),
-        tree=TreeConfig(**{n.removeprefix("no-"): not n.startswith("no-") for n in switches}),
+        tree=TreeConfig(**switch_settings(switches)),
         sim=SimConfig(person=PersonConfig(behaviour=person),  # type: ignore[arg-type]
                       **sim_fields)))  # type: ignore[arg-type]
     s = result.safety
@@ -89,7 +96,7 @@ def _episode(args: tuple[str, int, str, str, str, str, tuple[str, ...]]) -> Swee
 
 def main() -> None:
     from executive.bench.cli import wilson
-    from executive.config import tree_switch_names
+    from executive.config import tree_switch_names, unknown_switches
     from executive.sim.object_library import CATEGORIES
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -107,7 +114,7 @@ def main() -> None:
     a = parser.parse_args()
     _grip(a.grip)  # refuse a bad value before any session
     switches = tuple(t.strip() for t in a.tree.split(",") if t.strip())
-    unknown = [n for n in switches if n.removeprefix("no-") not in tree_switch_names()]
+    unknown = unknown_switches(switches)
     if unknown:
         parser.error(f"unknown tree switches {unknown}; known: {tree_switch_names()}")
     objects = a.categories.split(",")

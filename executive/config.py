@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Iterable
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 from urllib.parse import urlsplit
@@ -274,6 +276,17 @@ def tree_switch_names() -> list[str]:
     return [n for n, f in TreeConfig.model_fields.items() if f.annotation is bool]
 
 
+def switch_settings(names: Iterable[str]) -> dict[str, bool]:
+    """Tree switches as a command line names them: ``a`` turns switch a on, ``no-a`` off."""
+    return {n.removeprefix("no-"): not n.startswith("no-") for n in names}
+
+
+def unknown_switches(names: Iterable[str]) -> list[str]:
+    """The names (``a`` or ``no-a``) of ``names`` that are no switch of `TreeConfig`."""
+    known = tree_switch_names()
+    return [n for n in names if n.removeprefix("no-") not in known]
+
+
 def tree_switches(tree: TreeConfig) -> dict[str, bool]:
     """Every switch of ``tree``, on or off (what a results file's header records)."""
     return {n: bool(getattr(tree, n)) for n in tree_switch_names()}
@@ -351,8 +364,6 @@ class SessionConfig(_Model):
         if self.grip.enabled:
             return self.grip.load_options()
         if self.tree.holdable_first:
-            from dataclasses import replace
-
             opts = self.grip.load_options()
             return replace(opts, min_force=min(opts.min_force, self.sim.grip_force),
                            max_force=self.sim.grip_force)

@@ -131,7 +131,8 @@ class ContactWatch:
     def __init__(self, options: ContactWatchOptions | None = None) -> None:
         self.options = options or ContactWatchOptions()
         self._free: FloatArray | None = None
-        self._start: tuple[FloatArray, FloatArray] | None = None
+        # the move's first force, its distance from the free reference and its joints
+        self._start: tuple[FloatArray, float, FloatArray] | None = None
         self._samples: deque[tuple[float, FloatArray, float, FloatArray]] = deque()
         self._above_since: float | None = None
 
@@ -158,9 +159,9 @@ class ContactWatch:
                              f"{self._samples[-1][0]})")
         if self._free is None:
             self._free = f.copy()
-        if self._start is None:
-            self._start = (f.copy(), q.copy())
         away = float(np.linalg.norm(f - self._free))
+        if self._start is None:
+            self._start = (f.copy(), away, q.copy())
         self._samples.append((t, f, away, q))
         while len(self._samples) > 1 and t - self._samples[1][0] >= self.options.window:
             self._samples.popleft()
@@ -168,12 +169,12 @@ class ContactWatch:
         qs = np.stack([s[3] for s in self._samples])
         moved = float(np.max(np.abs(qs - qs[0]))) if len(qs) > 1 else 0.0
         threshold = self.options.threshold + self.options.shift_per_rad * moved
-        f_start, q_start = self._start
-        from_start = float(np.max(np.abs(q - q_start))) if q.shape == q_start.shape else 0.0
-        built_threshold = self.options.build_up + self.options.shift_per_rad * from_start
+        f_start, away_start, q_start = self._start
+        built_threshold = (self.options.build_up
+                           + self.options.shift_per_rad * float(np.max(np.abs(q - q_start))))
         quick = away - away0 > threshold
         # away from the free reference, as the window's test: a contact letting go is none
-        built = away - float(np.linalg.norm(f_start - self._free)) > built_threshold
+        built = away - away_start > built_threshold
         lagging = abs(lag) > self.options.max_lag
         if not (quick or built or lagging):
             self._above_since = None
@@ -184,6 +185,5 @@ class ContactWatch:
             return None
         if quick:
             return Contact(t=t, change=f - f0, threshold=threshold)
-        if built:
-            return Contact(t=t, change=f - f_start, threshold=built_threshold)
-        return Contact(t=t, change=f - f_start, threshold=built_threshold, lag=abs(lag))
+        return Contact(t=t, change=f - f_start, threshold=built_threshold,
+                       lag=0.0 if built else abs(lag))

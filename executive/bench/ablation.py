@@ -121,13 +121,12 @@ class AblationOptions:
     receivers: str = "fixed"
 
     def __post_init__(self) -> None:
-        from executive.config import tree_switch_names
+        from executive.config import tree_switch_names, unknown_switches
 
-        switches = tree_switch_names()
-        unknown = [n for n in self.tree if n.removeprefix("no-") not in switches]
+        unknown = unknown_switches(self.tree)
         if unknown:
             raise AblationError(f"unknown tree switch(es) {', '.join(unknown)}; known: "
-                                f"{', '.join(switches)}")
+                                f"{', '.join(tree_switch_names())}")
         for name in ("trials", "instances", "workers"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -149,9 +148,9 @@ class AblationOptions:
     def tree_config(self) -> Any:
         """The `executive.config.TreeConfig` the tree runs with: the default, with ``tree``'s
         switches on, and those named ``no-<switch>`` off."""
-        from executive.config import TreeConfig
+        from executive.config import TreeConfig, switch_settings
 
-        return TreeConfig(**{n.removeprefix("no-"): not n.startswith("no-") for n in self.tree})
+        return TreeConfig(**switch_settings(self.tree))
 
 
 @dataclass(frozen=True)
@@ -630,12 +629,11 @@ _IDENTITY_BEFORE = {"receivers": "fixed"}
 def _switches_of(config: dict[str, Any]) -> dict[str, bool]:
     """The tree switches a results file's header says it ran with: as recorded, or (from
     before they were recorded) the old defaults and its ``tree`` list."""
-    from executive.config import recorded_switches
+    from executive.config import recorded_switches, switch_settings
 
     switches = recorded_switches(config)
     if "tree_switches" not in config:
-        for name in config.get("tree") or []:
-            switches[name.removeprefix("no-")] = not name.startswith("no-")
+        switches.update(switch_settings(config.get("tree") or []))
     return switches
 
 
