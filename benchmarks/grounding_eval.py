@@ -15,7 +15,14 @@ each grounder names cells of the 5 x 5 prompt. The part labels are read for scor
 A held-out set of shapes that are not in the library (built here with the same Part machinery,
 human parts labelled, spawned through the same platform) gives the generalisation figure.
 
+* major: share of runs whose human cells are mostly (over half their object pixels) the
+  true human part, a stricter hit: the selection keeps away from the whole grounded region.
+
+``--objects DIR`` scores an external or generated object set (`handover objects generate`)
+instead, one row per category or family.
+
 Run: python benchmarks/grounding_eval.py [--seeds N] [--grid N] [--only library|held-out]
+[--objects DIR]
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ from collections import Counter, defaultdict
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from pathlib import Path
 from unittest import mock
 
 import numpy as np
@@ -323,10 +331,13 @@ def _spawning(model: ObjectModel | None) -> Iterator[None]:
 
 
 def observe(category: str, instance: int, seed: int, robot: RobotModel,
-            model: ObjectModel | None = None) -> ObjectObservation:
-    """One frame from the observation pose, the object extracted as the perceive step does."""
+            model: ObjectModel | None = None, objects_dir: Path | None = None
+            ) -> ObjectObservation:
+    """One frame from the observation pose, the object extracted as the perceive step does
+    (``objects_dir``: an object set's folder instead of the library)."""
     with _spawning(model):
-        platform = PyBulletPlatform(SimConfig(), category, instance, seed, q_start=robot.observe)
+        platform = PyBulletPlatform(SimConfig(objects_dir=objects_dir), category, instance,
+                                    seed, q_start=robot.observe)
     try:
         frame = capture_settled(platform)
         return observe_object(frame, detect_by_segmentation(frame, category), category)
@@ -340,6 +351,7 @@ class Tally:
 
     runs: int = 0
     hits: int = 0
+    majors: int = 0
     errors: int = 0
     precision: list[float] = field(default_factory=list)
     purity: list[float] = field(default_factory=list)
@@ -349,6 +361,7 @@ class Tally:
     def add(self, other: Tally) -> None:
         self.runs += other.runs
         self.hits += other.hits
+        self.majors += other.majors
         self.errors += other.errors
         self.precision += other.precision
         self.purity += other.purity
@@ -372,17 +385,19 @@ def score(grounder: Grounder, prompt: VisualPrompt, obs: ObjectObservation, tall
     human = labels[regions.mask_human] == LABEL_HUMAN
     robot = labels[regions.mask_robot] == LABEL_HUMAN
     tally.hits += int(human.any())
+    tally.majors += int(human.mean() > 0.5) if len(human) else 0
     tally.precision.append(float(human.mean()))
     tally.purity.append(float(1.0 - robot.mean()))
 
 
 def _cells(t: Tally) -> str:
-    """runs, hit, h.prec, r.pur, err of one tally."""
+    """runs, hit, major, h.prec, r.pur, err of one tally."""
     def mean(v: list[float]) -> str:
         return f"{np.mean(v):6.2f}" if v else "     -"
 
     hit = f"{t.hits / t.runs:6.2f}" if t.runs else "     -"
-    return f"{t.runs:4d} {hit} {mean(t.precision)} {mean(t.purity)} {t.errors:4d}"
+    major = f"{t.majors / t.runs:6.2f}" if t.runs else "     -"
+    return f"{t.runs:4d} {hit} {major} {mean(t.precision)} {mean(t.purity)} {t.errors:4d}"
 
 
 def print_table(title: str, tallies: dict[str, dict[str, Tally]]) -> None:
@@ -392,7 +407,8 @@ def print_table(title: str, tallies: dict[str, dict[str, Tally]]) -> None:
     print(f"\n{title}")
     print(f"{'':13s} " + " | ".join(f"{n:^{width}s}" for n in names))
     print(f"{'category':13s} " + " | ".join(
-        f"{'runs':>4s} {'hit':>6s} {'h.prec':>6s} {'r.pur':>6s} {'err':>4s}" for _ in names)
+        f"{'runs':>4s} {'hit':>6s} {'major':>6s} {'h.prec':>6s} {'r.pur':>6s} {'err':>4s}"
+        for _ in names)
         + " | rule's case")
     totals = {n: Tally() for n in names}
     for cat in tallies[names[0]]:
@@ -410,12 +426,20 @@ def print_table(title: str, tallies: dict[str, dict[str, Tally]]) -> None:
 
 
 def run(scenes: Sequence[tuple[str, int, ObjectModel | None]], seeds: int, grid: int,
-        robot: RobotModel) -> dict[str, dict[str, Tally]]:
+        robot: RobotModel, objects_dir: Path | None = None) -> dict[str, dict[str, Tally]]:
     grounders: list[Grounder] = [GeometricGrounder(), OracleGrounder()]
     out: dict[str, dict[str, Tally]] = {g.name: defaultdict(Tally) for g in grounders}
     for category, instance, model in scenes:
         for seed in range(seeds):
-            obs = observe(category, instance, seed, robot, model)
+            try:
+                obs = observe(category, instance, seed, robot, model, objects_dir)
+            except RuntimeError as exc:  # the scene itself failed (an object never at rest)
+                print(f"  {category} {instance} seed {seed}: {exc}")
+                for g in grounders:
+                    out[g.name][category].runs += 1
+                    out[g.name][category].errors += 1
+                out["geometric"][category].cases["no scene"] += 1
+                continue
             prompt = draw_visual_prompt(obs.frame.rgb, obs.bbox, grid)
             for g in grounders:
                 score(g, prompt, obs, out[g.name][category])
@@ -431,8 +455,23 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--grid", type=int, default=5)
     ap.add_argument("--only", choices=("library", "held-out"), default=None)
+    ap.add_argument("--objects", type=Path, default=None,
+                    help="an object set's folder (URDF + JSON per object) instead of the "
+                         "library and the held-out shapes")
     args = ap.parse_args()
     robot = RobotModel()
+    if args.objects is not None:
+        from executive.sim.object_sets import load_object_set
+
+        t0 = time.perf_counter()
+        objects = load_object_set(args.objects)
+        scenes = [(c, i, None) for c in objects.categories
+                  for i in range(len(objects.instances(c)))]
+        print_table(f"{args.objects} ({len(scenes)} objects x {args.seeds} seeds, "
+                    f"{args.grid}x{args.grid} grid)",
+                    run(scenes, args.seeds, args.grid, robot, args.objects))
+        print(f"  ({time.perf_counter() - t0:.0f} s)")
+        return
     if args.only != "held-out":
         t0 = time.perf_counter()
         library = [(c, i, None) for c in CATEGORIES for i in range(instances_of(c))]

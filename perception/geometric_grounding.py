@@ -118,6 +118,20 @@ class GeometricGrounderOptions:
     thin_height : 5 mm. A part less tall than this above the table is a plate or blade edge.
     part_contrast : 1.25. Width ratio that separates two parts: a quarter wider or narrower,
         several times the ~1 mm width measurement error of a 10-20 mm part.
+    height_contrast : 1.5. Height ratio (top above the support) that also separates two parts
+        of one width: a blade on a handle's middle plane tops out at about 0.6 of the handle,
+        a ball head at twice a flat handle. Between two parts that could both be held, one
+        this much lower and ``flat_aspect`` times wider than tall is a blade or a plate, and
+        the taller one is the handle (a brush's head is taller than its handle, but not
+        flat). Higher than ``part_contrast``: a top seen obliquely reads a few mm low. None:
+        widths only.
+    flat_aspect : 2.0. Width over height above the support of a blade or plate; a round
+        handle is about 1, a flat one 1.5-2.5.
+    middle_handles : an inner part can be the handle too (a double-ended tool held between
+        its heads), when it fits a hand, is elongated on its own and is at least
+        ``middle_length_min`` long; the longest wins.
+    middle_length_min : 60 mm. A hand holding a part between two heads wraps it with three
+        or four fingers (a palm is 70-95 mm broad); a shorter inner part is a neck.
     clearance : 30 mm. Preferred distance between the two sides: one finger breadth (20 mm)
         for the person's outer finger plus half the gripper's 20 mm finger pad.
     top_depth : 30 mm. What a top grasp engages on a compact object: the 20 mm pad plus the
@@ -137,6 +151,10 @@ class GeometricGrounderOptions:
     handle_elongation: float = 1.5
     thin_height: float = 0.005
     part_contrast: float = 1.25
+    height_contrast: float | None = 1.5
+    flat_aspect: float = 2.0
+    middle_handles: bool = True
+    middle_length_min: float = 0.060
     clearance: float = 0.030
     top_depth: float = 0.030
     loop_diameter_min: float = 0.012
@@ -156,8 +174,10 @@ class GeometricGrounderOptions:
             raise ValueError(f"handle_elongation must be positive, got {self.handle_elongation}")
         if self.part_contrast <= 1.0:
             raise ValueError(f"part_contrast must be > 1, got {self.part_contrast}")
+        if self.height_contrast is not None and not self.height_contrast > 1.0:
+            raise ValueError(f"height_contrast must be > 1 or None, got {self.height_contrast}")
         for name in ("grip_length_min", "thin_height", "clearance", "top_depth", "cell_size",
-                     "slice_length"):
+                     "slice_length", "middle_length_min", "flat_aspect"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.min_points < 1:
@@ -221,30 +241,31 @@ def _finite_median(v: FloatArray) -> float:
     return float(np.median(v)) if len(v) else float("nan")
 
 
-def _split(logw: FloatArray, lo: int, hi: int, contrast: float, out: list[tuple[int, int]]
-           ) -> None:
-    """Recursive least-squares change point on ``logw[lo:hi]``; keeps splits whose side medians
-    differ by at least ``contrast``."""
+def _split(x: FloatArray, lo: int, hi: int, out: list[tuple[int, int]]) -> None:
+    """Recursive least-squares change point on ``x[lo:hi]`` ((n, c) profiles, each channel a
+    log width or height over the log of its contrast); keeps splits where some channel's side
+    medians differ by at least 1 (that channel's contrast)."""
     n = hi - lo
     if n < 2 * _MIN_PART_SLICES:
         out.append((lo, hi))
         return
-    x = logw[lo:hi]
-    c1 = np.cumsum(x)
-    c2 = np.cumsum(x * x)
+    seg = x[lo:hi]
+    c1 = np.cumsum(seg, axis=0)
+    c2 = np.cumsum(seg * seg, axis=0)
     best, best_i = np.inf, -1
     for i in range(_MIN_PART_SLICES, n - _MIN_PART_SLICES + 1):
         left = c2[i - 1] - c1[i - 1] ** 2 / i
         rs, rs2 = c1[-1] - c1[i - 1], c2[-1] - c2[i - 1]
         right = rs2 - rs**2 / (n - i)
-        if left + right < best - 1e-12:
-            best, best_i = left + right, i
-    ratio = np.exp(abs(np.median(x[:best_i]) - np.median(x[best_i:])))
-    if ratio < contrast:
+        cost = float(np.sum(left + right))
+        if cost < best - 1e-12:
+            best, best_i = cost, i
+    step = np.abs(np.median(seg[:best_i], axis=0) - np.median(seg[best_i:], axis=0))
+    if not np.any(step >= 1.0):
         out.append((lo, hi))
         return
-    _split(logw, lo, lo + best_i, contrast, out)
-    _split(logw, lo + best_i, hi, contrast, out)
+    _split(x, lo, lo + best_i, out)
+    _split(x, lo + best_i, hi, out)
 
 
 def _merge_tails(ranges: list[tuple[int, int]], min_slices: float) -> list[tuple[int, int]]:
@@ -369,19 +390,34 @@ def analyse_shape(observation: ObjectObservation,
     if length < 2 * opts.slice_length or evals[1] <= 0.0:
         raise GroundingError(f"degenerate cloud: {length * 1000:.1f} mm along its main axis")
     loops = _finger_loops(observation, opts)
-    profile = _Profile(pts, raised, height, centre, major, loops, opts)
     elongation = float(np.sqrt(evals[1] / max(evals[0], 1e-12)))
 
     # 2.-5. handle candidates along the principal axes and the sides of the footprint's
     # minimum-area rectangle (they stay on the bars of a T or a cross, whose nearly equal
     # moments leave the principal axes anywhere), ranked together
-    profiles = [profile]
-    for ax in [minor, *_rectangle_axes(centres)]:
-        if all(abs(float(ax @ q.axis)) < _SAME_AXIS for q in profiles) and float(
-                np.ptp(xy_r @ ax)) >= 2 * opts.slice_length:
-            profiles.append(_Profile(pts, raised, height, centre, ax, loops, opts))
-    ranked = sorted((key, k, e) for k, prof in enumerate(profiles)
-                    for key, e in prof.candidates())
+    def along_axes(heights: bool) -> list[_Profile]:
+        out = [_Profile(pts, raised, height, centre, major, loops, opts, heights)]
+        for ax in [minor, *_rectangle_axes(centres)]:
+            if all(abs(float(ax @ q.axis)) < _SAME_AXIS for q in out) and float(
+                    np.ptp(xy_r @ ax)) >= 2 * opts.slice_length:
+                out.append(_Profile(pts, raised, height, centre, ax, loops, opts, heights))
+        return out
+
+    def ranked_of(profiles: list[_Profile]) -> list[tuple[tuple[float, ...], int, int]]:
+        return sorted((key, k, e) for k, prof in enumerate(profiles)
+                      for key, e in prof.candidates())
+
+    profiles = along_axes(False)
+    profile = profiles[0]
+    ranked = ranked_of(profiles)
+    if not ranked and opts.height_contrast is not None:
+        # parts of one width told apart by their height (a blade on a handle's middle
+        # plane, a ball head on a flat handle): only where widths found no handle, since
+        # a handle's own height varies (a ladle's rises, scissors' bows)
+        by_height = along_axes(True)
+        ranked = ranked_of(by_height)
+        if ranked:
+            profiles = by_height
     result = profiles[ranked[0][1]].handle(ranked[0][2], rows) if ranked else None
     # 6. no handle: a bar, or a compact body
     if result is None:
@@ -408,7 +444,7 @@ class _Profile:
 
     def __init__(self, pts: FloatArray, raised: NDArray[np.bool_], height: FloatArray,
                  centre: FloatArray, axis: FloatArray, loops: list[FloatArray],
-                 opts: GeometricGrounderOptions) -> None:
+                 opts: GeometricGrounderOptions, heights: bool = False) -> None:
         self.pts, self.height, self.centre, self.axis, self.opts = pts, height, centre, axis, opts
         across = np.array([-axis[1], axis[0]])
         self.s_all = (pts[:, :2] - centre) @ axis
@@ -422,14 +458,23 @@ class _Profile:
         sl_r = np.clip(((s_r - self.s_min) / step).astype(np.int64), 0, n_sl - 1)
         order = np.argsort(sl_r, kind="stable")
         bounds = np.searchsorted(sl_r[order], np.arange(n_sl + 1))
+        h_r = height[raised]
         widths = np.full(n_sl, np.nan)
+        tops = np.full(n_sl, np.nan)
         for i in range(n_sl):
             sel = order[bounds[i]:bounds[i + 1]]
             if len(sel) >= _MIN_SLICE_POINTS:
                 widths[i] = _trimmed_extent(t_r[sel])
+                tops[i] = np.percentile(h_r[sel], 90)
         valid = np.isfinite(widths)
         widths[valid] = np.maximum(widths[valid], opts.cell_size)  # at least one cell
         self.widths = widths
+        channels = [np.log(widths) / np.log(opts.part_contrast)]
+        if heights and opts.height_contrast is not None:
+            # floored at the thin height: the tops of plates lying on the table are noise
+            channels.append(np.log(np.maximum(tops, opts.thin_height))
+                            / np.log(opts.height_contrast))
+        signal = np.stack(channels, axis=1)
         # 3. parts: runs of valid slices split at width changes, end tails merged
         ranges: list[tuple[int, int]] = []
         i = 0
@@ -440,11 +485,10 @@ class _Profile:
             j = i
             while j < n_sl and valid[j]:
                 j += 1
-            _split(np.log(widths), i, j, opts.part_contrast, ranges)
+            _split(signal, i, j, ranges)
             i = j
         ranges = _merge_tails(ranges, opts.grip_length_min / step)
         loops_s = [float((xy - centre) @ axis) for xy in loops]
-        h_r = height[raised]
         self.parts: list[ShapePart] = []
         for a, b in ranges:
             w = widths[a:b][valid[a:b]]
@@ -483,28 +527,47 @@ class _Profile:
                              human, robot, human_part=human_part)
 
     def candidates(self) -> list[tuple[tuple[float, ...], int]]:
-        """Step 4: (ranking key, end part index) of each end part that could be the handle.
+        """Step 4: (ranking key, part index) of each part that could be the handle: the end
+        parts, and with ``middle_handles`` the inner ones that qualify on their own.
 
-        The key sorts a finger loop first, then the longer part, then the narrower one.
+        The key sorts a finger loop first, then a part that is not a blade or a plate (not
+        ``height_contrast`` lower than the tallest candidate and ``flat_aspect`` times wider
+        than tall), then the longer part, then the narrower one.
         """
-        parts, n = self.parts, len(self.parts)
+        parts, n, opts = self.parts, len(self.parts), self.opts
         if n < 2:
             return []
-        return [((-parts[e].loops, -round(parts[e].length, 6), parts[e].width), e)
-                for e in (0, n - 1) if self._qualifies(parts[e], self._thin(parts[n - 1 - e]))]
+        found = [e for e in dict.fromkeys((0, n - 1))
+                 if self._qualifies(parts[e], self._thin(parts[n - 1 - e]))]
+        if opts.middle_handles:
+            found += [m for m in range(1, n - 1) if parts[m].length >= opts.middle_length_min
+                      and self._qualifies(parts[m], False)]
+        if not found:
+            return []
+        top = max(parts[e].height for e in found)
+        contrast = opts.height_contrast
+
+        def low(p: ShapePart) -> bool:
+            return (contrast is not None and p.height * contrast <= top
+                    and p.width >= opts.flat_aspect * p.height)
+
+        return [((-parts[e].loops, float(low(parts[e])), -round(parts[e].length, 6),
+                  parts[e].width), e) for e in found]
 
     def handle(self, hp: int, rows: NDArray[np.int64]) -> ShapeAnalysis:
         """Step 5: part ``hp`` is the person's; the robot's parts are the others."""
         parts, n = self.parts, len(self.parts)
         human = self.part_of == hp
         robot = ~human
+        end = hp in (0, n - 1)
         other = n - 1 - hp
         neighbour = other + (1 if other == 0 else -1)
-        if (neighbour != hp and parts[neighbour].width > self.opts.grip_width_max
+        if (end and neighbour != hp and parts[neighbour].width > self.opts.grip_width_max
                 and any(e == other for _, e in self.candidates())):
             robot &= self.part_of != other  # a second handle or a spout: the robot takes the body
         p = parts[hp]
-        reason = (f"{'finger loop' if p.loops else 'handle'} at one end: "
+        reason = (f"{'finger loop' if p.loops else 'handle'} "
+                  f"{'at one end' if end else 'between the ends'}: "
                   f"{p.length * 1000:.0f} mm long, {p.width * 1000:.0f} mm wide")
         return self._analysis("handle", reason, rows, human, robot, hp)
 

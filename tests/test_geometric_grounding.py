@@ -192,6 +192,51 @@ def test_a_uniform_bar_is_cut_in_halves() -> None:
     assert_valid(GeometricGrounder().ground(prompt, obs), prompt)
 
 
+def blade_knife(handle_len: float = 0.10, blade_len: float = 0.14) -> list[Block]:
+    """A 20 mm handle 14 mm tall (human) and a blade of the same width on its middle plane:
+    3 mm thick, 5.5-8.5 mm above the table (robot)."""
+    return [Block((0.0, 0.0), (handle_len, 0.020, 0.014), True),
+            Block(((handle_len + blade_len) / 2, 0.0), (blade_len, 0.020, 0.003), False,
+                  z0=0.0055)]
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.8, -2.1])
+def test_a_blade_as_wide_as_its_handle_is_told_apart_by_its_height(yaw: float) -> None:
+    obs, prompt = render(blade_knife(), yaw)
+    analysis = analyse_shape(obs)
+    assert analysis.case == "handle"
+    human, robot = shares(obs, prompt, GeometricGrounder().ground(prompt, obs))
+    assert human > 0.9 and robot > 0.9
+    # widths alone see one uniform bar and give the person half the blade
+    widths_only = GeometricGrounderOptions(height_contrast=None)
+    assert analyse_shape(obs, widths_only).case == "bar"
+
+
+def test_a_ball_head_as_wide_as_a_flat_handle_is_the_robots() -> None:
+    head = Block((0.1125, 0.0), (0.025, 0.022, 0.025), False)
+    obs, prompt = render([Block((0.0, 0.0), (0.20, 0.022, 0.010), True), head], 0.5)
+    assert analyse_shape(obs).case == "handle"
+    assert analyse_shape(obs, GeometricGrounderOptions(height_contrast=None)).case == "bar"
+    human, robot = shares(obs, prompt, GeometricGrounder().ground(prompt, obs))
+    # the robot's cells are the grid's around a 25 mm head: some hold handle pixels too
+    assert human > 0.9 and robot > 0.8
+
+
+def test_a_handle_between_two_heads_is_the_persons() -> None:
+    tool = [Block((0.0, 0.0), (0.12, 0.022, 0.016), True),
+            Block((0.07, 0.0), (0.02, 0.010, 0.010), False),
+            Block((0.10, 0.0), (0.04, 0.045, 0.004), False),  # a flat blade
+            Block((-0.07, 0.0), (0.02, 0.010, 0.010), False),
+            Block((-0.09, 0.0), (0.02, 0.020, 0.022), False)]  # a short knob
+    obs, prompt = render(tool, -0.3)
+    analysis = analyse_shape(obs)
+    assert analysis.case == "handle" and "between the ends" in analysis.reason
+    human, robot = shares(obs, prompt, GeometricGrounder().ground(prompt, obs))
+    assert human > 0.9 and robot > 0.9
+    off = GeometricGrounderOptions(middle_handles=False)
+    assert "between the ends" not in analyse_shape(obs, off).reason
+
+
 def test_k_limits_the_cells_per_side() -> None:
     obs, prompt = render(hammer(), 0.2)
     cells = GeometricGrounder(GeometricGrounderOptions(k=1)).ground(prompt, obs)
