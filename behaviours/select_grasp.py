@@ -32,10 +32,10 @@ class SelectGrasp(AsyncLeaf):
 
         tree = self.config.tree
         lean = lean_point(regions.pc_human) if tree.lean_grasps else None
-        thin = tree.thin_part_grasps
+        thin, cover = tree.thin_part_grasps, tree.cover_parts
 
         def work() -> tuple[GraspProposal, GraspRanking, list[Grasp]]:
-            proposal = propose_grasps(obs, backend, seed, lean, thin)
+            proposal = propose_grasps(obs, backend, seed, lean, thin, cover)
             load = None if options.load is None else estimate_load(obs, options.load)
             ranking, ranked_from = handover_ranking(proposal.grasps, regions, seed, options,
                                                     source_note=proposal.note, load=load,

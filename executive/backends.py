@@ -25,12 +25,12 @@ Detect = Callable[[RGBDFrame, str], NDArray[np.bool_]]
 ObjectNotFoundError."""
 
 class Propose(Protocol):
-    """(observation, back end name, seed, lean_towards, thin_parts) -> grasp candidates in
-    the world frame (`perception.grasp_proposals.propose_grasps`)."""
+    """(observation, back end name, seed, lean_towards, thin_parts, cover_parts) -> grasp
+    candidates in the world frame (`perception.grasp_proposals.propose_grasps`)."""
 
     def __call__(self, observation: ObjectObservation, backend: str, seed: int,
                  lean_towards: FloatArray | None = None,
-                 thin_parts: bool = False) -> GraspProposal: ...
+                 thin_parts: bool = False, cover_parts: bool = False) -> GraspProposal: ...
 
 
 @dataclass(frozen=True)

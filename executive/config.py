@@ -135,6 +135,10 @@ class TreeConfig(_Model):
     thin_part_grasps: bool = Field(
         True, description="the sampler also pinches thin parts lying on the table at their "
                           "edges")
+    cover_parts: bool = Field(
+        False, description="the sampler shares its candidate budget over the whole object "
+                          "(20 mm cubes) instead of spending it on the best-scoring part, "
+                          "so a thin blade beside a round handle keeps candidates")
     widen_ranking: bool = Field(
         True, description="after the robot region's grasps, rank every other grasp outside "
                           "the person's region (A3 only)")
@@ -298,7 +302,7 @@ SWITCHES_BEFORE = {"approach_side_first": False, "lean_grasps": False,
                    "thin_part_grasps": False, "widen_ranking": False,
                    # ... and those that came later still (2026-12-21, on by default)
                    "presentable_first": False, "complete_cut_view": False,
-                   "holdable_first": False}
+                   "holdable_first": False, "cover_parts": False}
 
 
 def recorded_switches(header: dict[str, Any]) -> dict[str, bool]:

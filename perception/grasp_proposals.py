@@ -37,16 +37,23 @@ def lean_point(pc_human: FloatArray) -> FloatArray | None:
     return pc_human.mean(axis=0) if len(pc_human) else None
 
 
+COVERAGE_CELL = 0.02
+"""Cube edge, m, over which `propose_grasps` shares the sampler's budget with ``cover_parts``:
+about a finger pad, so each pad-sized patch of the object keeps its best grasp."""
+
+
 def propose_grasps(observation: ObjectObservation, backend: str = "sampler",
                    seed: int = 0, lean_towards: FloatArray | None = None,
-                   thin_parts: bool = False) -> GraspProposal:
+                   thin_parts: bool = False, cover_parts: bool = False) -> GraspProposal:
     """Grasp candidates on ``observation``'s cloud from ``backend`` (``sampler`` or ``cgn``).
 
     ``lean_towards`` (world frame, m), the middle of the part a person will hold when the
     regions are known: the sampler also tries approaches leaning towards it
     (`perception.grasp_sampling.sample_grasps`). ``thin_parts``: the sampler also pinches
-    thin parts lying on the table at their edges (`SamplerOptions.thin_parts`). Contact-
-    GraspNet uses neither.
+    thin parts lying on the table at their edges (`SamplerOptions.thin_parts`).
+    ``cover_parts``: the sampler shares its budget over the whole object in 20 mm cubes
+    (`SamplerOptions.coverage_cell`) instead of spending it on the best-scoring part.
+    Contact-GraspNet uses none of them.
 
     Raises
     ------
@@ -73,7 +80,8 @@ def propose_grasps(observation: ObjectObservation, backend: str = "sampler",
         note = "Contact-GraspNet proposed no usable grasp: the sampler's grasps are used"
     t0 = time.perf_counter()
     grasps = sample_grasps(observation.cloud_world, viewpoint, observation.support_height,
-                           SamplerOptions(seed=seed, thin_parts=thin_parts),
+                           SamplerOptions(seed=seed, thin_parts=thin_parts,
+                                          coverage_cell=COVERAGE_CELL if cover_parts else 0.0),
                            lean_towards=lean_towards)
     wall["sampler"] = time.perf_counter() - t0
     return GraspProposal(grasps, "sampler", note, wall)

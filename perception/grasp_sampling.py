@@ -57,7 +57,10 @@ view of an object on a table. All inputs and outputs are in the world frame (z u
 5. Candidates are sorted by quality (stable), near-duplicates (tool point within
    ``dedup_distance`` and approach and closing axis, sign-free, within ``dedup_angle_deg``) are
    dropped, and at most ``max_grasps`` are returned (and ``max_lean_grasps`` of the leaning
-   approaches, `sample_grasps`'s ``lean_towards``, beside them).
+   approaches, `sample_grasps`'s ``lean_towards``, beside them). The budgets are filled in
+   rounds over ``coverage_cell`` cubes around the tool points (each cube's best first), so a
+   part whose grasps score lower than another's (a thin blade beside a round handle) keeps
+   its candidates.
 
 Every returned ``Grasp.T_world_grasp`` is a proper rotation: x the closing axis, z the approach
 (gripper towards object), y = z x x, origin at the tool point between the finger tips.
@@ -153,6 +156,9 @@ class SamplerOptions:
     fill_below : treat the volume below each observed point down to the support as occupied.
     dedup_distance : tool points closer than this may be duplicates.
     dedup_angle_deg : approach and closing axes closer than this may be duplicates.
+    coverage_cell : the budgets are filled in rounds over cubes of this edge around the tool
+        points (each cube's best, then each one's second best, ...), so every part of the
+        object keeps candidates; 0 fills them by quality alone.
     friction_cone_deg : half-angle of the pads' friction cone (40 deg: mu ~ 0.84). A visible
         contact whose mean normal is further than this from the closing axis cannot hold; since
         it is under 45 deg, no grasp pinching a right-angled edge across its two faces passes.
@@ -180,6 +186,7 @@ class SamplerOptions:
     fill_below: bool = True
     dedup_distance: float = 0.005
     dedup_angle_deg: float = 10.0
+    coverage_cell: float = 0.0
     friction_cone_deg: float = 40.0
 
     def __post_init__(self) -> None:
@@ -197,6 +204,7 @@ class SamplerOptions:
             raise ValueError(f"SamplerOptions.thin_parts must be a bool, got {self.thin_parts!r}")
         _check_int("max_grasps", self.max_grasps, 1)
         _check_int("max_lean_grasps", self.max_lean_grasps, 0)
+        _check_float("coverage_cell", self.coverage_cell, 0.0, 1.0)
         _check_int("seed", self.seed, 0)
         _check_int("n_perturbations", self.n_perturbations, 0)
         _check_float("perturbation_deg", self.perturbation_deg, 0.0, 90.0)
@@ -771,6 +779,26 @@ def _deduplicate(tool: FloatArray, rot: FloatArray, opts: SamplerOptions,
     return np.asarray(kept, dtype=np.int64)
 
 
+def _cover(tool: FloatArray, cell: float, budget: int) -> IntArray:
+    """Indices (into quality-sorted ``tool`` points) of at most ``budget`` grasps taken in
+    rounds over the ``cell``-sized cubes their tool points fall in: each cube's best, then
+    each one's second best, and so on, best first within a round. A part with lower-scoring
+    grasps (a blade beside its handle) keeps its share instead of losing all of them to the
+    part that scores best. Returned in quality order."""
+    n = tool.shape[0]
+    if n <= budget:
+        return np.arange(n)
+    _, cube = np.unique(np.floor(tool / cell).astype(np.int64), axis=0, return_inverse=True)
+    cube = cube.ravel()
+    # the rank of each grasp within its cube, in quality order
+    by_cube = np.argsort(cube, kind="stable")
+    starts = np.searchsorted(cube[by_cube], np.arange(cube.max() + 1))
+    rank = np.empty(n, dtype=np.int64)
+    rank[by_cube] = np.arange(n) - starts[cube[by_cube]]
+    chosen = np.lexsort((np.arange(n), rank))[:budget]
+    return np.sort(chosen)
+
+
 # ----------------------------------------------------------------------------- public entry
 
 
@@ -842,7 +870,11 @@ def sample_grasps_with_stats(cloud_world: FloatArray, viewpoint_world: FloatArra
     for group, budget in ((~leaning, opts.max_grasps), (leaning, opts.max_lean_grasps)):
         order = valid[group[valid]]
         order = order[np.argsort(-quality[order], kind="stable")]
-        kept.append(order[_deduplicate(tool[order], rot[order], opts, budget)])
+        if opts.coverage_cell > 0.0:
+            order = order[_deduplicate(tool[order], rot[order], opts, order.size)]
+            kept.append(order[_cover(tool[order], opts.coverage_cell, budget)])
+        else:
+            kept.append(order[_deduplicate(tool[order], rot[order], opts, budget)])
     keep = np.concatenate(kept)
     keep = keep[np.argsort(-quality[keep], kind="stable")]
     stats.n_duplicates = int(valid.size - keep.size)

@@ -466,7 +466,8 @@ GRASPS = [_grasp([0.0, 0.0, -1.0], [0.5, 0.0, 0.1]), _grasp([1.0, 0.0, -1.0], [0
           _grasp([0.0, 1.0, 0.0], [0.4, 0.0, 0.05])]
 
 
-def _propose(observation, backend, seed, lean_towards=None, thin_parts=False) -> GraspProposal:
+def _propose(observation, backend, seed, lean_towards=None, thin_parts=False,
+             cover_parts=False) -> GraspProposal:
     return GraspProposal(grasps=list(GRASPS), backend=backend)
 
 

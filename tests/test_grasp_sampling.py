@@ -391,6 +391,31 @@ def test_duplicates_are_removed():
         assert not np.any(near & same_app & same_close)
 
 
+def test_budget_is_shared_over_the_object_not_spent_on_its_best_part():
+    from perception.grasp_sampling import _cover
+
+    # 50 grasps on one part, best first, then 5 worse ones 10 cm away
+    tool = np.vstack([np.tile([0.5, 0.0, 0.01], (50, 1)), np.tile([0.6, 0.0, 0.01], (5, 1))])
+    chosen = _cover(tool, 0.02, 10)
+    assert list(chosen) == sorted(chosen)  # still in quality order
+    assert np.sum(chosen >= 50) == 5 and len(chosen) == 10
+    assert list(_cover(tool, 0.02, 100)) == list(range(55))
+
+
+def test_coverage_spreads_a_small_budget_along_a_bar():
+    cloud, _ = box_view((0.20, 0.03, 0.03))
+
+    def cubes(cell: float) -> int:
+        opts = SamplerOptions(max_grasps=12, coverage_cell=cell)
+        grasps = sample_grasps(cloud, CAM_FRONT, 0.0, opts)
+        check_grasp_invariants(grasps, opts=opts)
+        x = np.array([g.T_world_grasp[0, 3] for g in grasps])
+        return len(np.unique(np.floor(x / 0.02)))
+
+    assert cubes(0.02) >= 8  # of the bar's ten 2 cm slices
+    assert cubes(0.02) >= cubes(0.0)
+
+
 def test_support_plane_is_respected_when_raised():
     """The same box on a table at z = 0.7 m: identical constraints relative to that plane."""
     size = (0.10, 0.03, 0.03)
@@ -428,6 +453,7 @@ def test_bad_inputs_raise_value_error():
     {"approach_cone_deg": 200.0}, {"n_rotations": 0}, {"depth": float("nan")},
     {"clearance": 0.05}, {"min_points": 0}, {"max_grasps": 0}, {"seed": -1},
     {"fill_below": 1}, {"friction_cone_deg": 95.0}, {"n_seeds": True},
+    {"coverage_cell": -0.01},
 ])
 def test_bad_options_raise_value_error(kwargs):
     with pytest.raises(ValueError, match=next(iter(kwargs))):

@@ -388,7 +388,8 @@ def run_trial(spec: TrialSpec) -> TrialResult:
         # as the tree proposes (with its switches): one candidate set for every method
         tree = opts.tree_config()
         lean = lean_point(regions.pc_human) if tree.lean_grasps else None
-        proposal = propose_grasps(obs, opts.grasps, spec.seed, lean, tree.thin_part_grasps)
+        proposal = propose_grasps(obs, opts.grasps, spec.seed, lean, tree.thin_part_grasps,
+                                  tree.cover_parts)
         out.backend, out.n_candidates = proposal.backend, len(proposal.grasps)
         if not proposal.grasps:
             raise RuntimeError(f"{proposal.backend} proposed no grasp")

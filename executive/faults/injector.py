@@ -215,11 +215,12 @@ class FaultInjector:
 
     def _propose(self, observation: ObjectObservation, backend: str, seed: int,
                  lean_towards: FloatArray | None = None,
-                 thin_parts: bool = False) -> GraspProposal:
+                 thin_parts: bool = False, cover_parts: bool = False) -> GraspProposal:
         for a in self._on("no_grasp_candidates"):
             if a.use():
                 return GraspProposal(grasps=[], backend=backend, note="no candidates")
-        proposal = self._base.propose(observation, backend, seed, lean_towards, thin_parts)
+        proposal = self._base.propose(observation, backend, seed, lean_towards, thin_parts,
+                                      cover_parts)
         for a in self._on("grasps_unreachable"):
             a.occurrences += 1
             proposal = dataclasses.replace(
