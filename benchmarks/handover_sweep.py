@@ -63,7 +63,8 @@ class SweepRow:
     other_poses: int  # handover poses refused because no carry reached them
 
 
-def _episode(args: tuple[str, int, str, str, str, str, tuple[str, ...]]) -> SweepRow:
+def _episode(args: tuple[str, int, str, str, str, str, tuple[str, ...], float | None]
+             ) -> SweepRow:
     from executive.config import (
         GripConfig,
         PersonConfig,
@@ -74,13 +75,14 @@ def _episode(args: tuple[str, int, str, str, str, str, tuple[str, ...]]) -> Swee
     )
     from executive.sim.session import run_simulated
 
-    category, seed, grounder, grasps, person, grip, switches = args
+    category, seed, grounder, grasps, person, grip, switches, min_quality = args
     sim_fields, from_load = _grip(grip)
     t0 = time.perf_counter()
+    floor = {} if min_quality is None else {"min_grasp_quality": min_quality}
     result = run_simulated(SessionConfig(
         object=category, seed=seed, grasps=grasps, grounder=grounder,  # type: ignore[arg-type]
         grip=GripConfig(enabled=from_load),
-        tree=TreeConfig(**switch_settings(switches)),
+        tree=TreeConfig(**switch_settings(switches), **floor),
         sim=SimConfig(person=PersonConfig(behaviour=person),  # type: ignore[arg-type]
                       **sim_fields)))  # type: ignore[arg-type]
     s = result.safety
@@ -110,6 +112,9 @@ def main() -> None:
     parser.add_argument("--tree", default="",
                         help="comma-separated tree switches to turn on, no-<switch> to turn "
                              "off (default: the configuration's own)")
+    parser.add_argument("--min-quality", type=float, default=None,
+                        help="tree.min_grasp_quality, the sampler quality floor of the "
+                             "ranking (default: the configuration's own)")
     parser.add_argument("--jobs", type=int, default=2)
     a = parser.parse_args()
     _grip(a.grip)  # refuse a bad value before any session
@@ -120,7 +125,7 @@ def main() -> None:
     objects = a.categories.split(",")
     seeds = [int(s) for s in a.seeds.split(",")]
     grounders = a.grounders.split(",")
-    runs = [(o, s, g, a.grasps, a.person, a.grip, switches)
+    runs = [(o, s, g, a.grasps, a.person, a.grip, switches, a.min_quality)
             for o in objects for s in seeds for g in grounders]
     wins: dict[tuple[str, str], int] = defaultdict(int)
     rows: list[SweepRow] = []

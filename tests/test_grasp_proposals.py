@@ -63,3 +63,21 @@ def test_sampler_and_bad_names() -> None:
     assert proposal.backend == "sampler" and proposal.grasps and proposal.note is None
     with pytest.raises(ValueError, match="unknown grasp back end"):
         propose_grasps(_box_observation(), "graspnet-9000")
+
+
+def test_cover_parts_asks_the_sampler_for_cubes(monkeypatch: pytest.MonkeyPatch) -> None:
+    import perception.grasp_proposals as gp
+
+    seen: list[float] = []
+    real = gp.sample_grasps
+
+    def spy(*args: object, **kwargs: object) -> list[Grasp]:
+        options = args[3]
+        assert isinstance(options, gp.SamplerOptions)
+        seen.append(options.coverage_cell)
+        return real(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(gp, "sample_grasps", spy)
+    assert propose_grasps(_box_observation(), "sampler", seed=3).grasps
+    assert propose_grasps(_box_observation(), "sampler", seed=3, cover_parts=True).grasps
+    assert seen == [0.0, gp.COVERAGE_CELL]
