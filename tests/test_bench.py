@@ -130,6 +130,23 @@ def test_ablation_tree_switches_reach_the_tree_and_its_resume_check() -> None:
         check_resumable(AblationOptions(), old)
 
 
+def test_ablation_quality_floor_reaches_the_tree_and_its_resume_check() -> None:
+    from executive.bench.ablation import check_resumable, config_json, options_from_config
+
+    assert AblationOptions().tree_config().min_grasp_quality == 0.4  # the configuration's
+    opts = AblationOptions(min_quality=0.0)
+    assert opts.tree_config().min_grasp_quality == 0.0
+    config = config_json(opts)
+    assert options_from_config(config) == opts
+    check_resumable(opts, config)
+    with pytest.raises(AblationError, match="min_quality"):
+        check_resumable(AblationOptions(), config)
+    before = {k: v for k, v in config_json(AblationOptions()).items() if k != "min_quality"}
+    check_resumable(AblationOptions(), before)  # a header from before the option
+    with pytest.raises(AblationError, match="min_quality"):
+        AblationOptions(min_quality=1.5)
+
+
 def test_ablation_options_accepted() -> None:
     opts = AblationOptions(trials=3, physical=3, grounder="vlm",
                            vlm={"base_url": "http://127.0.0.1:9/v1"}, grasps="cgn")

@@ -102,6 +102,8 @@ class AblationOptions:
     vlm : `executive.config.VLMConfig` as a dict, for grounder "vlm"
     tree : switches of `executive.config.TreeConfig` turned on, for the tree's own proposal
         and ranking (the ``tree`` row and the physical sessions), e.g. ``("lean_grasps",)``
+    min_quality : the tree's sampler quality floor there (`TreeConfig.min_grasp_quality`);
+        None: the configuration's own
     receivers : "fixed" (the simulated person as configured) or "random" (a receiver drawn
         per physical session from its seed: `executive.sim.receivers`)
     """
@@ -119,6 +121,7 @@ class AblationOptions:
     vlm: dict[str, Any] = field(default_factory=dict)
     tree: tuple[str, ...] = ()
     receivers: str = "fixed"
+    min_quality: float | None = None
 
     def __post_init__(self) -> None:
         from executive.config import tree_switch_names, unknown_switches
@@ -141,6 +144,8 @@ class AblationOptions:
             raise AblationError(f"unknown grasp back end {self.grasps!r}; known: sampler, cgn")
         if self.grounder == "vlm" and not self.vlm.get("base_url"):
             raise AblationError("grounder 'vlm' needs a VLM base URL")
+        if self.min_quality is not None and not 0.0 <= self.min_quality <= 1.0:
+            raise AblationError(f"min_quality must lie in [0, 1], got {self.min_quality!r}")
         if self.receivers not in RECEIVERS:
             raise AblationError(f"unknown receivers {self.receivers!r}; known: "
                                 f"{', '.join(RECEIVERS)}")
@@ -150,7 +155,8 @@ class AblationOptions:
         switches on, and those named ``no-<switch>`` off."""
         from executive.config import TreeConfig, switch_settings
 
-        return TreeConfig(**switch_settings(self.tree))
+        floor = {} if self.min_quality is None else {"min_grasp_quality": self.min_quality}
+        return TreeConfig(**switch_settings(self.tree), **floor)
 
 
 @dataclass(frozen=True)
@@ -624,9 +630,9 @@ def results_from_log(log: ResultsLog, order: Sequence[BenchJob] = ()
 
 # What a trial's result depends on besides its key (category, instance, trial and seed): a
 # resumed campaign must have been run with the same
-_IDENTITY = ("grounder", "grasps", "objects_dir", "grid", "vlm", "receivers")
+_IDENTITY = ("grounder", "grasps", "objects_dir", "grid", "vlm", "receivers", "min_quality")
 # what a header from before an option existed ran with
-_IDENTITY_BEFORE = {"receivers": "fixed"}
+_IDENTITY_BEFORE = {"receivers": "fixed", "min_quality": None}
 def _switches_of(config: dict[str, Any]) -> dict[str, bool]:
     """The tree switches a results file's header says it ran with: as recorded, or (from
     before they were recorded) the old defaults and its ``tree`` list."""

@@ -219,6 +219,10 @@ def ablation(
         help="comma-separated tree switches to turn on for the tree's row and the physical "
              "sessions, e.g. lean_grasps,thin_part_grasps,approach_side_first,widen_ranking; "
              "no-<switch> turns one off (default: the configuration's own)")] = None,
+    min_quality: Annotated[float | None, typer.Option(
+        min=0.0, max=1.0, help="the tree's sampler quality floor (tree.min_grasp_quality) for "
+                               "its row and the physical sessions (default: the "
+                               "configuration's own)")] = None,
     physical: Annotated[int, typer.Option(
         min=0, help="trials per category and instance also carried out as whole A3 handover "
                     "sessions in pybullet (0: none)")] = 1,
@@ -299,7 +303,7 @@ def ablation(
             if categories else None,
             workers=workers or os.cpu_count() or 1, seed=seed, vlm=vlm,
             tree=tuple(t.strip() for t in tree.split(",") if t.strip()) if tree else (),
-            receivers=receivers)
+            min_quality=min_quality, receivers=receivers)
         specs = plan(options)
     except (AblationError, ObjectSetError) as exc:
         raise typer.BadParameter(str(exc)) from None
