@@ -136,7 +136,7 @@ class TreeConfig(_Model):
         True, description="the sampler also pinches thin parts lying on the table at their "
                           "edges")
     cover_parts: bool = Field(
-        False, description="the sampler shares its candidate budget over the whole object "
+        True, description="the sampler shares its candidate budget over the whole object "
                           "(20 mm cubes) instead of spending it on the best-scoring part, "
                           "so a thin blade beside a round handle keeps candidates")
     widen_ranking: bool = Field(
@@ -302,7 +302,9 @@ SWITCHES_BEFORE = {"approach_side_first": False, "lean_grasps": False,
                    "thin_part_grasps": False, "widen_ranking": False,
                    # ... and those that came later still (2026-12-21, on by default)
                    "presentable_first": False, "complete_cut_view": False,
-                   "holdable_first": False, "cover_parts": False}
+                   "holdable_first": False,
+                   # (2026-12-22, on by default)
+                   "cover_parts": False}
 
 
 def recorded_switches(header: dict[str, Any]) -> dict[str, bool]:
