@@ -93,6 +93,11 @@ class ReleaseConfig(_Model):
                                   "seen point, m")
 
 
+CLEAR_MARGIN = 0.03
+"""m beyond the region test's 0.02 m that `TreeConfig.keep_clear_first` keeps grasps from the
+person's region: the geometric grounder's cells stop that far short of the robot's part."""
+
+
 class TreeConfig(_Model):
     """Behaviour-tree settings."""
 
@@ -139,6 +144,11 @@ class TreeConfig(_Model):
         True, description="the sampler shares its candidate budget over the whole object "
                           "(20 mm cubes) instead of spending it on the best-scoring part, "
                           "so a thin blade beside a round handle keeps candidates")
+    keep_clear_first: bool = Field(
+        False, description="rank behind the grasps within 0.05 m of the person's region (the "
+                           "region test's 0.02 m and the 0.03 m the grounded region may fall "
+                           "short of the part), and when no grasp above min_grasp_quality "
+                           "keeps that clear, rank the lower ones too")
     widen_ranking: bool = Field(
         True, description="after the robot region's grasps, rank every other grasp outside "
                           "the person's region (A3 only)")
@@ -304,7 +314,7 @@ SWITCHES_BEFORE = {"approach_side_first": False, "lean_grasps": False,
                    "presentable_first": False, "complete_cut_view": False,
                    "holdable_first": False,
                    # (2026-12-22, on by default)
-                   "cover_parts": False}
+                   "cover_parts": False, "keep_clear_first": False}
 
 
 def recorded_switches(header: dict[str, Any]) -> dict[str, bool]:
@@ -362,7 +372,8 @@ class SessionConfig(_Model):
             approach_side=self.tree.approach_side_first,
             presentable=self.tree.presentable_first, widen=self.tree.widen_ranking,
             releasable=self.tree.releasable_first,
-            load=self._load_options(), command_forces=self.grip.enabled)
+            load=self._load_options(), command_forces=self.grip.enabled,
+            clear_margin=CLEAR_MARGIN if self.tree.keep_clear_first else None)
 
     def _load_options(self) -> LoadOptions | None:
         """The load model grasps are ranked with: the gripper's range when the force is set

@@ -25,13 +25,17 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from perception.approach_side import approach_side_first, presentable_first
 from perception.exceptions import NoGraspError
 from perception.grasp_load import LoadOptions, holdable_first
-from perception.grasp_selection import SelectionMode, rank_grasps
+from perception.grasp_selection import GraspSelectionOptions, SelectionMode, rank_grasps
 from perception.release_exit import releasable_first
 from perception.types import FloatArray, Grasp, GraspRanking, LoadEstimate, Regions
+
+REGION_EPS = GraspSelectionOptions().eps
+"""The region test's distance (the paper's eps, 0.02 m)."""
 
 
 @dataclass(frozen=True)
@@ -49,6 +53,12 @@ class HandoverChoiceOptions:
     command_forces : with ``load``, command each grasp's needed force; off, only rank last
         the grasps that need more than ``load.max_force``, the force the gripper closes
         with when none is asked for
+    clear_margin : when set, grasps whose point lies within the region test's 0.02 m plus
+        this margin of PC_human rank after the others, m: the person's part may reach that far
+        beyond the grounded region (the geometric grounder's cells stop 0.03 m short of the
+        robot's part). When no candidate above ``min_quality`` keeps that clear, those of
+        quality >= ``clear_min_quality`` are ranked too. None: no such preference
+    clear_min_quality : the quality floor in [0, 1] of that second ranking
     twin_distance : a grasp whose point is this close to a missed one's, m, ...
     twin_angle_deg : ... with approach and closing axes this close (the closing axis either
         way), deg, is its near twin
@@ -62,6 +72,8 @@ class HandoverChoiceOptions:
     releasable: bool = True
     load: LoadOptions | None = None
     command_forces: bool = True
+    clear_margin: float | None = None
+    clear_min_quality: float = 0.0
     twin_distance: float = 0.02
     twin_angle_deg: float = 30.0
 
@@ -121,6 +133,20 @@ def handover_ranking(grasps: Sequence[Grasp], regions: Regions, seed: int,
         ranked_from = list(grasps)
         ranking = rank(ranked_from)
         notes.append(low)
+    reach = None if opts.clear_margin is None or len(regions.pc_human) == 0 else \
+        REGION_EPS + opts.clear_margin
+    if reach is not None and not clear_of(ranking.grasps, regions.pc_human, reach).any():
+        lower = [g for g in grasps if g.quality >= opts.clear_min_quality]
+        if len(lower) > len(ranked_from):
+            try:
+                wider = rank(lower)
+            except NoGraspError:
+                wider = None
+            if wider is not None and clear_of(wider.grasps, regions.pc_human, reach).any():
+                ranking, ranked_from = wider, lower
+                notes.append(f"no grasp of quality >= {opts.min_quality:.2f} keeps "
+                             f"{reach:.2f} m from the person's region: those of quality >= "
+                             f"{opts.clear_min_quality:.2f} ranked")
     if opts.approach_side:
         ranking, moved = approach_side_first(ranking, regions.pc_human)
         if moved:
@@ -140,6 +166,12 @@ def handover_ranking(grasps: Sequence[Grasp], regions: Regions, seed: int,
         if moved:
             notes.append(f"{moved} grasps that need more than {opts.load.max_force:.0f} N to "
                          f"hold {load.mass:.2f} kg ranked last")
+    if reach is not None and ranking.grasps:
+        near = ~clear_of(ranking.grasps, regions.pc_human, reach)
+        if near.any() and not near.all():
+            ranking = ranking.moved_behind(near)
+            notes.append(f"{int(near.sum())} grasps within {reach:.2f} m of the person's "
+                         "region ranked behind")
     if missed:
         twins = near_twins(ranking.grasps, missed, opts.twin_distance, opts.twin_angle_deg)
         if twins.all():
@@ -153,6 +185,18 @@ def handover_ranking(grasps: Sequence[Grasp], regions: Regions, seed: int,
     for note in notes:
         ranking.fallback = f"{ranking.fallback}; {note}" if ranking.fallback else note
     return ranking, ranked_from
+
+
+def clear_of(grasps: Sequence[Grasp], cloud: FloatArray, reach: float) -> np.ndarray:
+    """Which of ``grasps`` (world frame) have their point at least ``reach`` m from every
+    point of ``cloud`` ((N, 3), world frame); all of them for an empty cloud."""
+    if not grasps:
+        return np.zeros(0, dtype=bool)
+    pts = np.asarray(cloud, dtype=float).reshape(-1, 3)
+    if len(pts) == 0:
+        return np.ones(len(grasps), dtype=bool)
+    T = np.stack([np.asarray(g.T_world_grasp, float)[:3, 3] for g in grasps])
+    return np.asarray(cKDTree(pts).query(T, k=1)[0] >= reach)
 
 
 def near_twins(grasps: Sequence[Grasp], missed: Sequence[FloatArray], distance: float = 0.02,

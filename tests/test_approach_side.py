@@ -515,3 +515,59 @@ def test_the_tree_ranking_notes_the_grasps_it_moved_for_the_presentation():
     assert [id(g) for g in ranking.grasps] == [id(on), id(back)]
     assert "1 grasps the handover would present facing the robot ranked behind" in \
         (ranking.fallback or "")
+
+
+# ---------------------------------------------------------------- keeping clear of the person
+
+NEAR_ROBOT = np.column_stack([np.linspace(-0.25, 0.02, 28), np.zeros(28), np.zeros(28)])
+
+
+def clear_rank(grasps: list[Grasp], **options) -> tuple[GraspRanking, list[Grasp]]:
+    ranking, ranked_from = handover_ranking(grasps, regions(pc_robot=NEAR_ROBOT), seed=0,
+                                            options=HandoverChoiceOptions(**options))
+    check_indices(ranking, ranked_from)
+    return ranking, ranked_from
+
+
+def near_scene() -> tuple[list[Grasp], Grasp, Grasp]:
+    # tilted away from G_human's straight-down approaches, the grasp 0.04 m from the person's
+    # points (outside the 0.02 m region test) scores first; the clear one 0.10 m away does not
+    tilted = [np.sin(np.radians(60.0)), 0.0, -np.cos(np.radians(60.0))]
+    near = grasp([0.01, 0.0, 0.0], tilted)
+    clear = grasp([-0.05, 0.0, 0.0])
+    return [*HUMAN_GRASPS, clear, near], near, clear
+
+
+def test_a_grasp_at_the_persons_region_ranks_behind_one_clear_of_it():
+    grasps, near, clear = near_scene()
+    ranking, _ = clear_rank(grasps)
+    assert ranking.grasps[0] is near  # the paper's score alone
+    ranking, _ = clear_rank(grasps, clear_margin=0.03)
+    assert [id(g) for g in ranking.grasps] == [id(clear), id(near)]
+    assert "1 grasps within 0.05 m of the person's region ranked behind" in (
+        ranking.fallback or "")
+    ranking, _ = clear_rank(grasps, clear_margin=0.01)  # 0.03 m away counts as clear
+    assert ranking.grasps[0] is near
+
+
+def test_a_clear_grasp_below_the_floor_is_ranked_when_no_good_one_is_clear():
+    grasps, near, clear = near_scene()
+    poor_clear = grasp(clear.T_world_grasp[:3, 3], quality=0.2)
+    grasps = [*HUMAN_GRASPS, poor_clear, near]
+    ranking, ranked_from = clear_rank(grasps)
+    assert [id(g) for g in ranking.grasps] == [id(near)]  # the floor leaves it out
+    ranking, ranked_from = clear_rank(grasps, clear_margin=0.03, clear_min_quality=0.1)
+    assert ranking.grasps[0] is poor_clear and ranked_from == grasps
+    assert "no grasp of quality >= 0.40 keeps 0.05 m from the person's region" in (
+        ranking.fallback or "")
+    # below that second floor too: the near one stays the only choice
+    ranking, _ = clear_rank(grasps, clear_margin=0.03, clear_min_quality=0.3)
+    assert [id(g) for g in ranking.grasps] == [id(near)]
+
+
+def test_the_tree_switch_sets_the_margin() -> None:
+    from executive.config import CLEAR_MARGIN, SessionConfig, TreeConfig
+
+    assert SessionConfig().choice_options().clear_margin is None
+    on = SessionConfig(tree=TreeConfig(keep_clear_first=True)).choice_options()
+    assert on.clear_margin == CLEAR_MARGIN and on.clear_min_quality == 0.0
