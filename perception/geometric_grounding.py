@@ -36,7 +36,10 @@ The rule
    axis looks shorter and wider), then the narrower one. The robot's part is every other
    part along that axis, except a second candidate end that sticks out of a part wider than
    ``grip_width_max`` (a pot's second handle, a spout): the robot then takes the body.
-6. **No candidate.** Along the major principal axis, a single part no wider than
+6. **No candidate.** First, when the top ``handle_layer`` of the object is a carry handle (a
+   bar a hand grips, at least ``middle_length_min`` long, over under half the footprint and
+   clear of the body under it: a box's or a lid's bar on posts), the person takes it and the
+   robot the body. Else, along the major principal axis, a single part no wider than
    ``grip_width_max`` and at least twice ``handle_elongation`` times as long as wide is a bar
    (a torch, a rod): it is cut at its middle and the person takes the narrower half. Anything
    else is compact (a bottle, a cup): the robot takes the top ``top_depth`` of the object
@@ -96,6 +99,7 @@ _MIN_SLICE_POINTS = 3  # fewer points make a slice a gap (an extent needs a few 
 _MIN_PART_SLICES = 2  # a part is at least two slices long
 _HEIGHT_FLOOR = 0.002  # m: points lower than this above the support are table-edge pixels
 _VOXEL = 0.003  # m: the cloud is thinned to this for clearance distances
+_UNDER_HANDLE = 0.010  # m: the band under a carry handle's top layer holds only its posts
 _SAME_AXIS = float(np.cos(np.radians(5.0)))  # axes within 5 degrees give the same profile
 
 
@@ -130,6 +134,12 @@ class GeometricGrounderOptions:
     middle_handles : an inner part can be the handle too (a double-ended tool held between
         its heads), when it fits a hand, is elongated on its own and is at least
         ``middle_length_min`` long; the longest wins.
+    handle_layer : 15 mm. A compact body's top this deep is a carry handle (a box's, a
+        lid's bar on posts) when it is a bar as wide as a hand grips, at least
+        ``middle_length_min`` long, over under half the footprint and standing clear of the
+        body (few points in the 10 mm under it): the person takes it and the robot the
+        body. A carry bar is 8-25 mm thick; a neck, a cap or a rim seen from above is round.
+        None: the robot always takes the top.
     middle_length_min : 60 mm. A hand holding a part between two heads wraps it with three
         or four fingers (a palm is 70-95 mm broad); a shorter inner part is a neck.
     clearance : 30 mm. Preferred distance between the two sides: one finger breadth (20 mm)
@@ -155,6 +165,7 @@ class GeometricGrounderOptions:
     flat_aspect: float = 2.0
     middle_handles: bool = True
     middle_length_min: float = 0.060
+    handle_layer: float | None = 0.015
     clearance: float = 0.030
     top_depth: float = 0.030
     loop_diameter_min: float = 0.012
@@ -174,6 +185,8 @@ class GeometricGrounderOptions:
             raise ValueError(f"handle_elongation must be positive, got {self.handle_elongation}")
         if self.part_contrast <= 1.0:
             raise ValueError(f"part_contrast must be > 1, got {self.part_contrast}")
+        if self.handle_layer is not None and not self.handle_layer > 0.0:
+            raise ValueError(f"handle_layer must be positive or None, got {self.handle_layer}")
         if self.height_contrast is not None and not self.height_contrast > 1.0:
             raise ValueError(f"height_contrast must be > 1 or None, got {self.height_contrast}")
         for name in ("grip_length_min", "thin_height", "clearance", "top_depth", "cell_size",
@@ -574,6 +587,11 @@ class _Profile:
     def bar_or_compact(self, rows: NDArray[np.int64]) -> ShapeAnalysis:
         """Step 6: a uniform bar cut at its middle, or a compact body whose top is the robot's."""
         opts, parts = self.opts, self.parts
+        top = float(np.percentile(self.height, 99.5))  # one flying pixel must not move the top
+        carry = self._carry_handle(top)
+        if carry is not None:  # before the bar: a long box with a bar on top is not one
+            return self._analysis("compact", "carry handle on top of a compact body: the person "
+                                  "takes the handle, the robot the body", rows, carry, ~carry)
         if (len(parts) == 1 and parts[0].width <= opts.grip_width_max
                 and parts[0].length >= 2.0 * opts.handle_elongation * parts[0].width):
             mid = 0.5 * (parts[0].s0 + parts[0].s1)
@@ -584,10 +602,38 @@ class _Profile:
             human = low if not w_high < w_low else ~low  # ties (and an empty half) go low
             return self._analysis("bar", "uniform bar: the person takes the narrower half",
                                   rows, human, ~human)
-        top = float(np.percentile(self.height, 99.5))  # one flying pixel must not move the top
         robot = self.height >= top - opts.top_depth
         return self._analysis("compact", "compact body: the robot takes the top", rows,
                               ~robot, robot)
+
+    def _carry_handle(self, top: float) -> NDArray[np.bool_] | None:
+        """The points of a bar standing on top of the body (a box's or a lid's carry handle):
+        the top ``handle_layer`` of the object, when it is a hand-wide bar at least
+        ``middle_length_min`` long over under half the footprint, with under a quarter as
+        many points in the 10 mm below it (its posts, not a body going on down); else None."""
+        opts = self.opts
+        if opts.handle_layer is None:
+            return None
+        layer = self.height >= top - opts.handle_layer
+        if np.count_nonzero(layer) < 2 * opts.min_points:
+            return None
+        xy = self.pts[layer, :2]
+        cells = np.unique(grid_keys(xy, opts.cell_size), axis=0)
+        footprint = np.unique(grid_keys(self.pts[self.height > _HEIGHT_FLOOR, :2],
+                                        opts.cell_size), axis=0)
+        # on posts, clear of the body: little just under it, and not most of the footprint
+        below = (self.height < top - opts.handle_layer) & (
+            self.height >= top - opts.handle_layer - _UNDER_HANDLE)
+        if len(cells) * 2 >= len(footprint) or 4 * np.count_nonzero(below) >= len(xy):
+            return None
+        centred = xy - xy.mean(axis=0)
+        _, vecs = np.linalg.eigh(np.cov(centred.T))
+        length = _trimmed_extent(centred @ vecs[:, 1])
+        width = _trimmed_extent(centred @ vecs[:, 0])
+        if not (opts.grip_width_min <= width <= opts.grip_width_max
+                and length >= max(opts.middle_length_min, opts.handle_elongation * width)):
+            return None
+        return layer
 
 
 def _halves(analysis: ShapeAnalysis, height: FloatArray) -> None:

@@ -237,6 +237,23 @@ def test_a_handle_between_two_heads_is_the_persons() -> None:
     assert "between the ends" not in analyse_shape(obs, off).reason
 
 
+@pytest.mark.parametrize("yaw", [0.0, 1.2])
+def test_a_carry_handle_on_top_of_a_box_is_the_persons(yaw: float) -> None:
+    box = [Block((0.0, 0.0), (0.15, 0.05, 0.06), False),
+           Block((-0.05, 0.0), (0.01, 0.01, 0.02), True, z0=0.06),
+           Block((0.05, 0.0), (0.01, 0.01, 0.02), True, z0=0.06),
+           Block((0.0, 0.0), (0.12, 0.02, 0.015), True, z0=0.08)]
+    obs, prompt = render(box, yaw)
+    analysis = analyse_shape(obs)
+    assert analysis.case == "compact" and "carry handle" in analysis.reason
+    human, robot = shares(obs, prompt, GeometricGrounder().ground(prompt, obs))
+    # the person's cells around a 20 mm bar hold some of the box's top as well
+    assert human > 0.5 and robot > 0.9
+    # without the rule the bar is the top a grasp engages: the robot's
+    off = analyse_shape(obs, GeometricGrounderOptions(handle_layer=None))
+    assert "carry handle" not in off.reason
+
+
 def test_k_limits_the_cells_per_side() -> None:
     obs, prompt = render(hammer(), 0.2)
     cells = GeometricGrounder(GeometricGrounderOptions(k=1)).ground(prompt, obs)
