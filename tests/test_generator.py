@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import xml.etree.ElementTree as ET
+from collections import deque
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -349,3 +350,9 @@ def test_a_body_that_does_not_move_rests_however_often_its_contacts_kick_it() ->
     assert not _rested(_window(0.27, 0.5 * REST_SPEED), dt)
     # one step in five kicked: at rest whether it creeps or not, as before
     assert _rested(_window(0.2, 0.5 * REST_SPEED), dt)
+    # the fork at seed 1013: not moving, every reading at 0.55 of the rest speeds (refused as
+    # "still moving at 0 mm/s, turning at 0.03 rad/s")
+    jitter = deque((c, q, 0.55) for c, q, _ in _window(0.0, 0.0))
+    assert _rested(jitter, dt)
+    # ... the same readings on a body that creeps at half the rest speed are not a rest
+    assert not _rested(deque((c, q, 0.55) for c, q, _ in _window(0.0, 0.5 * REST_SPEED)), dt)

@@ -280,8 +280,9 @@ def _rested(window: deque[tuple[np.ndarray, tuple[float, ...], float]], dt: floa
     quarter may still hold the landing). A contact's solver jitter kicks the
     velocity of a body that does not move for one step in several: it does not count, nor,
     on a body that moved less than a tenth of the rest speeds over the window
-    (`REST_STILL_SHARE`), does it matter how many steps it kicks. A tool balanced where it was
-    dropped starts to tip over slowly and ever faster: that does.
+    (`REST_STILL_SHARE`), does it matter how many steps it kicks or how hard its readings
+    jitter at the end. A tool balanced where it was dropped starts to tip over slowly and
+    ever faster: that does (and the nudge after a first rest makes it move).
     """
     span = (len(window) - 1) * dt
     coms0, q0, _ = window[0]
@@ -293,8 +294,9 @@ def _rested(window: deque[tuple[np.ndarray, tuple[float, ...], float]], dt: floa
     still = (moved < REST_STILL_SHARE * REST_SPEED * span
              and turned < REST_STILL_SHARE * REST_SPIN * span)
     return bool(moved < REST_SPEED * span and turned < REST_SPIN * span
-                and (still or np.mean(motion < 1.0) >= REST_SLOW_SHARE)
-                and np.median(motion[-quarter:]) <= min(0.5, np.median(motion) + 0.1))
+                and (still or (np.mean(motion < 1.0) >= REST_SLOW_SHARE
+                               and np.median(motion[-quarter:])
+                               <= min(0.5, np.median(motion) + 0.1))))
 
 
 def settle_until_rest(client: int, body_id: int, name: str, support_z: float,
