@@ -141,7 +141,7 @@ class TreeConfig(_Model):
         True, description="the sampler also pinches thin parts lying on the table at their "
                           "edges")
     cover_parts: bool = Field(
-        True, description="the sampler shares its candidate budget over the whole object "
+        False, description="the sampler shares its candidate budget over the whole object "
                           "(20 mm cubes) instead of spending it on the best-scoring part, "
                           "so a thin blade beside a round handle keeps candidates")
     keep_clear_first: bool = Field(
@@ -313,7 +313,7 @@ SWITCHES_BEFORE = {"approach_side_first": False, "lean_grasps": False,
                    # ... and those that came later still (2026-12-21, on by default)
                    "presentable_first": False, "complete_cut_view": False,
                    "holdable_first": False,
-                   # (2026-12-22, on by default)
+                   # (2026-12-22, off by default)
                    "cover_parts": False, "keep_clear_first": False}
 
 

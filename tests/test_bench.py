@@ -116,7 +116,7 @@ def test_ablation_tree_switches_reach_the_tree_and_its_resume_check() -> None:
     # two that came later
     old = {k: v for k, v in config_json(AblationOptions()).items()
            if k not in ("tree", "tree_switches")}
-    later = ("no-presentable_first", "no-complete_cut_view", "no-cover_parts")
+    later = ("no-presentable_first", "no-complete_cut_view")
     all_off = ("no-approach_side_first", "no-lean_grasps", "no-thin_part_grasps",
                "no-widen_ranking", *later)
     check_resumable(AblationOptions(tree=all_off), old)
