@@ -146,8 +146,11 @@ def test_fifty_sessions_in_one_process_keep_threads_memory_and_blackboard_bounde
         rss.append(_rss_mib())
     assert max(threads) <= base_threads + 1, threads  # a closing pool thread may linger
     assert set(left) == {base_board}, "a session left keys or clients on the blackboard"
-    growth = rss[-1] - rss[9]
-    assert growth < 64.0, f"memory grew {growth:.0f} MiB from session 10 to 50: {rss}"
+    # Over the second half: in a test worker that ran hundreds of tests first (1.2 GB), the
+    # trimmed reading still rose 64 MiB over sessions 10-30 and 4 MiB over 30-50, a warm-up
+    # that flattens; a leak does not. 32 MiB over 25 sessions fails one of 1.3 MiB a session.
+    growth = rss[-1] - rss[24]
+    assert growth < 32.0, f"memory grew {growth:.0f} MiB from session 25 to 50: {rss}"
 
 
 @pytest.mark.integration
