@@ -22,7 +22,7 @@ The rule
 4. **Handle candidates.** An end part is a candidate for the person when it is at least
    ``grip_length_min`` long (a hook grasp) and either
    a. holds a finger loop (a hole in the mask whose area-equivalent diameter, measured through
-      the depth seen in the hole, lies between ``loop_diameter_min`` and ``loop_diameter_max``)
+      the depth seen in the hole, lies between ``loop_diameter_min`` and ``loop_hole_max``)
       and is at most ``loop_diameter_max`` (a hand breadth) long, or
    b. fits a hand: width between ``grip_width_min`` and ``grip_width_max`` (the precision- and
       power-grip range), at least ``thin_height`` tall above the support, of near-constant
@@ -146,9 +146,13 @@ class GeometricGrounderOptions:
         for the person's outer finger plus half the gripper's 20 mm finger pad.
     top_depth : 30 mm. What a top grasp engages on a compact object: the 20 mm pad plus the
         5 mm the fingertips reach below the grasp point, plus 5 mm margin.
-    loop_diameter_min, loop_diameter_max : 12 mm and 90 mm. A hole in the silhouette between
-        a little finger's breadth and a hand's breadth (adult palm 70-95 mm) is a finger loop
-        (scissors); a larger one is a frame the hand passes through (a racket's head).
+    loop_diameter_min, loop_diameter_max : 12 mm and 90 mm. A hole in the silhouette at
+        least a little finger's breadth across can be a finger loop (scissors), on a part at
+        most a hand's breadth (adult palm 70-95 mm) long.
+    loop_hole_max : 55 mm. The largest hole (area-equivalent diameter) that is a finger loop:
+        three fingers side by side and a key's bow (up to 54 mm in the generator); a rounder,
+        larger one is a frame the hand passes through or holds (a magnifier's lens frame, a
+        racket's head).
     cell_size : 2.5 mm footprint cells (about 3 pixels at 0.5 m with a 615 px focal length).
     slice_length : 5 mm profile slices along the principal axis.
     min_points : object points with valid depth each side must hold (as ``region_masks``).
@@ -170,6 +174,7 @@ class GeometricGrounderOptions:
     top_depth: float = 0.030
     loop_diameter_min: float = 0.012
     loop_diameter_max: float = 0.090
+    loop_hole_max: float = 0.055
     cell_size: float = 0.0025
     slice_length: float = 0.005
     min_points: int = 10
@@ -181,6 +186,8 @@ class GeometricGrounderOptions:
             raise ValueError("need 0 < grip_width_min < grip_width_max")
         if not 0.0 < self.loop_diameter_min < self.loop_diameter_max:
             raise ValueError("need 0 < loop_diameter_min < loop_diameter_max")
+        if not self.loop_diameter_min < self.loop_hole_max:
+            raise ValueError("need loop_diameter_min < loop_hole_max")
         if self.handle_elongation <= 0.0:
             raise ValueError(f"handle_elongation must be positive, got {self.handle_elongation}")
         if self.part_contrast <= 1.0:
@@ -327,7 +334,7 @@ def _finger_loops(observation: ObjectObservation, opts: GeometricGrounderOptions
             continue
         area = float(np.sum(pts_c[:, 2] ** 2) / (K[0, 0] * K[1, 1]))
         diameter = 2.0 * np.sqrt(area / np.pi)
-        if opts.loop_diameter_min <= diameter <= opts.loop_diameter_max:
+        if opts.loop_diameter_min <= diameter <= opts.loop_hole_max:
             xy = transform_points(frame.T_world_camera, pts_c)[:, :2]
             out.append(np.median(xy, axis=0))
     return out
@@ -553,8 +560,9 @@ class _Profile:
         found = [e for e in dict.fromkeys((0, n - 1))
                  if self._qualifies(parts[e], self._thin(parts[n - 1 - e]))]
         if opts.middle_handles:
+            # held by its grip, not a loop: a hole beside a pot's body is its handle's
             found += [m for m in range(1, n - 1) if parts[m].length >= opts.middle_length_min
-                      and self._qualifies(parts[m], False)]
+                      and parts[m].loops == 0 and self._qualifies(parts[m], False)]
         if not found:
             return []
         top = max(parts[e].height for e in found)

@@ -254,6 +254,25 @@ def test_a_carry_handle_on_top_of_a_box_is_the_persons(yaw: float) -> None:
     assert "carry handle" not in off.reason
 
 
+def test_a_lens_frame_is_no_finger_loop() -> None:
+    side, bar = 0.076, 0.008  # a 60 mm hole: a hand would pass through it, not fingers
+    cx = 0.06 + side / 2
+    tool = [Block((0.0, 0.0), (0.12, 0.022, 0.015), True),
+            Block((0.065, 0.0), (0.01, 0.010, 0.006), False),
+            Block((cx - side / 2 + bar / 2, 0.0), (bar, side, 0.006), False),
+            Block((cx + side / 2 - bar / 2, 0.0), (bar, side, 0.006), False),
+            Block((cx, side / 2 - bar / 2), (side, bar, 0.006), False),
+            Block((cx, -side / 2 + bar / 2), (side, bar, 0.006), False)]
+    obs, prompt = render(tool, 0.6)
+    analysis = analyse_shape(obs)
+    assert "finger loop" not in analysis.reason
+    human, robot = shares(obs, prompt, GeometricGrounder().ground(prompt, obs))
+    assert human > 0.9 and robot > 0.9
+    # read as a finger loop, as it was with holes up to 90 mm, the frame is the person's
+    wide = analyse_shape(obs, GeometricGrounderOptions(loop_hole_max=0.09))
+    assert "finger loop" in wide.reason
+
+
 def test_k_limits_the_cells_per_side() -> None:
     obs, prompt = render(hammer(), 0.2)
     cells = GeometricGrounder(GeometricGrounderOptions(k=1)).ground(prompt, obs)
