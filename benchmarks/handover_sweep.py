@@ -65,24 +65,16 @@ class SweepRow:
 
 def _episode(args: tuple[str, int, str, str, str, str, tuple[str, ...], float | None]
              ) -> SweepRow:
-    from executive.config import (
-        GripConfig,
-        PersonConfig,
-        SessionConfig,
-        SimConfig,
-        TreeConfig,
-        switch_settings,
-    )
+    from executive.config import GripConfig, PersonConfig, SessionConfig, SimConfig, tree_config_of
     from executive.sim.session import run_simulated
 
     category, seed, grounder, grasps, person, grip, switches, min_quality = args
     sim_fields, from_load = _grip(grip)
     t0 = time.perf_counter()
-    floor = {} if min_quality is None else {"min_grasp_quality": min_quality}
     result = run_simulated(SessionConfig(
         object=category, seed=seed, grasps=grasps, grounder=grounder,  # type: ignore[arg-type]
         grip=GripConfig(enabled=from_load),
-        tree=TreeConfig(**switch_settings(switches), **floor),
+        tree=tree_config_of(switches, min_quality),
         sim=SimConfig(person=PersonConfig(behaviour=person),  # type: ignore[arg-type]
                       **sim_fields)))  # type: ignore[arg-type]
     s = result.safety

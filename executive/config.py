@@ -295,6 +295,15 @@ def switch_settings(names: Iterable[str]) -> dict[str, bool]:
     return {n.removeprefix("no-"): not n.startswith("no-") for n in names}
 
 
+def tree_config_of(names: Iterable[str], min_grasp_quality: float | None = None
+                   ) -> TreeConfig:
+    """The default `TreeConfig` with the switches ``names`` (``a`` or ``no-a``) set and, when
+    given, the sampler quality floor ``min_grasp_quality`` (what a benchmark's command line
+    asks for)."""
+    floor = {} if min_grasp_quality is None else {"min_grasp_quality": min_grasp_quality}
+    return TreeConfig(**switch_settings(names), **floor)
+
+
 def unknown_switches(names: Iterable[str]) -> list[str]:
     """The names (``a`` or ``no-a``) of ``names`` that are no switch of `TreeConfig`."""
     known = tree_switch_names()

@@ -88,6 +88,7 @@ from scipy.spatial import cKDTree
 
 from perception.exceptions import NoGraspError
 from perception.gripper import GEN3_GRIPPER, GripperGeometry
+from perception.pointcloud import grid_keys
 from perception.types import BoolArray, FloatArray, Grasp, IntArray
 from perception.validation import as_vector, check_finite, check_float, check_int
 
@@ -788,8 +789,7 @@ def _cover(tool: FloatArray, cell: float, budget: int) -> IntArray:
     n = tool.shape[0]
     if n <= budget:
         return np.arange(n)
-    _, cube = np.unique(np.floor(tool / cell).astype(np.int64), axis=0, return_inverse=True)
-    cube = cube.ravel()
+    _, cube = np.unique(grid_keys(tool, cell), return_inverse=True)
     # the rank of each grasp within its cube, in quality order
     by_cube = np.argsort(cube, kind="stable")
     starts = np.searchsorted(cube[by_cube], np.arange(cube.max() + 1))

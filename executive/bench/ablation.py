@@ -153,10 +153,9 @@ class AblationOptions:
     def tree_config(self) -> Any:
         """The `executive.config.TreeConfig` the tree runs with: the default, with ``tree``'s
         switches on, and those named ``no-<switch>`` off."""
-        from executive.config import TreeConfig, switch_settings
+        from executive.config import tree_config_of
 
-        floor = {} if self.min_quality is None else {"min_grasp_quality": self.min_quality}
-        return TreeConfig(**switch_settings(self.tree), **floor)
+        return tree_config_of(self.tree, self.min_quality)
 
 
 @dataclass(frozen=True)
